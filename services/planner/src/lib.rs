@@ -1,0 +1,1 @@
+//! The MPC planner (filled in by the planner work).

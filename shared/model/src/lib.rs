@@ -1,0 +1,15 @@
+#![doc = include_str!("../README.md")]
+
+pub mod limits;
+
+pub use limits::{LimitKind, LimitViolation, Limits};
+
+/// Number of arm joints.
+pub const NJ: usize = 7;
+
+/// A vector with one entry per joint (rad, rad/s, Nm, …).
+pub type JointVec = nalgebra::SVector<f64, NJ>;
+/// A 6×7 geometric Jacobian, rows ordered [ω; v] (eq. 15).
+pub type Jacobian = nalgebra::SMatrix<f64, 6, NJ>;
+/// A 7×7 joint-space matrix (mass matrix, null-space projector).
+pub type JointMatrix = nalgebra::SMatrix<f64, NJ, NJ>;

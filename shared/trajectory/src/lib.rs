@@ -1,0 +1,1 @@
+//! The MPC plan type (filled in by the planner work).

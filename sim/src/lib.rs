@@ -1,0 +1,1 @@
+//! The simulator (filled in by the simulator work).
