@@ -1,6 +1,16 @@
 #![doc = include_str!("../README.md")]
 
+mod dynamics;
+mod ik;
 pub mod limits;
+mod nullspace;
+mod panda;
+
+pub use ik::{pose_error, IkError, IkOptions, IkSolution};
+pub use nullspace::{align_sign, NullSpace, DEFAULT_RANK_TOLERANCE};
+pub use panda::{
+    euler_zyx, ModelError, Panda, BASE_LINK, FLANGE_LINK, PANDA_URDF, STANDARD_GRAVITY,
+};
 
 pub use limits::{LimitKind, LimitViolation, Limits};
 
