@@ -1,0 +1,292 @@
+//! The model against independent computations: finite differences of FK and of the energies, the
+//! Lagrangian structure of the dynamics, closed-form values of the zero configuration.
+
+use nalgebra::{Isometry3, Matrix3, Vector3};
+use unstuck_model::{IkError, IkOptions, JointVec, NullSpace, Panda, NJ};
+
+/// Small deterministic generator for test configurations (splitmix64).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn q(&mut self, p: &Panda) -> JointVec {
+        let l = p.limits();
+        JointVec::from_fn(|i, _| {
+            let m = 0.05 * (l.q_max[i] - l.q_min[i]);
+            l.q_min[i] + m + (l.q_max[i] - l.q_min[i] - 2.0 * m) * self.next()
+        })
+    }
+    fn v(&mut self, scale: f64) -> JointVec {
+        JointVec::from_fn(|_, _| scale * (2.0 * self.next() - 1.0))
+    }
+}
+
+fn panda() -> Panda {
+    Panda::from_embedded().expect("vendored URDF loads")
+}
+
+#[test]
+fn zero_configuration_closed_form() {
+    // At q = 0 the arm points straight up: flange at x = a4 − a5 + a7 = 0.088,
+    // z = d1 + d3 + d5 − d_flange = 0.333 + 0.316 + 0.384 − 0.107, pointing down.
+    let p = panda();
+    let t = p.ee_pose(&JointVec::zeros());
+    let x = t.translation.vector;
+    assert!((x - Vector3::new(0.088, 0.0, 0.926)).norm() < 1e-12, "{x}");
+    let r = t.rotation.to_rotation_matrix().into_inner();
+    assert!(
+        (r - Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0))).norm() < 1e-12,
+        "{r}"
+    );
+}
+
+#[test]
+fn total_mass_includes_hand_and_fingers() {
+    let arm = 4.970684 + 0.646926 + 3.228604 + 3.587895 + 1.225946 + 1.666555 + 0.735522;
+    let hand = 0.73 + 2.0 * 0.015;
+    assert!((panda().total_mass() - arm - hand).abs() < 1e-12);
+}
+
+#[test]
+fn jacobian_matches_finite_differences_of_fk() {
+    let p = panda();
+    let mut rng = Rng(1);
+    let eps = 1e-6;
+    for _ in 0..20 {
+        let q = rng.q(&p);
+        let j = p.jacobian(&q);
+        let t0 = p.ee_pose(&q);
+        for k in 0..NJ {
+            let mut qp = q;
+            let mut qm = q;
+            qp[k] += eps;
+            qm[k] -= eps;
+            let (tp, tm) = (p.ee_pose(&qp), p.ee_pose(&qm));
+            let v = (tp.translation.vector - tm.translation.vector) / (2.0 * eps);
+            // ω from the rotation increment: R(q+ε) R(q−ε)ᵀ ≈ exp([ω]× 2ε).
+            let w = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * eps);
+            let col = j.column(k);
+            assert!((col.fixed_rows::<3>(0) - w).norm() < 1e-7, "ω column {k}");
+            assert!((col.fixed_rows::<3>(3) - v).norm() < 1e-7, "v column {k}");
+        }
+        let _ = t0;
+    }
+}
+
+#[test]
+fn tool_frame_moves_the_end_effector() {
+    let mut p = panda();
+    let q = JointVec::from_column_slice(&[0.3, -0.5, 0.2, -2.0, 0.1, 1.6, 0.4]);
+    let flange = p.ee_pose(&q);
+    let tool = Isometry3::translation(0.0, 0.0, 0.1034);
+    p.set_tool(Some(tool));
+    let tcp = p.ee_pose(&q);
+    assert!((tcp.translation.vector - (flange * tool).translation.vector).norm() < 1e-12);
+    // The Jacobian follows the tool point: v_tool = v_flange + ω × r.
+    let j = p.jacobian(&q);
+    let dq = JointVec::from_column_slice(&[0.1, -0.2, 0.3, 0.1, -0.4, 0.2, 0.5]);
+    p.set_tool(None);
+    let jf = p.jacobian(&q);
+    let tw = jf * dq;
+    let r = tcp.translation.vector - flange.translation.vector;
+    let v_expected = tw.fixed_rows::<3>(3) + tw.fixed_rows::<3>(0).cross(&r);
+    assert!(((j * dq).fixed_rows::<3>(3) - v_expected).norm() < 1e-12);
+}
+
+#[test]
+fn nullspace_vector_is_in_the_null_space() {
+    let p = panda();
+    let mut rng = Rng(2);
+    for _ in 0..50 {
+        let q = rng.q(&p);
+        let j = p.jacobian(&q);
+        let ns = NullSpace::of(&j);
+        assert_eq!(ns.rank, 6);
+        let qa = rng.v(1.0);
+        let n = ns.unit_vector(&qa);
+        assert!((n.norm() - 1.0).abs() < 1e-12);
+        assert!((j * n).norm() < 1e-12, "J n = {}", (j * n).norm());
+        // N is a symmetric idempotent projector of rank 1.
+        let nn = ns.projector;
+        assert!((nn * nn - nn).norm() < 1e-12);
+        assert!((nn - nn.transpose()).norm() < 1e-12);
+        assert!((nn.trace() - 1.0).abs() < 1e-10);
+        // Against the closed form N = I − Jᵀ(JJᵀ)⁻¹J for full rank.
+        let pinv = j.transpose() * (j * j.transpose()).try_inverse().expect("full rank");
+        let dense = unstuck_model::JointMatrix::identity() - pinv * j;
+        assert!((dense - nn).norm() < 1e-8);
+        // Manipulability is √det(JJᵀ).
+        assert!((ns.manipulability - (j * j.transpose()).determinant().sqrt()).abs() < 1e-10);
+    }
+}
+
+#[test]
+fn nullspace_at_a_singularity() {
+    // Arm stretched with joint 2, 4 and 6 at zero: joints 1, 3, 5 and 7 are coaxial, J loses rank.
+    let p = panda();
+    let q = JointVec::from_column_slice(&[0.0, 0.0, 0.3, 0.0, -0.2, 0.0, 0.1]);
+    let j = p.jacobian(&q);
+    let ns = NullSpace::of(&j);
+    assert!(ns.is_singular(), "rank {}", ns.rank);
+    assert!(ns.sigma_min < 1e-9);
+    let nn = ns.projector;
+    assert!((nn.trace() - (NJ - ns.rank) as f64).abs() < 1e-9);
+    let mut rng = Rng(3);
+    for _ in 0..10 {
+        let n = ns.unit_vector(&rng.v(1.0));
+        assert!((n.norm() - 1.0).abs() < 1e-12);
+        assert!((j * n).norm() < 1e-9);
+    }
+    // q̇_a entirely in J's row space: the basis vector is used, still unit and in the null space.
+    let row = j.row(3).transpose();
+    let n = NullSpace::of(&p.jacobian(&JointVec::from_column_slice(&[
+        0.3, -0.5, 0.2, -2.0, 0.1, 1.6, 0.4,
+    ])))
+    .unit_vector(&(row * 0.0));
+    assert!((n.norm() - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn sign_alignment_keeps_direction_continuous() {
+    let mut v = JointVec::from_element(1.0);
+    let prev = -JointVec::from_element(0.5);
+    assert!(unstuck_model::align_sign(&mut v, &prev));
+    assert!(v.dot(&prev) > 0.0);
+    assert!(!unstuck_model::align_sign(&mut v, &prev));
+}
+
+#[test]
+fn rnea_equals_mass_matrix_plus_bias() {
+    let p = panda();
+    let mut rng = Rng(4);
+    for _ in 0..30 {
+        let (q, dq, ddq) = (rng.q(&p), rng.v(2.0), rng.v(10.0));
+        let tau = p.inverse_dynamics(&q, &dq, &ddq);
+        let m = p.mass_matrix(&q);
+        let rhs = m * ddq + p.coriolis(&q, &dq) + p.gravity(&q);
+        assert!(
+            (tau - rhs).norm() < 1e-10 * (1.0 + tau.norm()),
+            "{}",
+            (tau - rhs).norm()
+        );
+        let back = p.forward_dynamics(&q, &dq, &tau);
+        assert!((back - ddq).norm() < 1e-8, "{}", (back - ddq).norm());
+    }
+}
+
+#[test]
+fn mass_matrix_is_symmetric_positive_definite() {
+    let p = panda();
+    let mut rng = Rng(5);
+    for _ in 0..30 {
+        let m = p.mass_matrix(&rng.q(&p));
+        assert!((m - m.transpose()).norm() < 1e-14);
+        let eig = m.symmetric_eigenvalues();
+        assert!(eig.min() > 1e-4, "{eig}");
+    }
+}
+
+#[test]
+fn gravity_is_the_gradient_of_potential_energy() {
+    let p = panda();
+    let mut rng = Rng(6);
+    let eps = 1e-6;
+    for _ in 0..20 {
+        let q = rng.q(&p);
+        let g = p.gravity(&q);
+        for k in 0..NJ {
+            let (mut qp, mut qm) = (q, q);
+            qp[k] += eps;
+            qm[k] -= eps;
+            let d = (p.potential_energy(&qp) - p.potential_energy(&qm)) / (2.0 * eps);
+            assert!(
+                (g[k] - d).abs() < 1e-6,
+                "joint {k}: g {} vs dV/dq {d}",
+                g[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn coriolis_matches_lagrangian_finite_differences() {
+    // C(q, q̇) q̇ = Ṁ q̇ − ½ ∂(q̇ᵀ M q̇)/∂q, with Ṁ = dM/dt along q̇.
+    let p = panda();
+    let mut rng = Rng(7);
+    let eps = 1e-6;
+    for _ in 0..20 {
+        let (q, dq) = (rng.q(&p), rng.v(2.0));
+        let mdot = (p.mass_matrix(&(q + dq * eps)) - p.mass_matrix(&(q - dq * eps))) / (2.0 * eps);
+        let grad = JointVec::from_fn(|k, _| {
+            let (mut qp, mut qm) = (q, q);
+            qp[k] += eps;
+            qm[k] -= eps;
+            (dq.dot(&(p.mass_matrix(&qp) * dq)) - dq.dot(&(p.mass_matrix(&qm) * dq))) / (2.0 * eps)
+        });
+        let expected = mdot * dq - 0.5 * grad;
+        let c = p.coriolis(&q, &dq);
+        assert!((c - expected).norm() < 1e-6, "{} vs {}", c, expected);
+    }
+}
+
+#[test]
+fn ik_round_trips_random_reachable_poses() {
+    let p = panda();
+    let mut rng = Rng(8);
+    let opts = IkOptions::default();
+    for _ in 0..25 {
+        let q_true = rng.q(&p);
+        let goal = p.ee_pose(&q_true);
+        // Start away from the answer.
+        let seed = p.limits().clamp_q(&(q_true + rng.v(0.4)));
+        let sol = p
+            .inverse_kinematics(&goal, &seed, &opts)
+            .expect("reachable");
+        let reached = p.ee_pose(&sol.q);
+        assert!((reached.translation.vector - goal.translation.vector).norm() < 1e-6);
+        assert!((reached.rotation * goal.rotation.inverse()).angle() < 1e-6);
+        assert!(p.limits().check_q(&sol.q).is_ok());
+    }
+}
+
+#[test]
+fn ik_reports_unreachable_poses() {
+    let p = panda();
+    let goal = Isometry3::translation(1.5, 0.0, 0.5);
+    let err = p
+        .inverse_kinematics(&goal, &JointVec::zeros(), &IkOptions::default())
+        .expect_err("1.5 m is out of reach");
+    match err {
+        IkError::Unreachable {
+            position_error_mm, ..
+        } => assert!(position_error_mm > 300.0),
+        e => panic!("{e}"),
+    }
+    let nan = Isometry3::translation(f64::NAN, 0.0, 0.5);
+    assert!(matches!(
+        p.inverse_kinematics(&nan, &JointVec::zeros(), &IkOptions::default()),
+        Err(IkError::NotFinite(_))
+    ));
+}
+
+#[test]
+fn malformed_urdf_is_an_error() {
+    assert!(Panda::from_urdf_str("<robot name='x'>").is_err());
+    let no_arm = "<robot name='x'><link name='panda_link0'/></robot>";
+    let e = Panda::from_urdf_str(no_arm).unwrap_err().to_string();
+    assert!(e.contains("found 0 revolute joints"), "{e}");
+}
+
+#[test]
+fn limits_come_from_the_urdf() {
+    let p = panda();
+    assert_eq!(p.limits().q_min[3], -3.0718);
+    assert_eq!(p.limits().q_max[5], 3.7525);
+    assert_eq!(p.joint_names()[0], "panda_joint1");
+}
