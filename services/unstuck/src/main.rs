@@ -1,1 +1,36 @@
-fn main() {}
+//! `unstuck`: the command line of the unstuck control stack (DESIGN §4).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod args;
+mod model_cmd;
+
+/// unstuck: fixed-time MPC with null-space motion for the Franka Emika Panda.
+#[derive(Debug, Parser)]
+#[command(name = "unstuck", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// The robot model at one configuration: pose, Jacobian, null space, dynamics.
+    Model(model_cmd::ModelArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Model(a) => model_cmd::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

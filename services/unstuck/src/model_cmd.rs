@@ -1,0 +1,171 @@
+//! `unstuck model --q Q [--dq Q] [--json]`: the robot model at one configuration (DESIGN §4).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use serde::Serialize;
+use unstuck_model::{euler_zyx, JointVec, LimitKind, NullSpace, Panda, NJ};
+
+use crate::args::{parse_joints, parse_vec};
+
+/// Arguments of `unstuck model`.
+#[derive(Debug, clap::Args)]
+pub struct ModelArgs {
+    /// Joint positions: 7 comma-separated numbers (rad), inside the URDF limits.
+    #[arg(long, allow_hyphen_values = true, value_name = "Q")]
+    q: String,
+    /// Joint velocities for C(q, q̇)q̇: 7 comma-separated numbers (rad/s), default zero.
+    #[arg(long, allow_hyphen_values = true, value_name = "Q")]
+    dq: Option<String>,
+    /// Tool frame relative to the flange: x,y,z (m) and optionally roll,pitch,yaw (rad).
+    #[arg(long, allow_hyphen_values = true, value_name = "X,Y,Z[,R,P,Y]")]
+    tool: Option<String>,
+    /// Load this URDF instead of the vendored Panda description.
+    #[arg(long, value_name = "FILE")]
+    urdf: Option<PathBuf>,
+    /// Print JSON instead of a human-readable report.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The JSON report; field names are part of the CLI contract (DESIGN §4).
+#[derive(Debug, Serialize)]
+struct ModelReport {
+    q: [f64; NJ],
+    dq: [f64; NJ],
+    /// End-effector position in the base frame (m).
+    position: [f64; 3],
+    /// End-effector rotation matrix, row-major.
+    rotation: [[f64; 3]; 3],
+    /// ZYX Euler angles [z, y, x] (rad).
+    euler_zyx: [f64; 3],
+    /// Geometric Jacobian, 6 rows (ω then v) × 7.
+    jacobian: Vec<[f64; NJ]>,
+    /// Unit null-space vector (largest-magnitude component positive).
+    nullspace: [f64; NJ],
+    /// Rank of the Jacobian and its smallest singular value.
+    jacobian_rank: usize,
+    sigma_min: f64,
+    manipulability: f64,
+    mass_matrix: Vec<[f64; NJ]>,
+    gravity: [f64; NJ],
+    coriolis: [f64; NJ],
+    kinetic_energy: f64,
+    potential_energy: f64,
+}
+
+fn parse_tool(text: &str) -> Result<Isometry3<f64>> {
+    let n = text.split(',').count();
+    let v: Vec<f64> = match n {
+        3 => parse_vec::<3>("--tool", text, "m")?.to_vec(),
+        _ => parse_vec::<6>("--tool", text, "m and rad: x,y,z or x,y,z,roll,pitch,yaw")?.to_vec(),
+    };
+    let (r, p, y) = if v.len() == 6 {
+        (v[3], v[4], v[5])
+    } else {
+        (0.0, 0.0, 0.0)
+    };
+    Ok(Isometry3::from_parts(
+        Translation3::new(v[0], v[1], v[2]),
+        UnitQuaternion::from_euler_angles(r, p, y),
+    ))
+}
+
+fn rows<const R: usize>(m: &nalgebra::SMatrix<f64, R, NJ>) -> Vec<[f64; NJ]> {
+    (0..R).map(|r| std::array::from_fn(|c| m[(r, c)])).collect()
+}
+
+/// Runs `unstuck model`.
+pub fn run(args: &ModelArgs) -> Result<()> {
+    let mut panda = match &args.urdf {
+        Some(p) => Panda::from_urdf_file(p).with_context(|| format!("--urdf {}", p.display()))?,
+        None => Panda::from_embedded()?,
+    };
+    let limits = *panda.limits();
+    let q = parse_joints("--q", &args.q, &limits, LimitKind::Position)?;
+    let dq = match &args.dq {
+        Some(t) => parse_joints("--dq", t, &limits, LimitKind::Velocity)?,
+        None => JointVec::zeros(),
+    };
+    if let Some(t) = &args.tool {
+        panda.set_tool(Some(parse_tool(t)?));
+    }
+    let pose = panda.ee_pose(&q);
+    let j = panda.jacobian(&q);
+    let ns = NullSpace::of(&j);
+    let r = pose.rotation.to_rotation_matrix().into_inner();
+    let report = ModelReport {
+        q: q.into(),
+        dq: dq.into(),
+        position: pose.translation.vector.into(),
+        rotation: std::array::from_fn(|i| std::array::from_fn(|k| r[(i, k)])),
+        euler_zyx: euler_zyx(&pose.rotation),
+        jacobian: rows(&j),
+        nullspace: ns.basis_vector.into(),
+        jacobian_rank: ns.rank,
+        sigma_min: ns.sigma_min,
+        manipulability: ns.manipulability,
+        mass_matrix: rows(&panda.mass_matrix(&q)),
+        gravity: panda.gravity(&q).into(),
+        coriolis: panda.coriolis(&q, &dq).into(),
+        kinetic_energy: panda.kinetic_energy(&q, &dq),
+        potential_energy: panda.potential_energy(&q),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_human(&report);
+    }
+    Ok(())
+}
+
+fn fmt_row(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:>9.4}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn print_human(r: &ModelReport) {
+    println!("q            [rad]   {}", fmt_row(&r.q));
+    println!("dq           [rad/s] {}", fmt_row(&r.dq));
+    println!(
+        "end effector [m]     x {:.4}  y {:.4}  z {:.4}",
+        r.position[0], r.position[1], r.position[2]
+    );
+    let e = r.euler_zyx.map(f64::to_degrees);
+    println!(
+        "orientation  [deg]   ZYX  z {:.2}  y {:.2}  x {:.2}",
+        e[0], e[1], e[2]
+    );
+    println!("rotation");
+    for row in &r.rotation {
+        println!("    {}", fmt_row(row));
+    }
+    println!(
+        "jacobian (rows wx wy wz vx vy vz)   rank {}  sigma_min {:.3e}  manipulability {:.4e}{}",
+        r.jacobian_rank,
+        r.sigma_min,
+        r.manipulability,
+        if r.jacobian_rank < 6 {
+            "  SINGULAR"
+        } else {
+            ""
+        }
+    );
+    for row in &r.jacobian {
+        println!("    {}", fmt_row(row));
+    }
+    println!("null space (unit)    {}", fmt_row(&r.nullspace));
+    println!("mass matrix [kg m^2]");
+    for row in &r.mass_matrix {
+        println!("    {}", fmt_row(row));
+    }
+    println!("gravity g(q)  [Nm]   {}", fmt_row(&r.gravity));
+    println!("coriolis C q̇ [Nm]   {}", fmt_row(&r.coriolis));
+    println!(
+        "energy [J]           kinetic {:.4}  potential {:.4}",
+        r.kinetic_energy, r.potential_energy
+    );
+}

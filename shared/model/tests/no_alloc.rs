@@ -1,0 +1,54 @@
+//! The per-tick model functions allocate nothing: a counting global allocator watches them.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use unstuck_model::{align_sign, JointVec, NullSpace, Panda};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator, only counting calls.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn per_tick_functions_do_not_allocate() {
+    let p = Panda::from_embedded().expect("vendored URDF");
+    let q = JointVec::from_column_slice(&[0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.3]);
+    let dq = JointVec::from_element(0.2);
+    let qa = JointVec::from_element(1.0);
+    let mut prev = JointVec::from_element(1.0);
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let mut acc = 0.0;
+    for _ in 0..100 {
+        acc += p.link_poses(&q)[7].translation.x;
+        acc += p.ee_pose(&q).translation.z;
+        let j = p.jacobian(&q);
+        let ns = NullSpace::of(&j);
+        let mut n = ns.unit_vector(&qa);
+        align_sign(&mut n, &prev);
+        prev = n;
+        acc += p.inverse_dynamics(&q, &dq, &dq).sum();
+        acc += p.mass_matrix(&q).sum();
+        acc += p.gravity(&q).sum() + p.coriolis(&q, &dq).sum();
+        acc += p.forward_dynamics(&q, &dq, &dq).sum();
+        acc += p.kinetic_energy(&q, &dq) + p.potential_energy(&q);
+    }
+    let after = ALLOCS.load(Ordering::SeqCst);
+    assert!(acc.is_finite());
+    assert_eq!(after - before, 0, "per-tick model functions allocated");
+}
