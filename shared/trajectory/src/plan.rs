@@ -411,7 +411,7 @@ mod tests {
         bad.jerk = [[0.0; KNOTS]; NJ];
         assert!(bad.validate().is_ok());
         bad.dq[2][5] = f64::NAN;
-        let e = bad.validate().unwrap_err();
+        let e = bad.validate().expect_err("NaN must be rejected");
         assert!(matches!(
             e,
             PlanError::NotFinite {

@@ -1,0 +1,125 @@
+//! [`PlannerConfig`]: every choice of the planner that is not fixed by DESIGN §3.
+
+use serde::{Deserialize, Serialize};
+use unstuck_model::{Limits, NJ};
+
+/// The MPC weights fixed by DESIGN §3 / paper Sec. III-A: `Q̃ = diag(0, 1, 1)`, `R = r I`.
+pub const R_WEIGHT: f64 = 0.001;
+
+/// How the initial state of a replan is estimated (DESIGN §3 "Initial state", paper Sec. II-B).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitialStateMode {
+    /// Measured `q` at `t_s`, carried to `t_k` with the plan in force; `q̇`, `q̈` from the plan
+    /// in force at `t_k`. The default.
+    #[default]
+    Closed,
+    /// The plan in force evaluated at `t_k` (the paper's earlier open-loop variant).
+    Open,
+}
+
+/// Planner settings. Every field has a default; see the crate README for each choice.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Replanning period (s); DESIGN §2: 0.1.
+    pub metaperiod: f64,
+    /// Planning delay δ (s): the state is read at `t_s = t_k − δ`. Default 0.01.
+    pub delay: f64,
+    /// No replan is started when `T_F − t_k` is below this (s); the plan in force then runs
+    /// out. Default 0.05 s, i.e. `h ≥ 2 ms`.
+    pub min_remaining: f64,
+    /// Per-joint reduction of the velocity bound (rad/s): the largest null-space velocity the
+    /// shaper may add (`α`, since `q̇_nsu` is a unit vector, eq. 18). 0 when null space is off.
+    pub dq_margin: [f64; NJ],
+    /// Fraction of the datasheet acceleration limit used for planning, in (0, 1]. Default 1.
+    pub ddq_scale: f64,
+    /// Fraction of the datasheet jerk limit used for planning, in (0, 1]. Default 1.
+    pub jerk_scale: f64,
+    /// How the initial state of each replan is estimated.
+    pub initial_state: InitialStateMode,
+    /// Clarabel iteration limit per joint QP.
+    pub max_iter: u32,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            metaperiod: 0.1,
+            delay: 0.01,
+            min_remaining: 0.05,
+            dq_margin: [0.0; NJ],
+            ddq_scale: 1.0,
+            jerk_scale: 1.0,
+            initial_state: InitialStateMode::Closed,
+            max_iter: 100,
+        }
+    }
+}
+
+/// A config field outside its accepted range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("planner config `{field}` = {value} is outside {range}")]
+pub struct ConfigError {
+    /// Field name (with `[i]` for a per-joint field, 0-based as in the TOML array).
+    pub field: String,
+    /// The value.
+    pub value: f64,
+    /// Accepted range, human readable.
+    pub range: String,
+}
+
+impl PlannerConfig {
+    /// The default config with the velocity margin of a null-space amplitude `alpha` (rad/s)
+    /// on every joint.
+    pub fn with_nullspace_alpha(alpha: f64) -> Self {
+        PlannerConfig {
+            dq_margin: [alpha; NJ],
+            ..Self::default()
+        }
+    }
+
+    /// Checks every field against its range (and the margins against the limits).
+    pub fn validate(&self, limits: &Limits) -> Result<(), ConfigError> {
+        let err = |field: &str, value: f64, range: &str| ConfigError {
+            field: field.to_string(),
+            value,
+            range: range.to_string(),
+        };
+        if !(self.metaperiod.is_finite() && self.metaperiod > 0.0) {
+            return Err(err("metaperiod", self.metaperiod, "(0, inf) s"));
+        }
+        if !(self.delay.is_finite() && self.delay >= 0.0 && self.delay < self.metaperiod) {
+            return Err(err("delay", self.delay, "[0, metaperiod) s"));
+        }
+        let min_rem = unstuck_trajectory::HORIZON as f64 * crate::MIN_STEP;
+        if !(self.min_remaining.is_finite() && self.min_remaining >= min_rem) {
+            return Err(err(
+                "min_remaining",
+                self.min_remaining,
+                &format!("[{min_rem}, inf) s (h >= {} s)", crate::MIN_STEP),
+            ));
+        }
+        for (i, (&m, &dq)) in self.dq_margin.iter().zip(&limits.dq_max).enumerate() {
+            if !(m.is_finite() && m >= 0.0 && m < dq) {
+                return Err(err(
+                    &format!("dq_margin[{i}]"),
+                    m,
+                    &format!("[0, {dq}) rad/s (joint {} velocity limit)", i + 1),
+                ));
+            }
+        }
+        for (field, v) in [
+            ("ddq_scale", self.ddq_scale),
+            ("jerk_scale", self.jerk_scale),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                return Err(err(field, v, "(0, 1]"));
+            }
+        }
+        if self.max_iter == 0 {
+            return Err(err("max_iter", 0.0, "[1, 2^32)"));
+        }
+        Ok(())
+    }
+}
