@@ -1,1 +1,17 @@
-//! The simulator (filled in by the simulator work).
+#![doc = include_str!("../README.md")]
+
+mod config;
+mod dynamics;
+mod friction;
+mod operator;
+mod rng;
+mod sim;
+mod state;
+
+pub use config::{
+    ConfigError, ControllerConfig, FrictionConfig, ReflexConfig, SensorConfig, SimConfig,
+};
+pub use friction::{DEFAULT_BREAKAWAY, GAZ_PHI1, GAZ_PHI2, GAZ_PHI3};
+pub use operator::Push;
+pub use sim::{Sim, SimError, DT};
+pub use state::{Command, ReflexError, RobotMode, RobotState, Truth};
