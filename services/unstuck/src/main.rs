@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 mod args;
 mod model_cmd;
+mod plan_cmd;
 
 /// unstuck: fixed-time MPC with null-space motion for the Franka Emika Panda.
 #[derive(Debug, Parser)]
@@ -19,12 +20,15 @@ struct Cli {
 enum Command {
     /// The robot model at one configuration: pose, Jacobian, null space, dynamics.
     Model(model_cmd::ModelArgs),
+    /// One MPC solve (eqs. 5–14) from an initial state to a goal at T_F; no processes.
+    Plan(plan_cmd::PlanArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Model(a) => model_cmd::run(a),
+        Command::Plan(a) => plan_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
