@@ -7,6 +7,9 @@ use clap::{Parser, Subcommand};
 mod args;
 mod model_cmd;
 mod plan_cmd;
+mod run_cmd;
+mod scenario;
+mod summary;
 
 /// unstuck: fixed-time MPC with null-space motion for the Franka Emika Panda.
 #[derive(Debug, Parser)]
@@ -22,12 +25,15 @@ enum Command {
     Model(model_cmd::ModelArgs),
     /// One MPC solve (eqs. 5–14) from an initial state to a goal at T_F; no processes.
     Plan(plan_cmd::PlanArgs),
+    /// Run a scenario (default: the paper's Experiment 3) and print its summary.
+    Run(run_cmd::RunArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Model(a) => model_cmd::run(a),
+        Command::Run(a) => run_cmd::run(a),
         Command::Plan(a) => plan_cmd::run(a),
     };
     match result {

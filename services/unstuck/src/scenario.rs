@@ -1,0 +1,232 @@
+//! Scenario files (DESIGN §6): a TOML file per experiment; the shipped ones are embedded and
+//! found by name. Every field but `goal` and `tf` is optional; unknown fields are an error, and
+//! every value is checked against its accepted range with a message that names the field.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_sim::{Push, SimConfig};
+
+/// The paper's eq. (22) start configuration.
+pub const EQ22_Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+
+/// The scenarios that ship with unstuck, by name.
+pub const EMBEDDED: &[(&str, &str)] = &[
+    (
+        "exp3-joint3-still",
+        include_str!("../scenarios/exp3-joint3-still.toml"),
+    ),
+    (
+        "exp1-nullspace-only",
+        include_str!("../scenarios/exp1-nullspace-only.toml"),
+    ),
+];
+
+/// The scenario `unstuck run` runs with no arguments.
+pub const DEFAULT_SCENARIO: &str = "exp3-joint3-still";
+
+/// How the planner estimates the initial state of each replan (DESIGN §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LoopMode {
+    /// Measured joint positions carried to the deployment time (the paper's closed loop).
+    Closed,
+    /// The plan in force evaluated at the deployment time (the paper's open loop).
+    Open,
+}
+
+/// One scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name shown in summaries.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Start configuration (rad).
+    #[serde(default = "default_q0")]
+    pub q0: [f64; NJ],
+    /// Goal configuration (rad).
+    pub goal: [f64; NJ],
+    /// Fixed final time T_F (s).
+    pub tf: f64,
+    /// Closed or open loop replanning.
+    #[serde(default = "default_loop", rename = "loop")]
+    pub loop_mode: LoopMode,
+    /// Add null-space motion.
+    #[serde(default = "default_true")]
+    pub nullspace: bool,
+    /// Amplitude α of eq. (18) (rad/s).
+    #[serde(default = "default_alpha")]
+    pub alpha: f64,
+    /// Period of the null-space scaling sine of eq. (18) (s); default T_F.
+    #[serde(default)]
+    pub nullspace_sine_period: Option<f64>,
+    /// Sampling period of the null-space vector (s), a whole number of 1 ms ticks.
+    #[serde(default = "default_ns_period")]
+    pub nullspace_period: f64,
+    /// Seed of every random source.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// How long to run after T_F (s), to see the arm settle.
+    #[serde(default = "default_settle")]
+    pub settle: f64,
+    /// Operator pushes on the end effector, `[[pushes]]` tables (see `unstuck_sim::Push`).
+    #[serde(default)]
+    pub pushes: Vec<Push>,
+}
+
+fn default_name() -> String {
+    "unnamed".into()
+}
+fn default_q0() -> [f64; NJ] {
+    EQ22_Q0
+}
+fn default_loop() -> LoopMode {
+    LoopMode::Closed
+}
+fn default_true() -> bool {
+    true
+}
+fn default_alpha() -> f64 {
+    0.5
+}
+fn default_ns_period() -> f64 {
+    0.001
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_settle() -> f64 {
+    0.5
+}
+
+/// Largest accepted null-space amplitude α (rad/s).
+pub const MAX_ALPHA: f64 = 5.0;
+
+/// Longest accepted T_F (s).
+pub const MAX_TF: f64 = 600.0;
+
+impl Scenario {
+    /// Parses scenario TOML and checks every field.
+    pub fn parse(text: &str, limits: &Limits) -> Result<Self> {
+        let s: Scenario = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        s.validate(limits)?;
+        Ok(s)
+    }
+
+    /// Finds a scenario by embedded name, or reads it from a file.
+    pub fn load(name_or_path: &str, limits: &Limits) -> Result<Self> {
+        if let Some((_, text)) = EMBEDDED.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::parse(text, limits)
+                .with_context(|| format!("embedded scenario {name_or_path}"));
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            let names: Vec<&str> = EMBEDDED.iter().map(|(n, _)| *n).collect();
+            bail!(
+                "--scenario: '{name_or_path}' is neither a shipped scenario ({}) nor a file",
+                names.join(", ")
+            );
+        }
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--scenario {}", path.display()))?;
+        Self::parse(&text, limits).with_context(|| format!("scenario {}", path.display()))
+    }
+
+    /// Checks every value against its accepted range.
+    pub fn validate(&self, limits: &Limits) -> Result<()> {
+        let q = |field: &str, v: &[f64; NJ]| -> Result<()> {
+            limits
+                .check(LimitKind::Position, &JointVec::from(*v), 0.0)
+                .map_err(|e| anyhow::anyhow!("{field}: {e}"))
+        };
+        q("q0", &self.q0)?;
+        q("goal", &self.goal)?;
+        if !(self.tf > 0.0 && self.tf <= MAX_TF) {
+            bail!("tf = {} s is outside (0, {MAX_TF}] s", self.tf);
+        }
+        // α scales a unit vector whose components are each below 1 in magnitude (the paper's
+        // Experiment 1 uses α = 3); the supervisor's gate keeps every command in the limits.
+        if !(self.alpha >= 0.0 && self.alpha <= MAX_ALPHA) {
+            bail!(
+                "alpha = {} rad/s is outside [0, {MAX_ALPHA}] rad/s",
+                self.alpha
+            );
+        }
+        if let Some(p) = self.nullspace_sine_period {
+            if !(p > 0.0 && p <= MAX_TF) {
+                bail!("nullspace_sine_period = {p} s is outside (0, {MAX_TF}] s");
+            }
+        }
+        let ticks = self.nullspace_period / 1e-3;
+        if !(self.nullspace_period >= 1e-3
+            && self.nullspace_period <= 1.0
+            && (ticks - ticks.round()).abs() < 1e-9)
+        {
+            bail!(
+                "nullspace_period = {} s must be a whole number of 1 ms ticks in [0.001, 1] s",
+                self.nullspace_period
+            );
+        }
+        if !(self.settle >= 0.0 && self.settle <= 60.0) {
+            bail!("settle = {} s is outside [0, 60] s", self.settle);
+        }
+        let sim = SimConfig {
+            pushes: self.pushes.clone(),
+            ..SimConfig::default()
+        };
+        sim.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(())
+    }
+
+    /// Total simulated time of a run (s): T_F plus the settling time.
+    pub fn duration(&self) -> f64 {
+        self.tf + self.settle
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_scenario_parses() {
+        let l = Limits::panda();
+        for (name, text) in EMBEDDED {
+            let s = Scenario::parse(text, &l).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            assert_eq!(&s.name, name);
+        }
+    }
+
+    #[test]
+    fn minimal_scenario_gets_defaults() {
+        let s = Scenario::parse(
+            "goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\ntf = 5.0",
+            &Limits::panda(),
+        )
+        .expect("valid");
+        assert_eq!(s.q0, EQ22_Q0);
+        assert_eq!(s.loop_mode, LoopMode::Closed);
+        assert!(s.nullspace);
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let l = Limits::panda();
+        let base = "goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\n";
+        let err = |extra: &str| {
+            format!(
+                "{:#}",
+                Scenario::parse(&format!("{base}{extra}"), &l).unwrap_err()
+            )
+        };
+        assert!(err("tf = -1.0").contains("tf = -1 s is outside"));
+        assert!(err("tf = 5.0\nalfa = 1.0").contains("unknown field `alfa`"));
+        assert!(err("tf = 5.0\nq0 = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]").contains("q0: joint 4"));
+        assert!(err("tf = 5.0\nnullspace_period = 0.0015").contains("nullspace_period"));
+        assert!(err("tf = 5.0\nloop = \"sideways\"").contains("unknown variant `sideways`"));
+        assert!(Scenario::parse("tf = 5.0", &l).is_err(), "goal is required");
+    }
+}
