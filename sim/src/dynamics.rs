@@ -134,7 +134,21 @@ impl Plant {
         inputs: &Inputs<'_>,
         t: f64,
     ) -> Eval {
-        let m = panda.mass_matrix(q);
+        self.eval_with(panda, &panda.mass_matrix(q), q, dq, lock, inputs, t)
+    }
+
+    /// [`Plant::eval`] with M(q) already computed.
+    #[allow(clippy::too_many_arguments)]
+    fn eval_with(
+        &self,
+        panda: &Panda,
+        m: &JointMatrix,
+        q: &JointVec,
+        dq: &JointVec,
+        lock: &[bool; NJ],
+        inputs: &Inputs<'_>,
+        t: f64,
+    ) -> Eval {
         let bias = panda.rnea(q, dq, &JointVec::zeros(), &panda.gravity_vector());
         let wrench = total_wrench(inputs.pushes, t);
         let tau_ext = if wrench.iter().all(|w| *w == 0.0) {
@@ -149,7 +163,7 @@ impl Plant {
             }
         }
         let rhs = inputs.tau_motor + tau_ext - bias - tau_fric;
-        let ddq = masked_solve(&m, &rhs, lock);
+        let ddq = masked_solve(m, &rhs, lock);
         // Holding torque of the locked joints: τ_f = τ_motor + τ_ext − C q̇ − g − (M q̈).
         let held = rhs - m * ddq;
         for i in 0..NJ {
@@ -190,7 +204,7 @@ impl Plant {
         let m = panda.mass_matrix(&self.q);
         let (dq, ev) = loop {
             let dq = Self::project(&m, &self.dq, &trial);
-            let ev = self.eval(panda, &self.q, &dq, &trial, inputs, t);
+            let ev = self.eval_with(panda, &m, &self.q, &dq, &trial, inputs, t);
             let mut worst = None;
             let mut worst_excess = 0.0;
             for i in 0..NJ {

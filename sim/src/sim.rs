@@ -171,7 +171,8 @@ impl Sim {
         let e = self.internal.error.take();
         self.internal.mode = RobotMode::Idle;
         self.internal.interface = Interface::None;
-        self.hold_here(&self.state.q.clone());
+        let q = self.state.q;
+        self.hold_here(&q);
         self.state.mode = RobotMode::Idle;
         self.state.error = None;
         e
@@ -332,6 +333,9 @@ impl Sim {
                         E::JointMotionGeneratorAccelerationDiscontinuity,
                     )?;
                 }
+                // At the start of a motion the difference from the measured (noisy) velocity
+                // is only checked; the motion generator starts with zero acceleration.
+                let ddq = if continuing { ddq } else { JointVec::zeros() };
                 self.check_position(q, dq_c)?;
                 if !continuing {
                     self.internal.q_d = *q;

@@ -10,7 +10,8 @@ fn sim() -> Sim {
     common::sim(SimConfig::default())
 }
 
-/// Accelerates joint `j` at `a` rad/s² up to `v` rad/s (legal ramp), for `ticks` ticks.
+/// Accelerates joint `j` at `a` rad/s² up to `v` rad/s, for `ticks` ticks (legal if the jump
+/// to `a` from rest, a/DT, is within the jerk limit).
 fn ramp_to(s: &mut Sim, j: usize, a: f64, v: f64, ticks: usize) {
     for k in 1..=ticks {
         let mut dq = JointVec::zeros();
@@ -35,7 +36,7 @@ fn velocity_above_limit_is_refused() {
     let mut s = sim();
     let lim = Panda::from_embedded().expect("urdf").limits().dq_max;
     // Ramp joint 5 legally to just below its limit (tolerance 1 %), then exceed it.
-    ramp_to(&mut s, 4, 10.0, lim[4] * 1.005, 400);
+    ramp_to(&mut s, 4, 5.0, lim[4] * 1.005, 600);
     let mut dq = JointVec::zeros();
     dq[4] = lim[4] * 1.005 + 0.01 * lim[4];
     let st = *s.step(&Command::Velocity(dq));
