@@ -1,5 +1,8 @@
 //! [`Plan`]: the knots of one MPC solve and the exact FOH trajectory between them (eq. 5).
 
+#[cfg(feature = "zero-copy")]
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
 use crate::{HORIZON, KNOTS, NJ};
 
 /// One MPC solution for all joints: knots of position, velocity, acceleration and jerk.
@@ -8,6 +11,8 @@ use crate::{HORIZON, KNOTS, NJ};
 /// eq. 5). See the crate docs for the evaluation rules before `t_k` and after the last knot.
 /// Plain data, `#[repr(C)]`, 5 864 bytes, no padding: field order is part of the contract.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("unstuck::Plan"))]
 #[repr(C)]
 pub struct Plan {
     /// Sequence number given by the planner (increases with every new plan for a goal).

@@ -1,0 +1,93 @@
+//! `command`: what the supervisor sends the robot each tick, after its safety gate.
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::validate::{check_finite, decode};
+use crate::{Mode, MsgError, NJ};
+
+/// Which robot interface a command uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum CommandKind {
+    /// Joint velocities (rad/s), the trajectory mode.
+    Velocity = 0,
+    /// Joint torques without gravity (Nm), the admittance mode (eq. 21).
+    Torque = 1,
+}
+
+impl CommandKind {
+    /// From the wire code.
+    pub fn from_code(c: u32) -> Option<Self> {
+        match c {
+            0 => Some(Self::Velocity),
+            1 => Some(Self::Torque),
+            _ => None,
+        }
+    }
+}
+
+/// One tick's command.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::CommandMsg")]
+pub struct CommandMsg {
+    /// The state tick this command answers; the bridge applies it in the step that follows.
+    pub tick: u64,
+    /// [`CommandKind`].
+    pub kind: u32,
+    /// [`Mode`] of the supervisor.
+    pub mode: u32,
+    /// Bit i set: joint i+1 was limited by the safety gate this tick.
+    pub gated_joints: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+    /// Velocities (rad/s) or torques (Nm) per `kind`.
+    pub values: [f64; NJ],
+}
+
+impl CommandMsg {
+    /// The interface.
+    pub fn command_kind(&self) -> Result<CommandKind, MsgError> {
+        decode("command", "kind", self.kind, CommandKind::from_code)
+    }
+
+    /// Checks codes and finiteness (the bridge checks the ranges against the robot's limits).
+    pub fn validate(&self) -> Result<(), MsgError> {
+        self.command_kind()?;
+        decode("command", "mode", self.mode, Mode::from_code)?;
+        check_finite("command", "values", &self.values)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn command_validation() {
+        let mut c = CommandMsg {
+            tick: 1,
+            kind: 0,
+            mode: 0,
+            gated_joints: 0,
+            reserved: 0,
+            values: [0.0; NJ],
+        };
+        assert!(c.validate().is_ok());
+        c.values[6] = f64::NAN;
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "command.values[7]: NaN is not a finite number"
+        );
+        c.values[6] = 0.0;
+        c.kind = 2;
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "command.kind: unknown code 2"
+        );
+        c.kind = 1;
+        c.mode = 5;
+        assert!(c.validate().is_err());
+    }
+}

@@ -1,0 +1,89 @@
+//! `mode`: the supervisor's mode switches (Algorithm 1).
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::validate::decode;
+use crate::MsgError;
+
+/// The supervisor's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Mode {
+    /// Trajectory following: the shaper's velocity reference (Algorithm 1, line 4).
+    Trajectory = 0,
+    /// Admittance (HRI): τ_mot = τ_ext through the torque interface (line 2, eq. 21).
+    Admittance = 1,
+}
+
+impl Mode {
+    /// From the wire code.
+    pub fn from_code(c: u32) -> Option<Self> {
+        match c {
+            0 => Some(Self::Trajectory),
+            1 => Some(Self::Admittance),
+            _ => None,
+        }
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Trajectory => "trajectory",
+            Mode::Admittance => "admittance",
+        }
+    }
+}
+
+/// Why the mode changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ModeReason {
+    /// The sensed external torque crossed its threshold for the dwell time.
+    ExternalTorque = 0,
+    /// An operator asked for it.
+    OperatorRequest = 1,
+}
+
+impl ModeReason {
+    /// From the wire code.
+    pub fn from_code(c: u32) -> Option<Self> {
+        match c {
+            0 => Some(Self::ExternalTorque),
+            1 => Some(Self::OperatorRequest),
+            _ => None,
+        }
+    }
+}
+
+/// One mode switch.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::ModeEvent")]
+pub struct ModeEvent {
+    /// State tick at which the new mode takes effect.
+    pub tick: u64,
+    /// New [`Mode`].
+    pub mode: u32,
+    /// Previous [`Mode`].
+    pub previous: u32,
+    /// [`ModeReason`].
+    pub reason: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+    /// Largest |τ_ext,i| at the switch (Nm).
+    pub tau_ext_max: f64,
+    /// Switches since start, this one included.
+    pub switches: u64,
+}
+
+impl ModeEvent {
+    /// Checks the codes.
+    pub fn validate(&self) -> Result<(Mode, Mode, ModeReason), MsgError> {
+        Ok((
+            decode("mode", "mode", self.mode, Mode::from_code)?,
+            decode("mode", "previous", self.previous, Mode::from_code)?,
+            decode("mode", "reason", self.reason, ModeReason::from_code)?,
+        ))
+    }
+}

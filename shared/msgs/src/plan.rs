@@ -1,0 +1,189 @@
+//! `plan` and `planner_status`: what the planner publishes.
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use unstuck_trajectory::Plan;
+
+use crate::validate::decode;
+use crate::{MsgError, Text, NJ};
+
+/// What a plan message carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum PlanStatus {
+    /// A new plan, to be used from its deployment time.
+    Solved = 0,
+    /// The replan failed (infeasible or solver failure); the plan in force stays. `plan` holds
+    /// the plan in force, unchanged.
+    KeptPrevious = 1,
+}
+
+impl PlanStatus {
+    /// From the wire code.
+    pub fn from_code(c: u32) -> Option<Self> {
+        match c {
+            0 => Some(Self::Solved),
+            1 => Some(Self::KeptPrevious),
+            _ => None,
+        }
+    }
+}
+
+/// One MPC plan (eqs. 5–14) for all joints, with its schedule.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::PlanMsg")]
+pub struct PlanMsg {
+    /// Goal this plan serves.
+    pub goal_id: u64,
+    /// Tick at which the plan is deployed (t_k / 1 ms).
+    pub deploy_tick: u64,
+    /// Tick of the next planned deployment, [`crate::NO_TICK`] after the last replan.
+    pub next_deploy_tick: u64,
+    /// [`PlanStatus`].
+    pub status: u32,
+    /// 1 when the initial state came from measurements (closed loop), 0 from the plan (open).
+    pub closed_loop: u32,
+    /// Time spent solving the 7 QPs (µs).
+    pub solve_time_us: f64,
+    /// Optimal cost summed over the joints.
+    pub cost: f64,
+    /// The plan: knots, h, t_k, T_F (`plan.state_tick` is the state it answers).
+    pub plan: Plan,
+}
+
+impl PlanMsg {
+    /// The status.
+    pub fn status(&self) -> Result<PlanStatus, MsgError> {
+        decode("plan", "status", self.status, PlanStatus::from_code)
+    }
+
+    /// Checks the status code and the plan (finite knots, h > 0, …).
+    pub fn validate(&self) -> Result<(), MsgError> {
+        self.status()?;
+        if self.next_deploy_tick != crate::NO_TICK && self.next_deploy_tick <= self.deploy_tick {
+            return Err(MsgError::Invalid {
+                msg: "plan",
+                field: "next_deploy_tick",
+                detail: format!(
+                    "{} is not after deploy_tick {}",
+                    self.next_deploy_tick, self.deploy_tick
+                ),
+            });
+        }
+        self.plan.validate().map_err(|e| MsgError::Invalid {
+            msg: "plan",
+            field: "plan",
+            detail: e.to_string(),
+        })
+    }
+}
+
+/// What the planner is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum PlannerState {
+    /// No goal.
+    Idle = 0,
+    /// A goal accepted, waiting for the first state to plan from.
+    Pending = 1,
+    /// Replanning every metaperiod towards the goal.
+    Active = 2,
+    /// Replanning suspended while a person guides the arm (admittance mode).
+    Suspended = 3,
+    /// The last replan is done; the plan in force runs out at T_F.
+    Finishing = 4,
+}
+
+impl PlannerState {
+    /// From the wire code.
+    pub fn from_code(c: u32) -> Option<Self> {
+        match c {
+            0 => Some(Self::Idle),
+            1 => Some(Self::Pending),
+            2 => Some(Self::Active),
+            3 => Some(Self::Suspended),
+            4 => Some(Self::Finishing),
+            _ => None,
+        }
+    }
+}
+
+/// The planner's status. Published once at start-up, at every replan slot (in lockstep the bridge
+/// waits for it: it acknowledges state `tick`), and whenever the goal changes.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::PlannerStatus")]
+pub struct PlannerStatus {
+    /// The state tick this status answers ([`crate::NO_TICK`] before the first state).
+    pub tick: u64,
+    /// [`PlannerState`].
+    pub state: u32,
+    /// Metaperiod in ticks and planning delay δ in ticks, so the bridge knows the replan slots.
+    pub metaperiod_ticks: u32,
+    /// Planning delay δ in ticks.
+    pub delay_ticks: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+    /// Current goal id (0: none).
+    pub goal_id: u64,
+    /// Goal joint positions (rad).
+    pub goal_q: [f64; NJ],
+    /// Goal final time T_F (s, stack time).
+    pub t_f: f64,
+    /// Replans solved for the current goal.
+    pub replans: u64,
+    /// Replans that failed (infeasible or solver failure) for the current goal.
+    pub failures: u64,
+    /// Tick of the next replan slot (the state tick the planner plans from), or NO_TICK.
+    pub next_slot_tick: u64,
+    /// The last failure, in words.
+    pub last_error: Text,
+}
+
+impl PlannerStatus {
+    /// The planner state.
+    pub fn planner_state(&self) -> Result<PlannerState, MsgError> {
+        decode(
+            "planner_status",
+            "state",
+            self.state,
+            PlannerState::from_code,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_message_validation() {
+        let mut m = PlanMsg {
+            goal_id: 1,
+            deploy_tick: 10,
+            next_deploy_tick: 110,
+            status: 0,
+            closed_loop: 1,
+            solve_time_us: 100.0,
+            cost: 1.0,
+            plan: Plan::hold([0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0], 0.01),
+        };
+        assert!(m.validate().is_ok());
+        m.next_deploy_tick = 5;
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("next_deploy_tick"));
+        m.next_deploy_tick = crate::NO_TICK;
+        m.plan.dq[2][3] = f64::NAN;
+        assert!(m.validate().is_err());
+        m.plan.dq[2][3] = 0.0;
+        m.status = 7;
+        assert_eq!(
+            m.validate().unwrap_err().to_string(),
+            "plan.status: unknown code 7"
+        );
+    }
+}

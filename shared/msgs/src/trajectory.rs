@@ -1,0 +1,61 @@
+//! `trajectory`: the shaper's 1 kHz reference, q̇_ref = q̇_MPC + q̇_NS (eqs. 16–19).
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::validate::check_finite;
+use crate::{MsgError, NJ};
+
+/// One tick's reference.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::TrajectoryMsg")]
+pub struct TrajectoryMsg {
+    /// The state tick this reference answers; it is applied during the step after that state.
+    pub tick: u64,
+    /// Goal id of the plan in force (0: no plan, the reference holds still).
+    pub goal_id: u64,
+    /// Deployment tick of the plan in force.
+    pub plan_deploy_tick: u64,
+    /// Plans that were due but not there in time (deadline misses), since start.
+    pub plan_misses: u64,
+    /// Plan position at the tick's end (rad).
+    pub q_mpc: [f64; NJ],
+    /// Plan velocity q̇_MPC (rad/s).
+    pub dq_mpc: [f64; NJ],
+    /// Plan acceleration (rad/s²).
+    pub ddq_mpc: [f64; NJ],
+    /// Null-space velocity q̇_NS = α sin(2πt/T) q̇_nsu (rad/s), eq. (18).
+    pub dq_ns: [f64; NJ],
+    /// q̇_ref = q̇_MPC + q̇_NS (rad/s), eq. (19).
+    pub dq_ref: [f64; NJ],
+    /// The unit null-space vector q̇_nsu in force, eq. (17).
+    pub ns_unit: [f64; NJ],
+    /// The scale α sin(2πt/T) applied to it.
+    pub ns_scale: f64,
+    /// Rank of the Jacobian where the null-space vector was last sampled.
+    pub jacobian_rank: u32,
+    /// 1 while null-space motion is on.
+    pub nullspace_on: u32,
+}
+
+impl TrajectoryMsg {
+    /// Checks that every vector is finite.
+    pub fn validate(&self) -> Result<(), MsgError> {
+        check_finite("trajectory", "q_mpc", &self.q_mpc)?;
+        check_finite("trajectory", "dq_mpc", &self.dq_mpc)?;
+        check_finite("trajectory", "ddq_mpc", &self.ddq_mpc)?;
+        check_finite("trajectory", "dq_ns", &self.dq_ns)?;
+        check_finite("trajectory", "dq_ref", &self.dq_ref)?;
+        check_finite("trajectory", "ns_unit", &self.ns_unit)?;
+        crate::check_range("trajectory", "ns_scale", self.ns_scale, -1e3, 1e3)?;
+        if self.jacobian_rank > 6 {
+            return Err(MsgError::Invalid {
+                msg: "trajectory",
+                field: "jacobian_rank",
+                detail: format!("{} is above 6", self.jacobian_rank),
+            });
+        }
+        Ok(())
+    }
+}
