@@ -297,9 +297,14 @@ impl Planner {
         &self.limits
     }
 
-    /// Rows of each joint QP: 3 equalities and 2 per constraint point.
-    pub fn qp_rows(&self) -> usize {
-        3 + 2 * self.st.n_points()
+    /// Clarabel `solve()` calls made so far, over all joints (diagnosis re-solves included).
+    pub fn solver_calls(&self) -> u64 {
+        self.qps.iter().map(|q| q.calls).sum()
+    }
+
+    /// Size of each joint QP: (variables, equality rows, inequality rows).
+    pub fn qp_size(&self) -> (usize, usize, usize) {
+        self.st.size()
     }
 
     /// One MPC solve (eqs. 5–14): from `x0` at the deployment time `t_k` to `[q_f, 0, 0]` at

@@ -1,12 +1,15 @@
-//! The per-joint QP (DESIGN §3 "MPC"), condensed onto the jerk knots, in time-scaled units so
+//! The per-joint QP (DESIGN §3 "MPC") in sparse (non-condensed) form, in time-scaled units so
 //! that its constraint matrix does not depend on `h`.
 //!
 //! Scaling, for a sampling period `h` and a magnitude `σ` (see [`JointQp::solve`]):
 //! `x̃ = [(q − q_F)/σ, h q̇/σ, h² q̈/σ]`, `ũ = h³ u/σ`. Eq. (5) then reads
 //! `x̃_{j+1} = Φ̃ x̃_j + (Γ̃ − Γ̃₁) ũ_j + Γ̃₁ ũ_{j+1}` with `Φ̃, Γ̃, Γ̃₁` the matrices of eq. (5) at
-//! `h = 1`: constant. So `x̃_j = T_j x̃_0 + S_j ũ` with constant `T_j = Φ̃ʲ` and `S_j`, every
-//! constraint row is constant, and a replan only rewrites `P` (the cost weights depend on `h`),
-//! `q` and `b` (bounds and initial state), in place.
+//! `h = 1`: constant. The variables are `ũ_0 … ũ_{H−1}` and `x̃_1 … x̃_H` (100); eq. (5) is 75
+//! equality rows, eq. (11) 3 more, and every constraint point (below) touches at most 5
+//! variables, so the KKT system is banded and cheap to factor. Every row is constant; a replan
+//! only rewrites the diagonal `P` (the cost weights depend on `h`) and `b` (bounds and initial
+//! state), in place. The condensed maps `x̃_j = T_j x̃_0 + S_j ũ` (`T_j = Φ̃ʲ`) are kept for the
+//! exact terminal projection.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -16,8 +19,17 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use unstuck_model::LimitKind;
 use unstuck_trajectory::HORIZON as H;
 
-/// Number of QP variables per joint: `u_0 … u_{H−1}` (`u_H = 0`).
+/// Number of jerk variables per joint: `u_0 … u_{H−1}` (`u_H = 0`).
 pub(crate) const NU: usize = H;
+/// All QP variables per joint: the jerk knots, then `x̃_1 … x̃_H`.
+const NV: usize = NU + 3 * H;
+/// Equality rows: eq. (5) for `j = 0 … H−1`, then eq. (11).
+const NEQ: usize = 3 * H + 3;
+
+/// Column of `x̃_{j, r}`, `j ≥ 1`.
+fn xcol(j: usize, r: usize) -> usize {
+    NU + 3 * (j - 1) + r
+}
 /// Relative tightening of every bound handed to the solver, so that the interior-point
 /// tolerance (~1e-8 relative) never shows as a violation of the real limit.
 const TIGHTEN: f64 = 1e-6;
@@ -75,13 +87,13 @@ pub(crate) struct JointBounds {
 }
 
 /// One constraint "point": a Bernstein control point of a segment polynomial, or a jerk knot.
-/// Its value is `off · x̃_0 + lin · ũ`, already multiplied by the row scale.
+/// Its value is `c · (x̃_j, ũ_j, ũ_{j+1})` for segment `j`.
 #[derive(Debug, Clone)]
 struct CpRow {
     kind: LimitKind,
-    lin: RowU,
-    off: Vector3<f64>,
-    /// Row scale applied to `lin` and `off` (1/‖lin‖∞), applied to the bounds too.
+    seg: usize,
+    c: [f64; 5],
+    /// Row scale (1/max|c|), applied to the row and its bounds.
     scale: f64,
 }
 
@@ -93,16 +105,8 @@ pub(crate) struct Structure {
     /// `S_j`, `j = 0..=H`: `x̃_j = T_j x̃_0 + S_j ũ`.
     s: Vec<SMatrix<f64, 3, NU>>,
     rows: Vec<CpRow>,
-    /// `Σ_{j=1..H} S_{j,r}ᵀ S_{j,r}` for the velocity (`r = 1`) and acceleration (`r = 2`) rows.
-    g2: SMatrix<f64, NU, NU>,
-    g3: SMatrix<f64, NU, NU>,
-    /// `Σ_j S_{j,r}ᵀ T_{j,r}` (linear cost term).
-    k2: SMatrix<f64, NU, 3>,
-    k3: SMatrix<f64, NU, 3>,
     /// Minimum-norm right inverse of the terminal map `E = S_H`: `Eᵀ(EEᵀ)⁻¹`.
     e_pinv: SMatrix<f64, NU, 3>,
-    /// Row scale of the 3 terminal equality rows.
-    eq_scale: [f64; 3],
     a: CscMatrix<f64>,
 }
 
@@ -170,20 +174,12 @@ impl Structure {
         ];
         let mut rows = Vec::new();
         let mut push = |kind: LimitKind, j: usize, c: &[f64; 5]| {
-            let cx = Vector3::new(c[0], c[1], c[2]);
-            let mut lin: RowU = s[j].transpose() * cx;
-            lin[j] += c[3];
-            if j + 1 < NU {
-                lin[j + 1] += c[4];
-            }
-            let off = t[j].transpose() * cx;
-            let norm = lin.amax();
-            let scale = if norm > 0.0 { 1.0 / norm } else { 1.0 };
+            let norm = c.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
             rows.push(CpRow {
                 kind,
-                lin: lin * scale,
-                off: off * scale,
-                scale,
+                seg: j,
+                c: *c,
+                scale: 1.0 / norm,
             });
         };
         for j in 0..H {
@@ -199,67 +195,71 @@ impl Structure {
             push(LimitKind::Jerk, j, &e(3));
         }
 
-        let mut g2 = SMatrix::<f64, NU, NU>::zeros();
-        let mut g3 = SMatrix::<f64, NU, NU>::zeros();
-        let mut k2 = SMatrix::<f64, NU, 3>::zeros();
-        let mut k3 = SMatrix::<f64, NU, 3>::zeros();
-        for j in 1..=H {
-            let s2 = s[j].row(1).transpose();
-            let s3 = s[j].row(2).transpose();
-            g2 += s2 * s2.transpose();
-            g3 += s3 * s3.transpose();
-            k2 += s2 * t[j].row(1);
-            k3 += s3 * t[j].row(2);
-        }
         let em = s[H];
         let eet = em * em.transpose();
         // EEᵀ is 3×3 and well conditioned (≈ 1e3 … 1e8 before scaling); it is invertible because
         // the jerk knots control the terminal state of a triple integrator.
         let eet_inv = eet.try_inverse().unwrap_or_else(Matrix3::zeros);
         let e_pinv = em.transpose() * eet_inv;
-        let mut eq_scale = [1.0; 3];
-        for (r, es) in eq_scale.iter_mut().enumerate() {
-            *es = 1.0 / em.row(r).amax();
-        }
 
-        // A (Clarabel's `Ax + s = b`): 3 equality rows, then each point as `+row ≤ hi` and
-        // `−row ≤ −lo`. Constant, so exact zeros are simply not stored.
-        let m = 3 + 2 * rows.len();
+        // A (Clarabel's `Ax + s = b`): eq. (5) rows `x̃_{j+1} − Φ̃ x̃_j − (Γ̃−Γ̃₁) ũ_j − Γ̃₁ ũ_{j+1}
+        // = 0` (`Φ̃ x̃_0` on the right for j = 0), eq. (11) rows `x̃_H = 0`, then each point as
+        // `+row ≤ hi` and `−row ≤ −lo`. Constant, so exact zeros are simply not stored.
         let (mut ii, mut jj, mut vv) = (Vec::new(), Vec::new(), Vec::new());
-        for c in 0..NU {
-            for (r, es) in eq_scale.iter().enumerate() {
-                if em[(r, c)] != 0.0 {
-                    ii.push(r);
-                    jj.push(c);
-                    vv.push(em[(r, c)] * es);
-                }
+        let mut put = |r: usize, c: usize, v: f64| {
+            if v != 0.0 {
+                ii.push(r);
+                jj.push(c);
+                vv.push(v);
             }
-            for (k, row) in rows.iter().enumerate() {
-                if row.lin[c] != 0.0 {
-                    ii.extend([3 + 2 * k, 3 + 2 * k + 1]);
-                    jj.extend([c, c]);
-                    vv.extend([row.lin[c], -row.lin[c]]);
+        };
+        for j in 0..H {
+            for r in 0..3 {
+                let row = 3 * j + r;
+                put(row, xcol(j + 1, r), 1.0);
+                if j >= 1 {
+                    for c in 0..3 {
+                        put(row, xcol(j, c), -phi[(r, c)]);
+                    }
+                }
+                put(row, j, -g0[r]);
+                if j + 1 < NU {
+                    put(row, j + 1, -gamma1[r]);
                 }
             }
         }
-        let a = CscMatrix::new_from_triplets(m, NU, ii, jj, vv);
+        for r in 0..3 {
+            put(3 * H + r, xcol(H, r), 1.0);
+        }
+        for (k, row) in rows.iter().enumerate() {
+            let j = row.seg;
+            for sign in [1.0, -1.0] {
+                let r = NEQ + 2 * k + usize::from(sign < 0.0);
+                let v = |x: f64| sign * x * row.scale;
+                if j >= 1 {
+                    for c in 0..3 {
+                        put(r, xcol(j, c), v(row.c[c]));
+                    }
+                }
+                put(r, j, v(row.c[3]));
+                if j + 1 < NU {
+                    put(r, j + 1, v(row.c[4]));
+                }
+            }
+        }
+        let a = CscMatrix::new_from_triplets(NEQ + 2 * rows.len(), NV, ii, jj, vv);
         Structure {
             t,
             s,
             rows,
-            g2,
-            g3,
-            k2,
-            k3,
             e_pinv,
-            eq_scale,
             a,
         }
     }
 
-    /// Number of constraint points (each gives two inequality rows).
-    pub fn n_points(&self) -> usize {
-        self.rows.len()
+    /// (variables, equality rows, inequality rows) of each joint QP.
+    pub fn size(&self) -> (usize, usize, usize) {
+        (NV, NEQ, 2 * self.rows.len())
     }
 }
 
@@ -302,8 +302,9 @@ pub(crate) enum JointOutcome {
 /// One joint's Clarabel problem, built once and updated in place.
 pub(crate) struct JointQp {
     solver: DefaultSolver<f64>,
+    /// Number of `solve()` calls so far.
+    pub calls: u64,
     p_vals: Vec<f64>,
-    q_vec: Vec<f64>,
     b: Vec<f64>,
 }
 
@@ -316,37 +317,45 @@ impl std::fmt::Debug for JointQp {
     }
 }
 
-/// Upper triangle of a dense `NU × NU` matrix in CSC order (column by column, rows `0..=c`).
-fn upper_csc_values(p: &SMatrix<f64, NU, NU>, out: &mut [f64]) {
-    let mut k = 0;
-    for c in 0..NU {
-        for r in 0..=c {
-            out[k] = p[(r, c)];
-            k += 1;
-        }
+const R_NOMINAL: f64 = 1e-3;
+
+/// Diagonal of P: `2·[1 (ũ), 0 (q̃), w2 (x̃₂), w3 (x̃₃)]`, normalised so that its largest entry is 2.
+fn diag_values(w2: f64, w3: f64, out: &mut [f64]) {
+    let nu = 1.0_f64.max(w2).max(w3);
+    for (k, v) in out.iter_mut().enumerate() {
+        *v = 2.0 / nu
+            * if k < NU {
+                1.0
+            } else {
+                match (k - NU) % 3 {
+                    0 => 0.0,
+                    1 => w2,
+                    _ => w3,
+                }
+            };
     }
 }
 
 impl JointQp {
     pub fn new(st: &Structure, max_iter: u32) -> Result<JointQp, String> {
-        // A nominal problem (h = 0.1 s) only to create the solver; every solve overwrites it.
-        let nominal = SMatrix::<f64, NU, NU>::identity() * 2.0 + st.g2 * 0.02 + st.g3 * 0.2;
-        let mut colptr = vec![0];
-        let mut rowval = Vec::new();
-        for c in 0..NU {
-            rowval.extend(0..=c);
-            colptr.push(rowval.len());
-        }
-        let mut p_vals = vec![0.0; rowval.len()];
-        upper_csc_values(&nominal, &mut p_vals);
-        let p = CscMatrix::new(NU, NU, colptr, rowval, p_vals.clone());
+        // Diagonal P, every entry structural (position entries stay 0: Q̃ = diag(0, 1, 1)).
+        // Nominal values (h = 0.1 s) only to create the solver; every solve overwrites them.
+        let mut p_vals = vec![0.0; NV];
+        diag_values(1e-4 / R_NOMINAL, 1e-2 / R_NOMINAL, &mut p_vals);
+        let p = CscMatrix::new(
+            NV,
+            NV,
+            (0..=NV).collect(),
+            (0..NV).collect(),
+            p_vals.clone(),
+        );
         let m = st.a.m;
-        let q_vec = vec![0.0; NU];
+        let q_vec = vec![0.0; NV];
         let mut b = vec![1.0; m];
-        b[..3].fill(0.0);
+        b[..NEQ].fill(0.0);
         let cones = [
-            SupportedConeT::ZeroConeT(3),
-            SupportedConeT::NonnegativeConeT(m - 3),
+            SupportedConeT::ZeroConeT(NEQ),
+            SupportedConeT::NonnegativeConeT(m - NEQ),
         ];
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
@@ -362,8 +371,8 @@ impl JointQp {
         }
         Ok(JointQp {
             solver,
+            calls: 0,
             p_vals,
-            q_vec,
             b,
         })
     }
@@ -374,7 +383,7 @@ impl JointQp {
     /// onto the terminal equality (eq. 11): `ũ += Eᵀ(EEᵀ)⁻¹(x̃_goal − T_H x̃_0 − E ũ)`.
     ///
     /// Cost (eq. 10) with `Q̃ = diag(0, 1, 1)` and `r`, times `h⁶/(r σ²)` and normalised so that
-    /// `max |P| = 1` (the minimiser does not change):
+    /// `max P = 2` (the minimiser does not change):
     /// `Σ_j (h⁴/r) x̃₂ⱼ² + (h²/r) x̃₃ⱼ² + Σ_j ũⱼ²`.
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
@@ -403,18 +412,8 @@ impl JointQp {
             h * h * x0[2] / sigma,
         );
 
-        // Cost.
-        let w2 = h.powi(4) / r;
-        let w3 = h * h / r;
-        let mut p = st.g2 * w2 + st.g3 * w3;
-        for d in 0..NU {
-            p[(d, d)] += 1.0;
-        }
-        let nu = p.amax();
-        let p = p * (2.0 / nu);
-        let qv = (st.k2 * w2 + st.k3 * w3) * xt * (2.0 / nu);
-        upper_csc_values(&p, &mut self.p_vals);
-        self.q_vec.copy_from_slice(qv.as_slice());
+        // Cost: diagonal, no linear term (x̃_0 enters through the constraints only).
+        diag_values(h.powi(4) / r, h * h / r, &mut self.p_vals);
 
         // Bounds (scaled), tightened by TIGHTEN, or relaxed by RELAX.
         let sym = |lim: f64, on: bool| {
@@ -441,10 +440,9 @@ impl JointQp {
                 ((hi - q_f) / sigma).min(xt[0] + reach),
             )
         };
-        let goal = -(st.t[H] * xt);
-        for r in 0..3 {
-            self.b[r] = goal[r] * st.eq_scale[r];
-        }
+        let phi_x0 = st.t[1] * xt;
+        self.b[..NEQ].fill(0.0);
+        self.b[..3].copy_from_slice(phi_x0.as_slice());
         for (k, row) in st.rows.iter().enumerate() {
             let (lo, hi) = match row.kind {
                 LimitKind::Position => (plo, phi),
@@ -452,20 +450,24 @@ impl JointQp {
                 LimitKind::Acceleration => (alo, ahi),
                 _ => (jlo, jhi),
             };
-            let o = row.off.dot(&xt);
-            self.b[3 + 2 * k] = hi * row.scale - o;
-            self.b[3 + 2 * k + 1] = o - lo * row.scale;
+            let o = if row.seg == 0 {
+                row.scale * (row.c[0] * xt[0] + row.c[1] * xt[1] + row.c[2] * xt[2])
+            } else {
+                0.0
+            };
+            self.b[NEQ + 2 * k] = hi * row.scale - o;
+            self.b[NEQ + 2 * k + 1] = o - lo * row.scale;
         }
 
         let updated = self
             .solver
             .update_P(&self.p_vals)
-            .and_then(|()| self.solver.update_q(&self.q_vec))
             .and_then(|()| self.solver.update_b(&self.b));
         if updated.is_err() {
             return JointOutcome::Failed(SolverFailure::Other);
         }
         self.solver.solve();
+        self.calls += 1;
         let sol = &self.solver.solution;
         match sol.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {}
@@ -484,7 +486,7 @@ impl JointQp {
             }
             _ => return JointOutcome::Failed(SolverFailure::Other),
         }
-        let mut u = RowU::from_column_slice(&sol.x);
+        let mut u = RowU::from_column_slice(&sol.x[..NU]);
         if u.iter().any(|v| !v.is_finite()) {
             return JointOutcome::Failed(SolverFailure::NumericalError);
         }

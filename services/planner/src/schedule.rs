@@ -137,6 +137,11 @@ impl Mpc {
         &self.planner
     }
 
+    /// The planner, mutable (e.g. to solve a one-off problem between replans).
+    pub fn planner_mut(&mut self) -> &mut Planner {
+        &mut self.planner
+    }
+
     /// Accepts a goal `q_f` to be reached at `t_f`, given at `t_now` (the time of the state
     /// sample that [`Mpc::on_state`] will get next, or of the current one). The first plan is
     /// computed from that sample and deployed at `t_now + δ`, from the measured state. Calling
