@@ -362,6 +362,9 @@ impl JointQp {
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             .max_iter(max_iter)
+            // Measured: halves the solve time; accuracy is restored by the exact terminal
+            // projection and guarded by the post-solve control-point check.
+            .iterative_refinement_enable(false)
             .build()
             .map_err(|e| e.to_string())?;
         let solver = DefaultSolver::new(&p, &q_vec, &st.a, &b, &cones, settings)
