@@ -5,7 +5,8 @@
 //!
 //! 1. **Stick/slip decisions** (active set). The trial set S is the joints stuck so far plus the
 //!    sliding joints flagged as sticking candidates at the end of the previous substep (their
-//!    velocity changed sign, or it fell below the Karnopp window after having been above it).
+//!    velocity changed sign, or it is inside the Karnopp window and either was outside it since
+//!    the joint last stuck or broke away, or is decreasing).
 //!    The velocities are projected onto {q̇_S = 0} in the M(q) metric (the perfectly inelastic
 //!    "sticking impulse": it can only remove kinetic energy), and the constrained accelerations
 //!    and the torques λ_S that hold S at rest are computed. Any joint of S whose holding torque
@@ -105,9 +106,10 @@ impl Plant {
         };
         if stiction {
             for i in 0..NJ {
+                // The level of the current episode (stuck joints) or of the next one (free).
+                p.breakaway[i] = p.draw_level(i, rng);
                 if dq[i] == 0.0 {
                     p.stuck[i] = true;
-                    p.breakaway[i] = p.draw_level(i, rng);
                 } else {
                     p.armed[i] = dq[i].abs() >= p.window;
                 }
@@ -194,11 +196,10 @@ impl Plant {
     /// Step 1 of the substep: decide which joints are stuck, return the first RK4 stage.
     fn decide(&mut self, panda: &Panda, inputs: &Inputs<'_>, t: f64, rng: &mut SimRng) -> Eval {
         let mut trial = self.stuck;
-        let mut level = self.breakaway;
+        let level = self.breakaway;
         for i in 0..NJ {
             if self.candidate[i] {
                 trial[i] = true;
-                level[i] = self.draw_level(i, rng);
             }
         }
         let m = panda.mass_matrix(&self.q);
@@ -223,9 +224,11 @@ impl Plant {
             }
         };
         for i in 0..NJ {
-            if trial[i] && !self.stuck[i] {
-                // A new sticking episode.
-                self.breakaway[i] = level[i];
+            if self.stuck[i] && !trial[i] {
+                // Broke away: the level of its next sticking episode is drawn now, so that
+                // however many attempts that episode takes, it uses one level (no selection
+                // bias towards the levels that happen to hold).
+                self.breakaway[i] = self.draw_level(i, rng);
             }
             if trial[i] != self.stuck[i] || self.candidate[i] {
                 self.armed[i] = false;
@@ -281,7 +284,10 @@ impl Plant {
                 if b.abs() >= self.window {
                     self.armed[i] = true;
                 }
-                self.candidate[i] = crossed || (self.armed[i] && b.abs() < self.window);
+                // In the window: a candidate if armed, or if it is slowing down (a joint that
+                // just broke away speeds up through the window and is left alone).
+                let in_window = b.abs() < self.window;
+                self.candidate[i] = crossed || (in_window && (self.armed[i] || b.abs() < a.abs()));
             }
         }
     }

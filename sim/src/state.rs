@@ -127,6 +127,7 @@ pub struct Truth {
     pub wrench: nalgebra::Vector6<f64>,
     /// Which joints are stuck (held by stiction).
     pub stuck: [bool; unstuck_model::NJ],
-    /// The current breakaway level of each joint (Nm).
+    /// Breakaway level of each joint (Nm): of the current sticking episode for a stuck joint,
+    /// of the next one for a sliding joint.
     pub breakaway: JointVec,
 }
