@@ -195,13 +195,8 @@ impl Plant {
 
     /// Step 1 of the substep: decide which joints are stuck, return the first RK4 stage.
     fn decide(&mut self, panda: &Panda, inputs: &Inputs<'_>, t: f64, rng: &mut SimRng) -> Eval {
-        let mut trial = self.stuck;
+        let mut trial: [bool; NJ] = std::array::from_fn(|i| self.stuck[i] || self.candidate[i]);
         let level = self.breakaway;
-        for i in 0..NJ {
-            if self.candidate[i] {
-                trial[i] = true;
-            }
-        }
         let m = panda.mass_matrix(&self.q);
         let (dq, ev) = loop {
             let dq = Self::project(&m, &self.dq, &trial);
@@ -223,14 +218,14 @@ impl Plant {
                 Some(i) => trial[i] = false,
             }
         };
-        for i in 0..NJ {
-            if self.stuck[i] && !trial[i] {
+        for (i, &keep) in trial.iter().enumerate() {
+            if self.stuck[i] && !keep {
                 // Broke away: the level of its next sticking episode is drawn now, so that
                 // however many attempts that episode takes, it uses one level (no selection
                 // bias towards the levels that happen to hold).
                 self.breakaway[i] = self.draw_level(i, rng);
             }
-            if trial[i] != self.stuck[i] || self.candidate[i] {
+            if keep != self.stuck[i] || self.candidate[i] {
                 self.armed[i] = false;
             }
             self.candidate[i] = false;
