@@ -1,0 +1,448 @@
+//! iceoryx2 plumbing: one node per process, typed topic ports paired with event services, and
+//! the goal request/response ports.
+
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::{FileName, NodeName, SemanticString, ServiceName, ZeroCopySend};
+use iceoryx2::service::ipc;
+use unstuck_msgs::{service, GoalRequest, GoalResponse};
+
+/// A failure of the shared-memory layer, with what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {detail}")]
+pub struct IpcError {
+    /// What was being done (`open service unstuck/state`, `send`, …).
+    pub what: String,
+    /// iceoryx2's error.
+    pub detail: String,
+}
+
+fn err(what: impl Into<String>, e: impl Debug) -> IpcError {
+    IpcError {
+        what: what.into(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// The topics of the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// Robot state (bridge).
+    State,
+    /// MPC plans (planner).
+    Plan,
+    /// Planner status and lockstep acknowledgements (planner).
+    PlannerStatus,
+    /// 1 kHz reference (shaper).
+    Trajectory,
+    /// Robot command (supervisor).
+    Command,
+    /// Mode switches (supervisor).
+    Mode,
+    /// Bridge events.
+    BridgeEvent,
+    /// Friction estimate (friction).
+    Friction,
+    /// Friction statistics (friction).
+    FrictionStats,
+}
+
+/// Quality of service of a topic; every opener asks for the same.
+#[derive(Debug, Clone, Copy)]
+pub struct Qos {
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    /// Samples a subscriber buffers; the oldest are overwritten when it falls behind.
+    pub buffer: usize,
+}
+
+impl Topic {
+    /// The service name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::State => service::STATE,
+            Topic::Plan => service::PLAN,
+            Topic::PlannerStatus => service::PLANNER_STATUS,
+            Topic::Trajectory => service::TRAJECTORY,
+            Topic::Command => service::COMMAND,
+            Topic::Mode => service::MODE,
+            Topic::BridgeEvent => service::BRIDGE_EVENT,
+            Topic::Friction => service::FRICTION,
+            Topic::FrictionStats => service::FRICTION_STATS,
+        }
+    }
+
+    /// Its quality of service.
+    pub fn qos(self) -> Qos {
+        match self {
+            // Late joiners need the latest state, the plan in force, the planner's status and
+            // the current mode.
+            Topic::State => Qos {
+                history: 1,
+                buffer: 256,
+            },
+            Topic::Plan => Qos {
+                history: 1,
+                buffer: 16,
+            },
+            Topic::PlannerStatus => Qos {
+                history: 1,
+                buffer: 64,
+            },
+            Topic::Mode => Qos {
+                history: 1,
+                buffer: 64,
+            },
+            Topic::Trajectory | Topic::Command | Topic::Friction => Qos {
+                history: 0,
+                buffer: 256,
+            },
+            Topic::BridgeEvent => Qos {
+                history: 1,
+                buffer: 64,
+            },
+            Topic::FrictionStats => Qos {
+                history: 1,
+                buffer: 16,
+            },
+        }
+    }
+}
+
+/// Most publishers per topic: one live publisher plus room for restarted ones whose dead
+/// predecessors are not cleaned up yet.
+const MAX_PUBLISHERS: usize = 4;
+/// Most subscribers per topic.
+const MAX_SUBSCRIBERS: usize = 16;
+/// Most nodes per service.
+const MAX_NODES: usize = 32;
+
+/// One process's connection to a stack.
+#[derive(Debug)]
+pub struct Ipc {
+    node: Node<ipc::Service>,
+    namespace: String,
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| err(format!("service name {name}"), e))
+}
+
+impl Ipc {
+    /// Joins the stack `namespace` as `process`. The iceoryx2 config is built here, with the
+    /// namespace as the prefix of every shared-memory file.
+    pub fn new(process: &str, namespace: &str) -> Result<Self, IpcError> {
+        let mut config = Config::default();
+        let prefix = format!("{namespace}_");
+        config.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| err(format!("namespace {namespace}"), e))?;
+        let name = NodeName::new(process).map_err(|e| err(format!("node name {process}"), e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(|e| err("create iceoryx2 node", e))?;
+        Ok(Ipc {
+            node,
+            namespace: namespace.to_string(),
+        })
+    }
+
+    /// The namespace.
+    pub fn namespace(&self) -> &str {
+        &self.namespace
+    }
+
+    /// Whether SIGINT or SIGTERM asked this process to stop.
+    pub fn shutdown_requested(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+
+    fn event_ports(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+        let name = format!("{topic}{}", service::EVENT_SUFFIX);
+        self.node
+            .service_builder(&service_name(&name)?)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS * 2)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(format!("open event service {name}"), e))
+    }
+
+    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        IpcError,
+    > {
+        let qos = topic.qos();
+        self.node
+            .service_builder(&service_name(topic.name())?)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(true)
+            .history_size(qos.history)
+            .subscriber_max_buffer_size(qos.buffer)
+            .subscriber_max_borrowed_samples(2)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(format!("open service {}", topic.name()), e))
+    }
+
+    /// A publisher of `topic`.
+    pub fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Publisher<T>, IpcError> {
+        let publisher = self
+            .pubsub::<T>(topic)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| err(format!("create publisher {}", topic.name()), e))?;
+        let notifier = self
+            .event_ports(topic.name())?
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(format!("create notifier {}", topic.name()), e))?;
+        Ok(Publisher {
+            topic,
+            publisher,
+            notifier,
+        })
+    }
+
+    /// A subscriber of `topic`.
+    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Subscriber<T>, IpcError> {
+        let qos = topic.qos();
+        let subscriber = self
+            .pubsub::<T>(topic)?
+            .subscriber_builder()
+            .buffer_size(qos.buffer)
+            .create()
+            .map_err(|e| err(format!("create subscriber {}", topic.name()), e))?;
+        let listener = self
+            .event_ports(topic.name())?
+            .listener_builder()
+            .create()
+            .map_err(|e| err(format!("create listener {}", topic.name()), e))?;
+        Ok(Subscriber {
+            topic,
+            subscriber,
+            listener,
+        })
+    }
+
+    fn goal_service(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::request_response::PortFactory<
+            ipc::Service,
+            GoalRequest,
+            (),
+            GoalResponse,
+            (),
+        >,
+        IpcError,
+    > {
+        self.node
+            .service_builder(&service_name(service::GOAL)?)
+            .request_response::<GoalRequest, GoalResponse>()
+            .max_clients(8)
+            .max_servers(2)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(format!("open service {}", service::GOAL), e))
+    }
+
+    /// The planner's side of the goal service.
+    pub fn goal_server(&self) -> Result<GoalServer, IpcError> {
+        let server = self
+            .goal_service()?
+            .server_builder()
+            .create()
+            .map_err(|e| err("create goal server", e))?;
+        Ok(GoalServer { server })
+    }
+
+    /// A client of the goal service.
+    pub fn goal_client(&self) -> Result<GoalClient, IpcError> {
+        let client = self
+            .goal_service()?
+            .client_builder()
+            .create()
+            .map_err(|e| err("create goal client", e))?;
+        Ok(GoalClient { client })
+    }
+}
+
+/// A typed publisher that wakes the topic's subscribers after each send.
+#[derive(Debug)]
+pub struct Publisher<T: Debug + ZeroCopySend + Copy + 'static> {
+    topic: Topic,
+    publisher: IoxPublisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Publisher<T> {
+    /// Writes `value` into a loaned shared-memory sample, sends it and notifies. Returns how many
+    /// subscribers received it.
+    pub fn send(&self, value: &T) -> Result<usize, IpcError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err(format!("loan {}", self.topic.name()), e))?;
+        let sample = sample.write_payload(*value);
+        let n = sample
+            .send()
+            .map_err(|e| err(format!("send {}", self.topic.name()), e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| err(format!("notify {}", self.topic.name()), e))?;
+        Ok(n)
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+}
+
+/// A typed subscriber with the topic's wake-up listener.
+#[derive(Debug)]
+pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
+    topic: Topic,
+    subscriber: IoxSubscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
+    /// The next sample, copied out of shared memory, if there is one.
+    pub fn receive(&self) -> Result<Option<T>, IpcError> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Ok(Some(*s)),
+            Ok(None) => Ok(None),
+            Err(e) => Err(err(format!("receive {}", self.topic.name()), e)),
+        }
+    }
+
+    /// Whether a sample is waiting.
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
+    /// Blocks until a sample is waiting or `timeout` passes; returns whether one is waiting.
+    /// Notifications coalesce: after it returns, drain with [`Subscriber::receive`] until `None`.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            // Consume pending notifications first so that a stale one does not end the next wait.
+            self.listener
+                .try_wait(|_| {})
+                .map_err(|e| err(format!("wait {}", self.topic.name()), e))?;
+            if self.has_samples() {
+                return Ok(true);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            self.listener
+                .timed_wait(|_| {}, deadline - now)
+                .map_err(|e| err(format!("wait {}", self.topic.name()), e))?;
+            if self.has_samples() {
+                return Ok(true);
+            }
+        }
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+}
+
+/// The planner's goal server.
+#[derive(Debug)]
+pub struct GoalServer {
+    server: Server<ipc::Service, GoalRequest, (), GoalResponse, ()>,
+}
+
+impl GoalServer {
+    /// Answers every waiting request with `answer`; returns how many were answered.
+    pub fn serve(
+        &self,
+        mut answer: impl FnMut(&GoalRequest) -> GoalResponse,
+    ) -> Result<usize, IpcError> {
+        let mut n = 0;
+        loop {
+            match self.server.receive() {
+                Ok(Some(active)) => {
+                    let resp = answer(active.payload());
+                    active
+                        .send_copy(resp)
+                        .map_err(|e| err("send goal response", e))?;
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(e) => return Err(err("receive goal request", e)),
+            }
+        }
+    }
+}
+
+/// A goal client (the CLI, the launcher).
+#[derive(Debug)]
+pub struct GoalClient {
+    client: Client<ipc::Service, GoalRequest, (), GoalResponse, ()>,
+}
+
+impl GoalClient {
+    /// Sends `request` and waits up to `timeout` for the planner's answer. A request that reached
+    /// no planner (connections form lazily) is sent again until one is connected.
+    pub fn request(
+        &self,
+        request: &GoalRequest,
+        timeout: Duration,
+    ) -> Result<Option<GoalResponse>, IpcError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let pending = self
+                .client
+                .send_copy(*request)
+                .map_err(|e| err("send goal request", e))?;
+            let resend_at = Instant::now() + Duration::from_millis(200);
+            while Instant::now() < deadline {
+                match pending.receive() {
+                    Ok(Some(r)) => return Ok(Some(*r)),
+                    Ok(None) => {}
+                    Err(e) => return Err(err("receive goal response", e)),
+                }
+                if pending.number_of_server_connections() == 0 && Instant::now() >= resend_at {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            if Instant::now() >= deadline {
+                return Ok(None);
+            }
+        }
+    }
+}

@@ -1,0 +1,12 @@
+#![doc = include_str!("../README.md")]
+
+pub mod cli;
+pub mod clock;
+pub mod config;
+pub mod ipc;
+pub mod logging;
+
+pub use cli::ProcessArgs;
+pub use clock::TickClock;
+pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
+pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic};

@@ -1,0 +1,105 @@
+//! The shared-memory layer end to end inside one process: typed topics with wake-ups, history
+//! for late joiners, namespaces that isolate stacks, and the goal request/response.
+
+use std::time::{Duration, Instant};
+
+use unstuck_msgs::{GoalRequest, GoalResponse, GoalStatus, StateMsg, Text};
+use unstuck_runtime::{Ipc, Topic};
+
+fn namespace(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+#[test]
+fn publish_wake_and_drain() {
+    let ns = namespace("a");
+    let a = Ipc::new("pub", &ns).expect("node");
+    let b = Ipc::new("sub", &ns).expect("node");
+    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
+    let s = b.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+    assert!(
+        !s.wait(Duration::from_millis(20)).expect("wait"),
+        "nothing sent yet"
+    );
+    for k in 0..5 {
+        p.send(&StateMsg::zeroed(k)).expect("send");
+    }
+    assert!(s.wait(Duration::from_secs(1)).expect("wait"));
+    let mut ticks = Vec::new();
+    while let Some(m) = s.receive().expect("receive") {
+        ticks.push(m.tick);
+    }
+    assert_eq!(ticks, vec![0, 1, 2, 3, 4]);
+    // The coalesced notifications are consumed: the next wait times out.
+    let t = Instant::now();
+    assert!(!s.wait(Duration::from_millis(30)).expect("wait"));
+    assert!(t.elapsed() >= Duration::from_millis(25));
+}
+
+#[test]
+fn late_subscriber_gets_the_latest_state() {
+    let ns = namespace("b");
+    let a = Ipc::new("pub", &ns).expect("node");
+    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
+    p.send(&StateMsg::zeroed(1)).expect("send");
+    p.send(&StateMsg::zeroed(2)).expect("send");
+    let b = Ipc::new("late", &ns).expect("node");
+    let s = b.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+    // The history is delivered when the publisher next updates its connections (on send).
+    p.send(&StateMsg::zeroed(3)).expect("send");
+    let mut last = None;
+    while let Some(m) = s.receive().expect("receive") {
+        last = Some(m.tick);
+    }
+    assert_eq!(last, Some(3));
+}
+
+#[test]
+fn namespaces_are_isolated() {
+    let a = Ipc::new("pub", &namespace("c1")).expect("node");
+    let b = Ipc::new("sub", &namespace("c2")).expect("node");
+    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
+    let s = b.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+    p.send(&StateMsg::zeroed(7)).expect("send");
+    assert!(!s.wait(Duration::from_millis(20)).expect("wait"));
+    assert!(s.receive().expect("receive").is_none());
+}
+
+#[test]
+fn goal_request_response() {
+    let ns = namespace("d");
+    let planner = Ipc::new("planner", &ns).expect("node");
+    let server = planner.goal_server().expect("server");
+    // Ports are !Send: the client lives on its own thread with its own node.
+    let ns2 = ns.clone();
+    let handle = std::thread::spawn(move || {
+        let cli = Ipc::new("cli", &ns2).expect("node");
+        let client = cli.goal_client().expect("client");
+        let req = GoalRequest {
+            id: 42,
+            q_f: [0.0; 7],
+            t_f: 3.0,
+        };
+        client
+            .request(&req, Duration::from_secs(5))
+            .expect("request")
+    });
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut served = 0;
+    while served == 0 && Instant::now() < deadline {
+        served = server
+            .serve(|r| GoalResponse {
+                id: r.id,
+                status: GoalStatus::Rejected as u32,
+                reserved: 0,
+                now: 0.0,
+                reason: Text::new("t_f = 3 s is not after now"),
+            })
+            .expect("serve");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let resp = handle.join().expect("client thread").expect("answered");
+    assert_eq!(resp.id, 42);
+    assert_eq!(resp.goal_status().expect("status"), GoalStatus::Rejected);
+    assert_eq!(resp.reason.as_str(), "t_f = 3 s is not after now");
+}
