@@ -71,3 +71,48 @@ impl BridgeEvent {
         )
     }
 }
+
+/// Statistics of a run that the bridge keeps over every tick (it sees them all, so nothing is
+/// lost to a slow observer): published with [`BridgeEventKind::Finished`], on a safe stop and
+/// on request of the launcher, and at least once a second.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::RunReport")]
+pub struct RunReport {
+    /// Tick of the last state published.
+    pub tick: u64,
+    /// Ticks stepped.
+    pub ticks: u64,
+    /// Measured joint positions at the last tick (rad).
+    pub final_q: [f64; crate::NJ],
+    /// Largest measured |q̇ᵢ| (rad/s).
+    pub max_abs_dq: [f64; crate::NJ],
+    /// Ticks at which a measured q or q̇ was outside the robot's limits.
+    pub limit_violations: u64,
+    /// Ticks inside the exposure window (the motion's interior, from the bridge config).
+    pub window_ticks: u64,
+    /// Ticks inside the window at which |q̇ᵢ| < 0.01 rad/s, per joint.
+    pub still_ticks: [u64; crate::NJ],
+    /// Commands missing at their deadline (realtime), since start.
+    pub missed_commands: u64,
+    /// Safe stops since start.
+    pub safe_stops: u64,
+    /// Reflexes (refused commands) since start.
+    pub reflexes: u64,
+    /// Commands refused by validation (NaN, stale tick, bad code).
+    pub bad_commands: u64,
+    /// Velocity-interface ticks and torque-interface ticks applied.
+    pub velocity_ticks: u64,
+    /// Torque-interface ticks applied.
+    pub torque_ticks: u64,
+    /// Latency from publishing a state to receiving its command, realtime (µs): p50.
+    pub latency_p50_us: f64,
+    /// Latency p99 (µs).
+    pub latency_p99_us: f64,
+    /// Latency max (µs).
+    pub latency_max_us: f64,
+    /// 1 once the bridge has finished (the last report of the run).
+    pub finished: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+}

@@ -11,11 +11,11 @@ mod text;
 mod trajectory;
 mod validate;
 
-pub use bridge::{BridgeEvent, BridgeEventKind};
+pub use bridge::{BridgeEvent, BridgeEventKind, RunReport};
 pub use command::{CommandKind, CommandMsg};
 pub use friction::{FrictionMsg, FrictionStatsMsg, MAX_VELOCITY_BINS};
 pub use goal::{GoalRequest, GoalResponse, GoalStatus};
-pub use mode::{Mode, ModeEvent, ModeReason};
+pub use mode::{Mode, ModeEvent, ModeReason, ModeRequest};
 pub use plan::{PlanMsg, PlanStatus, PlannerState, PlannerStatus};
 pub use state::{ClockMode, RobotModeCode, StateMsg};
 pub use text::Text;
@@ -51,6 +51,10 @@ pub mod service {
     pub const MODE: &str = "unstuck/mode";
     /// Bridge events: safe stops, reflexes, lockstep timeouts, end of run.
     pub const BRIDGE_EVENT: &str = "unstuck/bridge_event";
+    /// Operator requests to switch mode.
+    pub const MODE_REQUEST: &str = "unstuck/mode_request";
+    /// Run statistics kept by the bridge.
+    pub const RUN_REPORT: &str = "unstuck/run_report";
     /// Goal request/response.
     pub const GOAL: &str = "unstuck/goal";
     /// Friction estimate, every tick.

@@ -87,3 +87,31 @@ impl ModeEvent {
         ))
     }
 }
+
+/// An operator's request to switch mode (`unstuck mode admittance|trajectory`), published on
+/// `mode_request`; the supervisor answers with a [`ModeEvent`] when it switches.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("unstuck::ModeRequest")]
+pub struct ModeRequest {
+    /// Client-chosen id (non-zero).
+    pub id: u64,
+    /// Requested [`Mode`].
+    pub mode: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+}
+
+impl ModeRequest {
+    /// Checks the id and the mode code.
+    pub fn validate(&self) -> Result<Mode, MsgError> {
+        if self.id == 0 {
+            return Err(MsgError::Invalid {
+                msg: "mode_request",
+                field: "id",
+                detail: "must be non-zero".into(),
+            });
+        }
+        decode("mode_request", "mode", self.mode, Mode::from_code)
+    }
+}

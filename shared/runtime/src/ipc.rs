@@ -50,6 +50,10 @@ pub enum Topic {
     Mode,
     /// Bridge events.
     BridgeEvent,
+    /// Operator mode requests (CLI).
+    ModeRequest,
+    /// Run statistics (bridge).
+    RunReport,
     /// Friction estimate (friction).
     Friction,
     /// Friction statistics (friction).
@@ -76,6 +80,8 @@ impl Topic {
             Topic::Command => service::COMMAND,
             Topic::Mode => service::MODE,
             Topic::BridgeEvent => service::BRIDGE_EVENT,
+            Topic::ModeRequest => service::MODE_REQUEST,
+            Topic::RunReport => service::RUN_REPORT,
             Topic::Friction => service::FRICTION,
             Topic::FrictionStats => service::FRICTION_STATS,
         }
@@ -109,6 +115,14 @@ impl Topic {
             Topic::BridgeEvent => Qos {
                 history: 1,
                 buffer: 64,
+            },
+            Topic::ModeRequest => Qos {
+                history: 0,
+                buffer: 16,
+            },
+            Topic::RunReport => Qos {
+                history: 1,
+                buffer: 16,
             },
             Topic::FrictionStats => Qos {
                 history: 1,
