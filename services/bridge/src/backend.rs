@@ -1,0 +1,265 @@
+//! The robot behind the bridge: a [`Backend`] trait shaped after what a real Panda (libfranka)
+//! can do, and the simulator as its first implementation ([`SimBackend`]).
+//!
+//! Why this shape:
+//!
+//! - **One `step` per 1 ms tick, command in, measured state out.** libfranka's control loop is a
+//!   callback that the robot calls every millisecond with the new `RobotState` and that returns
+//!   the command for the next millisecond. A pull API (`step(cmd) -> state`) maps onto it with the
+//!   callback on its own realtime thread handing states out and taking commands in; the
+//!   simulator steps on demand. The bridge's loop is the same for both.
+//! - **Capabilities are queried, not assumed** ([`Capabilities`]): a real robot cannot run in
+//!   lockstep (its clock does not wait), drives its own 1 kHz clock (`step` blocks until the next
+//!   cycle, the bridge must not pace it), has no ground truth, and needs an explicit error
+//!   recovery after a reflex. The bridge refuses a lockstep config for a backend without
+//!   `lockstep`, and paces realtime with its own [`unstuck_runtime::TickClock`] only when the
+//!   backend has no `own_clock`.
+//! - **A reflex is a state, not an error.** The robot refusing a command (libfranka's
+//!   `ControlException` with `current_errors`) is reported in [`BackendState::mode`] and
+//!   [`BackendState::error`]: the arm is held, the state stream goes on, and the bridge decides
+//!   whether to call [`Backend::recover`]. [`BackendError`] is for the link to the robot failing,
+//!   after which no state can be had.
+
+use unstuck_model::{JointVec, Limits};
+use unstuck_msgs::Text;
+use unstuck_sim::{Command, RobotMode, Sim};
+
+/// What a backend can and cannot do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capabilities {
+    /// The backend steps only when asked (a simulator): lockstep is possible.
+    pub lockstep: bool,
+    /// The backend drives its own 1 kHz clock (`step` blocks until the robot's next cycle).
+    pub own_clock: bool,
+    /// Ground truth beyond the sensors exists (a simulator).
+    pub ground_truth: bool,
+    /// After a reflex the robot ignores commands until [`Backend::recover`] is called.
+    pub needs_recovery: bool,
+}
+
+/// One tick's command to the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BackendCommand {
+    /// Joint velocities (rad/s).
+    Velocity(JointVec),
+    /// Joint torques without gravity (Nm); the robot adds its gravity compensation.
+    Torque(JointVec),
+    /// No control loop: the robot holds its position.
+    Idle,
+}
+
+/// The robot's mode (libfranka's `RobotMode`, the part the bridge uses).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackendMode {
+    /// Holding, no control loop.
+    Idle,
+    /// A control loop is running.
+    Move,
+    /// A reflex stopped the robot.
+    Reflex,
+}
+
+/// The measured state after a tick (libfranka's `RobotState`, the fields unstuck uses).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BackendState {
+    /// Ticks stepped.
+    pub tick: u64,
+    /// Measured joint positions (rad).
+    pub q: JointVec,
+    /// Measured joint velocities (rad/s).
+    pub dq: JointVec,
+    /// Measured link-side joint torques (Nm).
+    pub tau_j: JointVec,
+    /// External torque the environment applies to the joints (Nm).
+    pub tau_ext_hat: JointVec,
+    /// Desired positions of the robot's motion generator (rad).
+    pub q_d: JointVec,
+    /// Velocity the robot last applied (rad/s): the last accepted velocity command; the
+    /// measured velocity in the torque interface; 0 when holding.
+    pub dq_d: JointVec,
+    /// The robot's desired acceleration (rad/s²): the difference of its last two velocity
+    /// commands over 1 ms (what its jerk check is relative to); 0 when not in the velocity
+    /// interface or at the start of a motion.
+    pub ddq_d: JointVec,
+    /// Desired torque without gravity (Nm).
+    pub tau_d: JointVec,
+    /// The robot's gravity torque at `q` (Nm), from its own model.
+    pub gravity: JointVec,
+    /// Mode.
+    pub mode: BackendMode,
+    /// The reflex error, in words, while in [`BackendMode::Reflex`].
+    pub error: Option<Text>,
+}
+
+/// The link to the robot failed; no further state can be had.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BackendError {
+    /// The robot is unreachable or stopped answering.
+    #[error("robot connection lost: {0}")]
+    Connection(String),
+    /// The robot refused to recover from an error.
+    #[error("error recovery failed: {0}")]
+    Recovery(String),
+}
+
+/// A robot the bridge can drive.
+pub trait Backend {
+    /// Short name for logs (`sim`, `panda`).
+    fn name(&self) -> &'static str;
+    /// What it can do.
+    fn capabilities(&self) -> Capabilities;
+    /// The robot's limits (the bridge checks command ranges and measured states against them).
+    fn limits(&self) -> &Limits;
+    /// The last measured state (before the first step: the state at start).
+    fn state(&self) -> &BackendState;
+    /// Applies `command` for one tick and returns the state measured at its end. For a backend
+    /// with `own_clock` this blocks until the robot's next cycle. Allocation-free.
+    fn step(&mut self, command: &BackendCommand) -> Result<&BackendState, BackendError>;
+    /// Leaves a reflex (libfranka's `automaticErrorRecovery`): the robot holds where it is, in
+    /// [`BackendMode::Idle`]. Does nothing outside a reflex.
+    fn recover(&mut self) -> Result<(), BackendError>;
+}
+
+/// The simulator as a backend.
+#[derive(Debug, Clone)]
+pub struct SimBackend {
+    sim: Sim,
+    state: BackendState,
+}
+
+impl SimBackend {
+    /// Wraps a simulator.
+    pub fn new(sim: Sim) -> Self {
+        let mut b = SimBackend {
+            state: BackendState {
+                tick: 0,
+                q: JointVec::zeros(),
+                dq: JointVec::zeros(),
+                tau_j: JointVec::zeros(),
+                tau_ext_hat: JointVec::zeros(),
+                q_d: JointVec::zeros(),
+                dq_d: JointVec::zeros(),
+                ddq_d: JointVec::zeros(),
+                tau_d: JointVec::zeros(),
+                gravity: JointVec::zeros(),
+                mode: BackendMode::Idle,
+                error: None,
+            },
+            sim,
+        };
+        b.refresh();
+        b
+    }
+
+    /// The simulator (ground truth, config).
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    fn refresh(&mut self) {
+        let s = self.sim.state();
+        let mode = match s.mode {
+            RobotMode::Idle => BackendMode::Idle,
+            RobotMode::Move => BackendMode::Move,
+            RobotMode::Reflex => BackendMode::Reflex,
+        };
+        // The error text is formatted once, when the reflex happens (no allocation per tick).
+        let error = match (mode, self.state.error) {
+            (BackendMode::Reflex, Some(t)) => Some(t),
+            (BackendMode::Reflex, None) => Some(Text::new(
+                &s.error.map(|e| e.to_string()).unwrap_or_default(),
+            )),
+            _ => None,
+        };
+        self.state = BackendState {
+            tick: s.tick,
+            q: s.q,
+            dq: s.dq,
+            tau_j: s.tau_j,
+            tau_ext_hat: s.tau_ext_hat,
+            q_d: s.q_d,
+            dq_d: s.dq_d,
+            ddq_d: s.ddq_d,
+            tau_d: s.tau_j_d,
+            gravity: self.sim.panda().gravity(&s.q),
+            mode,
+            error,
+        };
+    }
+}
+
+impl Backend for SimBackend {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn capabilities(&self) -> Capabilities {
+        Capabilities {
+            lockstep: true,
+            own_clock: false,
+            ground_truth: true,
+            needs_recovery: true,
+        }
+    }
+
+    fn limits(&self) -> &Limits {
+        self.sim.panda().limits()
+    }
+
+    fn state(&self) -> &BackendState {
+        &self.state
+    }
+
+    fn step(&mut self, command: &BackendCommand) -> Result<&BackendState, BackendError> {
+        let c = match command {
+            BackendCommand::Velocity(v) => Command::Velocity(*v),
+            BackendCommand::Torque(t) => Command::Torque(*t),
+            BackendCommand::Idle => Command::Idle,
+        };
+        self.sim.step(&c);
+        self.refresh();
+        Ok(&self.state)
+    }
+
+    fn recover(&mut self) -> Result<(), BackendError> {
+        self.sim.recover();
+        self.refresh();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use unstuck_model::Panda;
+    use unstuck_sim::SimConfig;
+
+    #[test]
+    fn sim_backend_reports_gravity_and_reflex_once_formatted() {
+        let sim =
+            Sim::new(Panda::from_embedded().expect("model"), SimConfig::default()).expect("sim");
+        let mut b = SimBackend::new(sim);
+        let g = b.sim().panda().gravity(&b.state().q);
+        assert_eq!(b.state().gravity, g);
+        assert_eq!(b.state().mode, BackendMode::Idle);
+        let s = *b
+            .step(&BackendCommand::Velocity(JointVec::from_element(0.001)))
+            .expect("step");
+        assert_eq!(s.mode, BackendMode::Move);
+        assert_eq!(s.tick, 1);
+        // A jump far above q̈_max: the robot refuses it.
+        let s = *b
+            .step(&BackendCommand::Velocity(JointVec::from_element(1.0)))
+            .expect("step");
+        assert_eq!(s.mode, BackendMode::Reflex);
+        let text = s.error.expect("error text");
+        assert!(
+            text.as_str().contains("velocity_discontinuity"),
+            "{}",
+            text.as_str()
+        );
+        b.recover().expect("recover");
+        assert_eq!(b.state().mode, BackendMode::Idle);
+        assert!(b.state().error.is_none());
+    }
+}

@@ -1,0 +1,698 @@
+//! The bridge's logic without transport: command validation, what to apply each tick (the
+//! command, the last one, or the safe stop), the state message, events and the run report.
+//! [`crate::service`] moves messages between this and shared memory and owns the waiting.
+
+use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_msgs::{
+    BridgeEvent, BridgeEventKind, ClockMode, CommandKind, CommandMsg, MsgError, PlannerStatus,
+    RobotModeCode, RunReport, StateMsg, Text, NO_TICK, PROTOCOL_VERSION, TICK,
+};
+
+use crate::backend::{Backend, BackendCommand, BackendError, BackendMode, BackendState};
+use crate::config::BridgeConfig;
+use crate::report::{Applied, RunStats};
+use crate::safe_stop::{rate_limit, SafeStop};
+
+/// Events waiting to be published (more than a tick ever produces).
+const EVENT_QUEUE: usize = 8;
+
+/// The bridge: a backend, its clock's tick, and everything decided per tick.
+#[derive(Debug)]
+pub struct Bridge<B: Backend> {
+    backend: B,
+    clock: ClockMode,
+    limits: Limits,
+    safe_stop_after: u32,
+    max_ticks: u64,
+    auto_recover: bool,
+    recover_delay_ticks: u64,
+    state: StateMsg,
+    /// The command accepted for the current tick.
+    pending: Option<CommandMsg>,
+    /// Last accepted command tick (duplicates and stale ticks are refused).
+    last_accepted: Option<u64>,
+    /// The last valid command: its values stand in for a missing one (realtime).
+    last: Option<CommandMsg>,
+    last_applied: Applied,
+    first_seen: bool,
+    missed_in_a_row: u32,
+    missed_total: u64,
+    safe_stop: Option<SafeStop>,
+    /// After a safe stop: velocity commands are rate-limited until one passes unchanged.
+    handover: bool,
+    reflex_at: Option<u64>,
+    planner_announced: bool,
+    planner_ack: Option<u64>,
+    stats: RunStats,
+    counts: [u64; 7],
+    events: [Option<BridgeEvent>; EVENT_QUEUE],
+}
+
+impl<B: Backend> Bridge<B> {
+    /// A bridge at tick 0 on `backend`, in `clock` mode.
+    pub fn new(backend: B, config: &BridgeConfig, clock: ClockMode) -> Self {
+        let limits = *backend.limits();
+        let mut b = Bridge {
+            clock,
+            limits,
+            safe_stop_after: config.safe_stop_after,
+            max_ticks: config.max_ticks,
+            auto_recover: config.auto_recover,
+            recover_delay_ticks: config.recover_delay_ticks(),
+            state: StateMsg::zeroed(0),
+            pending: None,
+            last_accepted: None,
+            last: None,
+            last_applied: Applied::Idle,
+            first_seen: false,
+            missed_in_a_row: 0,
+            missed_total: 0,
+            safe_stop: None,
+            handover: false,
+            reflex_at: None,
+            planner_announced: false,
+            planner_ack: None,
+            stats: RunStats::new(limits, config.exposure_window),
+            counts: [0; 7],
+            events: [None; EVENT_QUEUE],
+            backend,
+        };
+        let s0 = *b.backend.state();
+        b.state = b.state_msg(&s0, 0, NO_TICK);
+        b.stats.on_state(&b.state);
+        b
+    }
+
+    /// The current tick k (the state last produced).
+    pub fn tick(&self) -> u64 {
+        self.state.tick
+    }
+
+    /// State k, to publish.
+    pub fn state(&self) -> &StateMsg {
+        &self.state
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// Whether `max_ticks` is reached.
+    pub fn finished(&self) -> bool {
+        self.max_ticks > 0 && self.state.tick >= self.max_ticks
+    }
+
+    /// Whether a valid command for the current tick is in.
+    pub fn has_command(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Whether any valid command has been accepted since start.
+    pub fn first_command_seen(&self) -> bool {
+        self.first_seen || self.pending.is_some()
+    }
+
+    /// The run statistics.
+    pub fn stats(&self) -> &RunStats {
+        &self.stats
+    }
+
+    /// Records a state→command latency (µs, realtime).
+    pub fn record_latency(&mut self, us: f64) {
+        self.stats.latency.record(us);
+    }
+
+    /// The run report as it stands.
+    pub fn report(&self, finished: bool) -> RunReport {
+        self.stats.report(finished)
+    }
+
+    /// Offers a command read from shared memory. It is accepted only if it is valid
+    /// ([`CommandMsg::validate`]), answers the current state (its tick is k: older ticks are
+    /// stale, newer ones impossible, a second one for k a duplicate) and its values are within
+    /// the robot's range (|q̇ᵢ| ≤ q̇_max; |τᵢ + gᵢ(q)| ≤ τ_max at the current q). A refused
+    /// command is counted and changes nothing: it is as if it had not been sent.
+    pub fn offer_command(&mut self, c: &CommandMsg) -> Result<(), MsgError> {
+        let r = self.check_command(c);
+        match r {
+            Ok(()) => {
+                self.pending = Some(*c);
+                self.last_accepted = Some(c.tick);
+            }
+            Err(_) => self.stats.on_bad_command(),
+        }
+        r
+    }
+
+    fn check_command(&self, c: &CommandMsg) -> Result<(), MsgError> {
+        c.validate()?;
+        let k = self.state.tick;
+        let invalid = |detail: String| MsgError::Invalid {
+            msg: "command",
+            field: "tick",
+            detail,
+        };
+        if c.tick > k {
+            return Err(invalid(format!(
+                "tick {} is ahead of the bridge's state {k}",
+                c.tick
+            )));
+        }
+        if let Some(last) = self.last_accepted {
+            if c.tick <= last {
+                return Err(invalid(format!(
+                    "tick {} is not newer than the last accepted command tick {last}",
+                    c.tick
+                )));
+            }
+        }
+        if c.tick < k {
+            return Err(invalid(format!(
+                "tick {} is stale: the bridge is at state {k}",
+                c.tick
+            )));
+        }
+        let v = JointVec::from(c.values);
+        let (kind, checked, field) = match c.command_kind()? {
+            CommandKind::Velocity => (LimitKind::Velocity, v, "values (velocity)"),
+            CommandKind::Torque => (
+                LimitKind::Torque,
+                v + self.backend.state().gravity,
+                "values + gravity (torque)",
+            ),
+        };
+        self.limits.check(kind, &checked, 0.0).map_err(|e| {
+            let j = e.joint;
+            MsgError::OutOfRange {
+                msg: "command",
+                field: format!("{field}[{j}]"),
+                value: e.value,
+                lower: e.lower,
+                upper: e.upper,
+            }
+        })
+    }
+
+    /// Offers a planner status. Any valid one announces a planner (from then on lockstep waits
+    /// for its acknowledgements); its tick (unless [`NO_TICK`]) acknowledges that state.
+    pub fn offer_planner_status(&mut self, s: &PlannerStatus) -> Result<(), MsgError> {
+        s.planner_state()?;
+        let k = self.state.tick;
+        if s.tick != NO_TICK && s.tick > k {
+            return Err(MsgError::Invalid {
+                msg: "planner_status",
+                field: "tick",
+                detail: format!("tick {} is ahead of the bridge's state {k}", s.tick),
+            });
+        }
+        self.planner_announced = true;
+        if s.tick != NO_TICK {
+            self.planner_ack = Some(self.planner_ack.map_or(s.tick, |a| a.max(s.tick)));
+        }
+        Ok(())
+    }
+
+    /// Whether a planner has announced itself.
+    pub fn planner_announced(&self) -> bool {
+        self.planner_announced
+    }
+
+    /// Lockstep: whether the planner (if any) has acknowledged the current state.
+    pub fn planner_ready(&self) -> bool {
+        !self.planner_announced || self.planner_ack.is_some_and(|a| a >= self.state.tick)
+    }
+
+    /// Builds an event of `kind` (counting it) for the current tick.
+    pub fn event(&mut self, kind: BridgeEventKind, detail: &str) -> BridgeEvent {
+        let c = &mut self.counts[kind as usize];
+        *c += 1;
+        BridgeEvent {
+            tick: self.state.tick,
+            kind: kind as u32,
+            reserved: 0,
+            count: *c,
+            detail: Text::new(detail),
+        }
+    }
+
+    fn push_event(&mut self, kind: BridgeEventKind, detail: &str) {
+        let e = self.event(kind, detail);
+        if let Some(slot) = self.events.iter_mut().find(|s| s.is_none()) {
+            *slot = Some(e);
+        }
+    }
+
+    /// The next event the last step produced (SafeStop, Resumed, Reflex), oldest first.
+    pub fn pop_event(&mut self) -> Option<BridgeEvent> {
+        let e = self.events[0].take();
+        self.events.rotate_left(1);
+        e
+    }
+
+    /// Steps the robot from state k to k+1: with the accepted command for k if there is one;
+    /// otherwise (realtime) with the last command — counting a miss, and after
+    /// `safe_stop_after` misses in a row starting a safe stop. Allocation-free except when an
+    /// event is produced.
+    pub fn step(&mut self) -> Result<(), BackendError> {
+        let k = self.state.tick;
+        let bs = *self.backend.state();
+        let fresh = self.pending.take();
+        let mut applied_tick = NO_TICK;
+        let mut cmd = BackendCommand::Idle;
+        if let Some(c) = fresh {
+            self.first_seen = true;
+            if self.safe_stop.take().is_some() {
+                self.handover = true;
+                let missed = self.missed_in_a_row;
+                self.push_event(
+                    BridgeEventKind::Resumed,
+                    &format!(
+                        "commands are back at tick {k} after {missed} missing in a row: applying them again"
+                    ),
+                );
+            }
+            self.missed_in_a_row = 0;
+            self.last = Some(c);
+            applied_tick = c.tick;
+            let values = JointVec::from(c.values);
+            cmd = match c.command_kind() {
+                Ok(CommandKind::Velocity) => {
+                    if self.handover && self.last_applied == Applied::Velocity {
+                        let (v, changed) = rate_limit(&bs.dq_d, &bs.ddq_d, &values, &self.limits);
+                        self.handover = changed;
+                        BackendCommand::Velocity(v)
+                    } else {
+                        self.handover = false;
+                        BackendCommand::Velocity(values)
+                    }
+                }
+                Ok(CommandKind::Torque) => {
+                    self.handover = false;
+                    BackendCommand::Torque(values)
+                }
+                // Unreachable: offer_command validated the kind. Hold.
+                Err(_) => BackendCommand::Idle,
+            };
+        } else {
+            if self.first_seen && self.clock == ClockMode::Realtime {
+                self.missed_in_a_row = self.missed_in_a_row.saturating_add(1);
+                self.missed_total += 1;
+                self.stats.on_missed();
+                if self.missed_in_a_row == self.safe_stop_after && self.safe_stop.is_none() {
+                    self.start_safe_stop(&bs);
+                }
+            }
+            if let Some(c) = self.last {
+                applied_tick = c.tick;
+                let values = JointVec::from(c.values);
+                cmd = match (c.command_kind(), self.last_applied) {
+                    // The last command, reached within the jerk limit: identical to it when the
+                    // last step had no acceleration.
+                    (Ok(CommandKind::Velocity), Applied::Velocity) => BackendCommand::Velocity(
+                        rate_limit(&bs.dq_d, &bs.ddq_d, &values, &self.limits).0,
+                    ),
+                    (Ok(CommandKind::Velocity), _) => BackendCommand::Velocity(values),
+                    (Ok(CommandKind::Torque), _) => BackendCommand::Torque(values),
+                    (Err(_), _) => BackendCommand::Idle,
+                };
+            }
+        }
+        if let Some(stop) = &mut self.safe_stop {
+            cmd = BackendCommand::Velocity(stop.next_command());
+            applied_tick = NO_TICK;
+        }
+
+        let mut ns = *self.backend.step(&cmd)?;
+        self.last_applied = match cmd {
+            BackendCommand::Velocity(_) => Applied::Velocity,
+            BackendCommand::Torque(_) => Applied::Torque,
+            BackendCommand::Idle => Applied::Idle,
+        };
+        self.stats.on_step(self.last_applied);
+        let k1 = k + 1;
+        if ns.mode == BackendMode::Reflex && bs.mode != BackendMode::Reflex {
+            self.stats.on_reflex();
+            self.reflex_at = Some(k1);
+            let what = ns.error.unwrap_or_default();
+            self.state.tick = k1; // the event's tick
+            self.push_event(
+                BridgeEventKind::Reflex,
+                &format!("the robot refused a command and holds: {what}"),
+            );
+        }
+        if let (true, Some(at)) = (self.auto_recover, self.reflex_at) {
+            if ns.mode == BackendMode::Reflex && k1 - at >= self.recover_delay_ticks {
+                self.backend.recover()?;
+                ns = *self.backend.state();
+                self.reflex_at = None;
+                self.last = None;
+                self.last_applied = Applied::Idle;
+                self.state.tick = k1;
+                self.push_event(
+                    BridgeEventKind::Resumed,
+                    &format!("automatic error recovery after the reflex at tick {at}: holding, commands are applied again"),
+                );
+            }
+        }
+        if ns.mode != BackendMode::Reflex {
+            self.reflex_at = None;
+        }
+        self.state = self.state_msg(&ns, k1, applied_tick);
+        self.stats.on_state(&self.state);
+        Ok(())
+    }
+
+    fn start_safe_stop(&mut self, bs: &BackendState) {
+        // From what the robot applied: in the velocity interface its last command and
+        // acceleration; otherwise (torque, idle) a new velocity motion from the measured
+        // velocity, which the robot starts at zero acceleration.
+        let (v, a) = if self.last_applied == Applied::Velocity {
+            (bs.dq_d, bs.ddq_d)
+        } else {
+            (bs.dq, JointVec::zeros())
+        };
+        self.safe_stop = Some(SafeStop::new(&v, &a, &self.limits));
+        self.stats.on_safe_stop();
+        let last = self.last.map_or(NO_TICK, |c| c.tick);
+        let n = self.missed_in_a_row;
+        self.push_event(
+            BridgeEventKind::SafeStop,
+            &format!(
+                "no command for {n} ticks in a row (last applied: tick {last}): decelerating every joint to rest within the q̈ and jerk limits, then holding"
+            ),
+        );
+    }
+
+    fn state_msg(&self, s: &BackendState, tick: u64, applied: u64) -> StateMsg {
+        let mode = match s.mode {
+            BackendMode::Reflex => RobotModeCode::Reflex,
+            _ if self.safe_stop.is_some() => RobotModeCode::SafeStop,
+            BackendMode::Move => RobotModeCode::Move,
+            BackendMode::Idle => RobotModeCode::Idle,
+        };
+        let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
+        StateMsg {
+            protocol: PROTOCOL_VERSION,
+            clock: self.clock as u32,
+            tick,
+            time: tick as f64 * TICK,
+            q: a(&s.q),
+            dq: a(&s.dq),
+            tau_j: a(&s.tau_j),
+            tau_ext_hat: a(&s.tau_ext_hat),
+            q_d: a(&s.q_d),
+            dq_d: a(&s.dq_d),
+            tau_d: a(&s.tau_d),
+            gravity: a(&s.gravity),
+            robot_mode: mode as u32,
+            missed_in_a_row: self.missed_in_a_row,
+            missed_total: self.missed_total,
+            applied_command_tick: applied,
+        }
+    }
+
+    /// Whether a safe stop is in force (decelerating or holding).
+    pub fn in_safe_stop(&self) -> bool {
+        self.safe_stop.is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::SimBackend;
+    use unstuck_model::Panda;
+    use unstuck_msgs::{Mode, PlannerState};
+    use unstuck_sim::{Sim, SimConfig};
+
+    fn bridge(clock: ClockMode, config: BridgeConfig) -> Bridge<SimBackend> {
+        let sim =
+            Sim::new(Panda::from_embedded().expect("model"), config.sim.clone()).expect("sim");
+        Bridge::new(SimBackend::new(sim), &config, clock)
+    }
+
+    fn velocity(tick: u64, v: f64) -> CommandMsg {
+        CommandMsg {
+            tick,
+            kind: CommandKind::Velocity as u32,
+            mode: Mode::Trajectory as u32,
+            gated_joints: 0,
+            reserved: 0,
+            values: [v; NJ],
+        }
+    }
+
+    #[test]
+    fn bad_commands_are_dropped_counted_and_change_nothing() {
+        let mut b = bridge(ClockMode::Lockstep, BridgeConfig::default());
+        let good = velocity(0, 0.001);
+        let before = *b.state();
+        let mut nan = good;
+        nan.values[2] = f64::NAN;
+        let e = b.offer_command(&nan).unwrap_err().to_string();
+        assert_eq!(e, "command.values[3]: NaN is not a finite number");
+        let mut kind = good;
+        kind.kind = 9;
+        assert_eq!(
+            b.offer_command(&kind).unwrap_err().to_string(),
+            "command.kind: unknown code 9"
+        );
+        let e = b.offer_command(&velocity(3, 0.0)).unwrap_err().to_string();
+        assert!(e.contains("ahead of the bridge's state 0"), "{e}");
+        let e = b.offer_command(&velocity(0, 2.5)).unwrap_err().to_string();
+        assert!(
+            e.starts_with("command.values (velocity)[1]: 2.5 is outside"),
+            "{e}"
+        );
+        let mut torque = good;
+        torque.kind = CommandKind::Torque as u32;
+        torque.values = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 50.0];
+        let e = b.offer_command(&torque).unwrap_err().to_string();
+        assert!(e.contains("values + gravity (torque)[7]"), "{e}");
+        assert!(!b.has_command());
+        assert_eq!(b.stats().bad_commands(), 5);
+        assert_eq!(*b.state(), before);
+
+        assert!(b.offer_command(&good).is_ok());
+        let e = b.offer_command(&good).unwrap_err().to_string();
+        assert!(
+            e.contains("not newer than the last accepted command tick 0"),
+            "{e}"
+        );
+        b.step().expect("step");
+        assert_eq!(b.tick(), 1);
+        assert_eq!(b.state().applied_command_tick, 0);
+        assert_eq!(b.state().dq_d, [0.001; NJ]);
+        // Stale: the answer to state 0 arriving at state 1.
+        let e = b.offer_command(&good).unwrap_err().to_string();
+        assert!(e.contains("not newer"), "{e}");
+        let mut late = velocity(0, 0.001);
+        late.tick = 0;
+        assert!(b.offer_command(&late).is_err());
+        assert_eq!(b.stats().bad_commands(), 8);
+        assert_eq!(b.report(false).bad_commands, 8);
+        assert!(b.state().validate().is_ok());
+    }
+
+    #[test]
+    fn stale_tick_is_named_as_such() {
+        let mut b = bridge(ClockMode::Realtime, BridgeConfig::default());
+        b.step().expect("step");
+        b.step().expect("step");
+        let e = b.offer_command(&velocity(1, 0.0)).unwrap_err().to_string();
+        assert_eq!(e, "command.tick: tick 1 is stale: the bridge is at state 2");
+    }
+
+    #[test]
+    fn planner_acknowledgements() {
+        let mut b = bridge(ClockMode::Lockstep, BridgeConfig::default());
+        assert!(b.planner_ready());
+        let mut s = PlannerStatus {
+            tick: NO_TICK,
+            state: PlannerState::Pending as u32,
+            metaperiod_ticks: 100,
+            delay_ticks: 10,
+            reserved: 0,
+            goal_id: 1,
+            goal_q: [0.0; NJ],
+            t_f: 5.0,
+            replans: 0,
+            failures: 0,
+            next_slot_tick: NO_TICK,
+            last_error: Text::empty(),
+        };
+        b.offer_planner_status(&s).expect("announce");
+        assert!(b.planner_announced() && !b.planner_ready());
+        s.tick = 0;
+        b.offer_planner_status(&s).expect("ack");
+        assert!(b.planner_ready());
+        s.tick = 5;
+        assert!(b.offer_planner_status(&s).is_err());
+        s.tick = 0;
+        s.state = 42;
+        assert!(b.offer_planner_status(&s).is_err());
+        b.offer_command(&velocity(0, 0.0)).expect("cmd");
+        b.step().expect("step");
+        assert!(!b.planner_ready());
+    }
+
+    fn run_realtime_pattern(config: BridgeConfig) -> (Vec<StateMsg>, Vec<BridgeEvent>) {
+        // Answers with a gentle ramp to 0.2 rad/s for ticks < 200, nothing for 200..600, then
+        // from the applied velocity again (what the supervisor's gate does) until 800.
+        let mut b = bridge(ClockMode::Realtime, config);
+        let mut states = vec![*b.state()];
+        let mut events = Vec::new();
+        for _ in 0..800 {
+            let k = b.tick();
+            if !(200..600).contains(&k) {
+                let s = b.state();
+                let target = if k < 200 { 0.2 } else { -0.1 };
+                let v = s.dq_d[0] + (target - s.dq_d[0]).clamp(-2e-3, 2e-3);
+                b.offer_command(&velocity(k, v)).expect("valid");
+            }
+            b.step().expect("step");
+            states.push(*b.state());
+            while let Some(e) = b.pop_event() {
+                events.push(e);
+            }
+        }
+        (states, events)
+    }
+
+    #[test]
+    fn realtime_misses_lead_to_a_safe_stop_and_commands_resume() {
+        let (states, events) = run_realtime_pattern(BridgeConfig::default());
+        let kinds: Vec<_> = events
+            .iter()
+            .map(|e| (e.event_kind().expect("kind"), e.tick))
+            .collect();
+        // Command 200 is the first missing one; the 20th missing is 219.
+        assert_eq!(
+            kinds,
+            vec![
+                (BridgeEventKind::SafeStop, 219),
+                (BridgeEventKind::Resumed, 600)
+            ]
+        );
+        // Until the stop, the last command is repeated: constant velocity.
+        assert_eq!(states[210].dq_d, states[199 + 1].dq_d);
+        assert_eq!(states[219].missed_in_a_row, 19);
+        assert_eq!(states[220].missed_in_a_row, 20);
+        assert_eq!(states[220].robot_mode, RobotModeCode::SafeStop as u32);
+        assert_eq!(states[220].applied_command_tick, NO_TICK);
+        // At rest well before commands come back, holding with zero velocity.
+        assert_eq!(states[400].dq_d, [0.0; NJ]);
+        assert_eq!(states[599].robot_mode, RobotModeCode::SafeStop as u32);
+        assert_eq!(states[601].robot_mode, RobotModeCode::Move as u32);
+        assert_eq!(states[601].missed_in_a_row, 0);
+        assert_eq!(states[601].applied_command_tick, 600);
+        assert!(states
+            .iter()
+            .all(|s| s.robot_mode != RobotModeCode::Reflex as u32));
+        assert!(states.iter().all(|s| s.validate().is_ok()));
+        let r = {
+            let mut b = bridge(ClockMode::Realtime, BridgeConfig::default());
+            b.step().expect("step");
+            b.report(false)
+        };
+        assert_eq!(r.missed_commands, 0, "no misses before the first command");
+        assert_eq!(r.ticks, 1);
+    }
+
+    #[test]
+    fn a_stop_in_the_middle_of_an_acceleration_needs_no_reflex() {
+        // The supervisor accelerates at 7 rad/s² on every joint when the commands stop; the
+        // repeated command takes the acceleration back within the jerk limit, then the stop.
+        let mut b = bridge(ClockMode::Realtime, BridgeConfig::default());
+        for _ in 0..60 {
+            let k = b.tick();
+            // Acceleration 0, 2, 4, 6, 7 rad/s² (jerk ≤ 2000 rad/s³; joint 2 allows 7.5).
+            let a = (2.0 * k as f64).min(7.0);
+            let v = b.state().dq_d[0] + a * 1e-3;
+            b.offer_command(&velocity(k, v)).expect("valid");
+            b.step().expect("step");
+        }
+        for _ in 0..400 {
+            b.step().expect("step");
+        }
+        let mut kinds = Vec::new();
+        while let Some(e) = b.pop_event() {
+            kinds.push(e.event_kind().expect("kind"));
+        }
+        assert_eq!(
+            kinds,
+            vec![BridgeEventKind::SafeStop],
+            "{:?}",
+            b.backend().sim().state().error
+        );
+        assert_eq!(b.state().dq_d, [0.0; NJ]);
+        assert_eq!(b.report(false).reflexes, 0);
+        assert!(b.backend().sim().truth().dq.amax() < 5e-3);
+    }
+
+    #[test]
+    fn lockstep_runs_are_bit_identical() {
+        let config = BridgeConfig {
+            sim: SimConfig {
+                seed: 5,
+                ..SimConfig::default()
+            },
+            ..BridgeConfig::default()
+        };
+        let run = || {
+            let mut b = bridge(ClockMode::Lockstep, config.clone());
+            let mut out = Vec::new();
+            for k in 0..300u64 {
+                let t = k as f64 * 1e-3;
+                let v = 0.1 * (1.0 - (2.0 * std::f64::consts::PI * t / 0.3).cos());
+                b.offer_command(&velocity(k, v)).expect("valid");
+                b.step().expect("step");
+                out.push(*b.state());
+            }
+            (out, b.report(true))
+        };
+        let (a, ra) = run();
+        let (c, rc) = run();
+        assert_eq!(a, c);
+        assert_eq!(ra, rc);
+        assert_eq!(ra.velocity_ticks, 300);
+        assert_eq!(ra.missed_commands, 0);
+    }
+
+    #[test]
+    fn a_reflex_is_reported_held_and_optionally_recovered() {
+        let config = BridgeConfig {
+            auto_recover: true,
+            recover_delay: 0.05,
+            ..BridgeConfig::default()
+        };
+        let mut b = bridge(ClockMode::Lockstep, config);
+        b.offer_command(&velocity(0, 0.0)).expect("valid");
+        b.step().expect("step");
+        // Within q̇_max, but a jump far above q̈_max: the robot refuses it.
+        b.offer_command(&velocity(1, 1.0)).expect("valid");
+        b.step().expect("step");
+        assert_eq!(b.state().robot_mode, RobotModeCode::Reflex as u32);
+        let e = b.pop_event().expect("reflex event");
+        assert_eq!(e.event_kind(), Ok(BridgeEventKind::Reflex));
+        assert_eq!(e.tick, 2);
+        assert!(
+            e.detail.as_str().contains("velocity_discontinuity"),
+            "{}",
+            e.detail
+        );
+        for k in 2..52 {
+            b.offer_command(&velocity(k, 0.0)).expect("valid");
+            b.step().expect("step");
+        }
+        let e = b.pop_event().expect("recovery");
+        assert_eq!(e.event_kind(), Ok(BridgeEventKind::Resumed));
+        assert_eq!(e.tick, 52);
+        assert_eq!(b.state().robot_mode, RobotModeCode::Idle as u32);
+        b.offer_command(&velocity(52, 0.0)).expect("valid");
+        b.step().expect("step");
+        assert_eq!(b.state().robot_mode, RobotModeCode::Move as u32);
+        assert_eq!(b.report(false).reflexes, 1);
+    }
+}

@@ -1,0 +1,17 @@
+#![doc = include_str!("../README.md")]
+
+pub mod backend;
+pub mod bridge;
+pub mod config;
+pub mod report;
+pub mod safe_stop;
+pub mod service;
+
+pub use backend::{
+    Backend, BackendCommand, BackendError, BackendMode, BackendState, Capabilities, SimBackend,
+};
+pub use bridge::Bridge;
+pub use config::{BackendKind, BridgeConfig};
+pub use report::{Applied, LatencyHistogram, RunStats, STILL_VELOCITY};
+pub use safe_stop::{rate_limit, SafeStop, SAFE_STOP_SCALE};
+pub use service::{run, run_with, Outcome};

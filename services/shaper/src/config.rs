@@ -1,0 +1,208 @@
+//! `[shaper]`: the null-space motion settings (eqs. 17–18).
+
+use serde::{Deserialize, Serialize};
+use unstuck_msgs::{NJ, TICK};
+
+/// The arbitrary joint velocity q̇_a of eq. (17): `"auto"` or 7 numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "QaRaw", into = "QaRaw")]
+pub enum Qa {
+    /// 1 on the joints the goal's motion leaves still (|q_F − q_0| < [`STILL_JOINT`]), 0 on the
+    /// others; all ones if none is still.
+    Auto,
+    /// Fixed values.
+    Values([f64; NJ]),
+}
+
+/// A joint whose goal motion is below this (rad) counts as still for `qa = "auto"`.
+pub const STILL_JOINT: f64 = 0.05;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+enum QaRaw {
+    Word(String),
+    Numbers(Vec<f64>),
+}
+
+impl TryFrom<QaRaw> for Qa {
+    type Error = String;
+    fn try_from(raw: QaRaw) -> Result<Self, String> {
+        match raw {
+            QaRaw::Word(w) if w == "auto" => Ok(Qa::Auto),
+            QaRaw::Word(w) => Err(format!("qa = {w:?}: expected \"auto\" or 7 numbers")),
+            QaRaw::Numbers(v) => {
+                let a: [f64; NJ] = v.as_slice().try_into().map_err(|_| {
+                    format!("qa has {} numbers: expected \"auto\" or 7 numbers", v.len())
+                })?;
+                Ok(Qa::Values(a))
+            }
+        }
+    }
+}
+
+impl From<Qa> for QaRaw {
+    fn from(q: Qa) -> Self {
+        match q {
+            Qa::Auto => QaRaw::Word("auto".into()),
+            Qa::Values(v) => QaRaw::Numbers(v.to_vec()),
+        }
+    }
+}
+
+/// `[shaper]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShaperConfig {
+    /// Add null-space motion (eq. 18) to the plan's velocity.
+    pub nullspace: bool,
+    /// Amplitude α of eq. (18) (rad/s), [0, 5].
+    pub alpha: f64,
+    /// Period between two samples of the null-space vector (s), a whole number of 1 ms ticks in
+    /// [0.001, 1]. The vector is held between samples (the paper's Experiment 1 sweeps 1–10 ms).
+    pub nullspace_period: f64,
+    /// Period T of the sine of eq. (18) (s), (0, 3600]; absent: T_F − t_start of each goal, so
+    /// the sine is 0 at both ends of the motion.
+    pub sine_period: Option<f64>,
+    /// q̇_a of eq. (17).
+    pub qa: Qa,
+}
+
+impl Default for ShaperConfig {
+    fn default() -> Self {
+        ShaperConfig {
+            nullspace: true,
+            alpha: 0.5,
+            nullspace_period: 0.001,
+            sine_period: None,
+            qa: Qa::Auto,
+        }
+    }
+}
+
+impl ShaperConfig {
+    /// Checks every field; the error names the field and its accepted range.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.0..=5.0).contains(&self.alpha) {
+            return Err(format!(
+                "alpha = {} rad/s is outside [0, 5] rad/s",
+                self.alpha
+            ));
+        }
+        let p = self.nullspace_period;
+        let ticks = p / TICK;
+        if !(TICK - 1e-12..=1.0 + 1e-12).contains(&p) || (ticks - ticks.round()).abs() > 1e-6 {
+            return Err(format!(
+                "nullspace_period = {p} s must be a whole number of 1 ms ticks in [0.001, 1] s"
+            ));
+        }
+        if let Some(t) = self.sine_period {
+            if !(t > 0.0 && t <= 3600.0) {
+                return Err(format!("sine_period = {t} s is outside (0, 3600] s"));
+            }
+        }
+        if let Qa::Values(v) = &self.qa {
+            if let Some(i) = v.iter().position(|x| !(x.is_finite() && x.abs() <= 1e3)) {
+                return Err(format!(
+                    "qa[{}] = {} is not a number in [-1000, 1000]",
+                    i + 1,
+                    v[i]
+                ));
+            }
+            if v.iter().all(|&x| x == 0.0) {
+                return Err("qa = all zeros: at least one entry must be non-zero".into());
+            }
+        }
+        Ok(())
+    }
+
+    /// `nullspace_period` in ticks (≥ 1).
+    pub fn nullspace_period_ticks(&self) -> u64 {
+        ((self.nullspace_period / TICK).round() as u64).max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ShaperConfig, String> {
+        toml::from_str::<ShaperConfig>(text).map_err(|e| e.message().to_string())
+    }
+
+    #[test]
+    fn defaults_and_fields() {
+        let c = parse("").expect("empty is default");
+        assert_eq!(c, ShaperConfig::default());
+        assert!(c.validate().is_ok());
+        assert_eq!(c.nullspace_period_ticks(), 1);
+        let c = parse("qa = [1, 0, 1, 0, 0, 0, 0]\nnullspace_period = 0.01\nsine_period = 2.0")
+            .expect("valid");
+        assert_eq!(c.qa, Qa::Values([1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]));
+        assert_eq!(c.nullspace_period_ticks(), 10);
+        assert!(c.validate().is_ok());
+        let text = toml::to_string(&ShaperConfig::default()).expect("renders");
+        assert!(text.contains("qa = \"auto\""), "{text}");
+        assert_eq!(parse(&text).expect("round trip"), ShaperConfig::default());
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        assert!(parse("gain = 1")
+            .unwrap_err()
+            .contains("unknown field `gain`"));
+        assert!(parse("qa = \"manual\"").unwrap_err().contains("qa"));
+        assert!(parse("qa = [1, 2]")
+            .unwrap_err()
+            .contains("qa has 2 numbers"));
+        let bad = |c: ShaperConfig, field: &str| {
+            let e = c.validate().unwrap_err();
+            assert!(e.contains(field), "{e}");
+        };
+        let d = ShaperConfig::default;
+        bad(ShaperConfig { alpha: 6.0, ..d() }, "alpha");
+        bad(
+            ShaperConfig {
+                alpha: f64::NAN,
+                ..d()
+            },
+            "alpha",
+        );
+        bad(
+            ShaperConfig {
+                nullspace_period: 0.0015,
+                ..d()
+            },
+            "nullspace_period",
+        );
+        bad(
+            ShaperConfig {
+                nullspace_period: 0.0,
+                ..d()
+            },
+            "nullspace_period",
+        );
+        bad(
+            ShaperConfig {
+                sine_period: Some(-1.0),
+                ..d()
+            },
+            "sine_period",
+        );
+        bad(
+            ShaperConfig {
+                qa: Qa::Values([0.0; NJ]),
+                ..d()
+            },
+            "qa",
+        );
+        let mut v = [1.0; NJ];
+        v[3] = f64::INFINITY;
+        bad(
+            ShaperConfig {
+                qa: Qa::Values(v),
+                ..d()
+            },
+            "qa[4]",
+        );
+    }
+}

@@ -1,0 +1,92 @@
+//! `Shaper::on_plan` and `Shaper::step` allocate nothing: a counting global allocator watches a
+//! run with plans, plan switches, a deadline miss and null-space sampling. Separate test binary,
+//! so the allocator only affects this test.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use unstuck_model::Panda;
+use unstuck_msgs::{PlanMsg, PlanStatus, StateMsg, NJ, NO_TICK, TICK};
+use unstuck_shaper::{Shaper, ShaperConfig};
+use unstuck_trajectory::Plan;
+
+struct Counting;
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: forwards to the system allocator, only counting calls.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+#[test]
+fn the_tick_path_does_not_allocate() {
+    const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+    let mut shaper = Box::new(
+        Shaper::new(
+            Panda::from_embedded().expect("model"),
+            ShaperConfig {
+                nullspace_period: 0.002,
+                ..ShaperConfig::default()
+            },
+        )
+        .expect("config"),
+    );
+    let plan = |deploy: u64, next: u64| PlanMsg {
+        goal_id: 1,
+        deploy_tick: deploy,
+        next_deploy_tick: next,
+        status: PlanStatus::Solved as u32,
+        closed_loop: 1,
+        solve_time_us: 1.0,
+        cost: 0.0,
+        plan: Plan::hold(Q0, deploy as f64 * TICK),
+    };
+    let mut q = Q0;
+    let before = allocs();
+    shaper.on_plan(&plan(0, 100)).expect("valid");
+    for k in 0..400u64 {
+        // Plan 100 arrives on time; plan 200 is missed and arrives at 250.
+        if k == 50 {
+            shaper.on_plan(&plan(100, 200)).expect("valid");
+        }
+        if k == 250 {
+            shaper.on_plan(&plan(200, NO_TICK)).expect("valid");
+        }
+        let mut s = StateMsg::zeroed(k);
+        s.q = q;
+        let t = shaper.step(&s).expect("valid");
+        for (qi, v) in q.iter_mut().zip(t.dq_ref) {
+            *qi += v * TICK;
+        }
+    }
+    let n = allocs() - before;
+    assert_eq!(shaper.plan_misses(), 1);
+    assert_eq!(n, 0, "{n} allocations in the tick path");
+}
