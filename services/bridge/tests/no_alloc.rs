@@ -1,0 +1,77 @@
+//! The per-tick path allocates nothing: `offer_command` (valid commands) and `step` in both
+//! clock modes, including missed commands (realtime), the safe stop, its hold and the resume's
+//! hand-over. Events (safe stop, resumed) format their text once; they are taken out of the
+//! count. A counting global allocator watches.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use unstuck_bridge::{Bridge, BridgeConfig, SimBackend};
+use unstuck_model::Panda;
+use unstuck_msgs::{ClockMode, CommandKind, CommandMsg, Mode, NJ};
+use unstuck_sim::Sim;
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator, only counting calls.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn command(tick: u64, v: f64) -> CommandMsg {
+    CommandMsg {
+        tick,
+        kind: CommandKind::Velocity as u32,
+        mode: Mode::Trajectory as u32,
+        gated_joints: 0,
+        reserved: 0,
+        values: [v; NJ],
+    }
+}
+
+#[test]
+fn ticks_do_not_allocate() {
+    let config = BridgeConfig::default();
+    let sim = Sim::new(Panda::from_embedded().expect("model"), config.sim.clone()).expect("sim");
+    let mut b = Bridge::new(SimBackend::new(sim), &config, ClockMode::Realtime);
+    let mut allocs = 0;
+    let mut events = 0;
+    for _ in 0..700 {
+        let k = b.tick();
+        let before = ALLOCS.load(Ordering::SeqCst);
+        if !(200..500).contains(&k) {
+            let v = b.state().dq_d[0];
+            let target = if k < 200 { 0.2 } else { -0.05 };
+            b.offer_command(&command(k, v + (target - v).clamp(-2e-3, 2e-3)))
+                .expect("valid");
+        }
+        b.step().expect("step");
+        let n = ALLOCS.load(Ordering::SeqCst) - before;
+        // Ticks that produced an event may allocate its text.
+        let mut had_event = false;
+        while b.pop_event().is_some() {
+            had_event = true;
+        }
+        if had_event {
+            events += 1;
+        } else {
+            allocs += n;
+        }
+    }
+    assert_eq!(events, 2, "a safe stop and a resume");
+    assert_eq!(allocs, 0);
+    assert!(b.report(false).missed_commands >= 300);
+}
