@@ -42,14 +42,20 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
     let mut mode_order = TickOrder::new();
     let (mut dropped_states, mut dropped_plans, mut dropped_modes, mut skipped) =
         (0u64, 0u64, 0u64, 0u64);
-    let mut last_state = Instant::now();
+    let mut last_state: Option<Instant> = None;
     let mut last_waiting_log: Option<Instant> = None;
     let mut streaming = false;
     let mut misses_logged = 0;
 
     while !ipc.shutdown_requested() {
-        if !states.wait(WAIT)? {
-            if last_state.elapsed() >= WAITING_LOG
+        let woke = match states.wait(WAIT) {
+            Ok(w) => w,
+            // SIGINT/SIGTERM interrupts the wait: a clean stop.
+            Err(_) if ipc.shutdown_requested() => break,
+            Err(e) => return Err(e.into()),
+        };
+        if !woke {
+            if last_state.is_none_or(|t| t.elapsed() >= WAITING_LOG)
                 && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
             {
                 info!(
@@ -115,7 +121,7 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
             }
         }
         let Some(s) = newest else { continue };
-        last_state = Instant::now();
+        last_state = Some(Instant::now());
         match shaper.step(&s) {
             Ok(t) => {
                 trajectory.send(&t)?;

@@ -1,0 +1,161 @@
+//! `[supervisor]`: interaction detection (Algorithm 1, line 1), admittance damping, safety gate.
+
+use serde::{Deserialize, Serialize};
+use unstuck_msgs::NJ;
+
+/// `[supervisor]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// Enter admittance when some |τ_ext,i| exceeds this (Nm, per joint, (0, 87]) for
+    /// `enter_dwell`.
+    pub enter_threshold: [f64; NJ],
+    /// Leave admittance when every |τ_ext,i| is below this (Nm, per joint, (0, enter]) for
+    /// `exit_dwell` (hysteresis).
+    pub exit_threshold: [f64; NJ],
+    /// s, [0, 10].
+    pub enter_dwell: f64,
+    /// s, [0, 60].
+    pub exit_dwell: f64,
+    /// Joint damping added in admittance mode, τ = τ_ext − D q̇ (Nm·s/rad per joint, [0, 10]);
+    /// all 0 is the paper's pure eq. (21).
+    pub admittance_damping: [f64; NJ],
+    /// Every limit the gate enforces is scaled by (1 − margin), [0, 0.2].
+    pub gate_margin: f64,
+    /// Distance kept from the position limits (rad, [0, 0.2]): velocity commands are braked so
+    /// that the joint stops this far from its limit.
+    pub position_margin: f64,
+    /// Width of the zone before `position_margin` where a braking torque acts in torque mode
+    /// (rad, [0.05, 0.5]).
+    pub brake_zone: f64,
+    /// How long to wait for state k once trajectory k is there (s, [0.001, 1]).
+    pub state_wait: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        SupervisorConfig {
+            enter_threshold: [4.0, 4.0, 4.0, 4.0, 2.0, 2.0, 2.0],
+            exit_threshold: [2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0],
+            enter_dwell: 0.02,
+            exit_dwell: 0.3,
+            admittance_damping: [1.0, 1.0, 1.0, 1.0, 0.3, 0.3, 0.1],
+            gate_margin: 0.01,
+            position_margin: 0.02,
+            brake_zone: 0.1,
+            state_wait: 0.02,
+        }
+    }
+}
+
+fn in_range(name: &str, x: f64, lo: f64, hi: f64, unit: &str) -> Result<(), String> {
+    if (lo..=hi).contains(&x) {
+        return Ok(());
+    }
+    let u = if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    };
+    Err(format!("{name} = {x}{u} is outside [{lo}, {hi}]{u}"))
+}
+
+impl SupervisorConfig {
+    /// Checks every field; the error names the field (joints 1-based) and its range.
+    pub fn validate(&self) -> Result<(), String> {
+        for i in 0..NJ {
+            let e = self.enter_threshold[i];
+            if !(e > 0.0 && e <= 87.0) {
+                return Err(format!(
+                    "enter_threshold[{}] = {e} Nm is outside (0, 87] Nm",
+                    i + 1
+                ));
+            }
+            let x = self.exit_threshold[i];
+            if !(x > 0.0 && x <= e) {
+                return Err(format!(
+                    "exit_threshold[{}] = {x} Nm is outside (0, enter_threshold[{}] = {e}] Nm",
+                    i + 1,
+                    i + 1
+                ));
+            }
+            in_range(
+                &format!("admittance_damping[{}]", i + 1),
+                self.admittance_damping[i],
+                0.0,
+                10.0,
+                "Nm*s/rad",
+            )?;
+        }
+        in_range("enter_dwell", self.enter_dwell, 0.0, 10.0, "s")?;
+        in_range("exit_dwell", self.exit_dwell, 0.0, 60.0, "s")?;
+        in_range("gate_margin", self.gate_margin, 0.0, 0.2, "")?;
+        in_range("position_margin", self.position_margin, 0.0, 0.2, "rad")?;
+        in_range("brake_zone", self.brake_zone, 0.05, 0.5, "rad")?;
+        in_range("state_wait", self.state_wait, 0.001, 1.0, "s")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_and_errors_name_the_field() {
+        let c: SupervisorConfig = toml::from_str("").expect("default");
+        assert_eq!(c, SupervisorConfig::default());
+        assert!(c.validate().is_ok());
+        let text = toml::to_string(&c).expect("renders");
+        assert_eq!(
+            toml::from_str::<SupervisorConfig>(&text).expect("parses"),
+            c
+        );
+        let e = toml::from_str::<SupervisorConfig>("enter_dwel = 1.0")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown field `enter_dwel`"), "{e}");
+        let bad = |c: SupervisorConfig, field: &str| {
+            let e = c.validate().unwrap_err();
+            assert!(e.contains(field), "{e}");
+        };
+        let d = SupervisorConfig::default;
+        let mut t = d();
+        t.exit_threshold[2] = 5.0;
+        bad(t, "exit_threshold[3]");
+        let mut t = d();
+        t.enter_threshold[0] = f64::NAN;
+        bad(t, "enter_threshold[1]");
+        let mut t = d();
+        t.admittance_damping[6] = -1.0;
+        bad(t, "admittance_damping[7]");
+        bad(
+            SupervisorConfig {
+                gate_margin: 0.5,
+                ..d()
+            },
+            "gate_margin",
+        );
+        bad(
+            SupervisorConfig {
+                exit_dwell: f64::INFINITY,
+                ..d()
+            },
+            "exit_dwell",
+        );
+        bad(
+            SupervisorConfig {
+                brake_zone: 0.0,
+                ..d()
+            },
+            "brake_zone",
+        );
+        bad(
+            SupervisorConfig {
+                state_wait: 0.0,
+                ..d()
+            },
+            "state_wait",
+        );
+    }
+}

@@ -1,0 +1,318 @@
+//! [`Supervisor`]: Algorithm 1 (hybrid dual-mode controller) behind the safety gate, no
+//! transport.
+
+use unstuck_model::Limits;
+use unstuck_msgs::{
+    CommandKind, CommandMsg, Mode, ModeEvent, ModeRequest, MsgError, StateMsg, TickOrder,
+    TrajectoryMsg, NJ,
+};
+
+use crate::gate::{Gate, GateSettings};
+use crate::modes::ModeMachine;
+use crate::SupervisorConfig;
+
+/// What one tick produces: the mode event (publish it first) and the command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// A mode switch that takes effect with this command.
+    pub event: Option<ModeEvent>,
+    /// Command `k`.
+    pub command: CommandMsg,
+}
+
+/// Why a trajectory got no command.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepError {
+    /// The trajectory itself is bad (validation, stale tick).
+    Bad(MsgError),
+    /// State `tick` has not been seen (the latest is `latest`, if any).
+    NoState {
+        /// Trajectory tick.
+        tick: u64,
+        /// Latest state tick.
+        latest: Option<u64>,
+    },
+}
+
+impl std::fmt::Display for StepError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StepError::Bad(e) => e.fmt(f),
+            StepError::NoState { tick, latest } => match latest {
+                Some(l) => write!(f, "no state for trajectory tick {tick} (latest state {l})"),
+                None => write!(f, "no state for trajectory tick {tick} (no state yet)"),
+            },
+        }
+    }
+}
+
+/// The supervisor (protocol step 3). Feed it every state ([`Supervisor::on_state`]), operator
+/// requests ([`Supervisor::request`]), and each trajectory ([`Supervisor::step`]).
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    config: SupervisorConfig,
+    modes: ModeMachine,
+    gate: Gate,
+    state_order: TickOrder,
+    traj_order: TickOrder,
+    latest: Option<StateMsg>,
+}
+
+impl Supervisor {
+    /// A supervisor for the robot's `limits` with a validated config.
+    pub fn new(limits: Limits, config: SupervisorConfig) -> Result<Self, String> {
+        config.validate()?;
+        Ok(Supervisor {
+            modes: ModeMachine::new(&config),
+            gate: Gate::new(
+                limits,
+                GateSettings {
+                    margin: config.gate_margin,
+                    position_margin: config.position_margin,
+                    brake_zone: config.brake_zone,
+                },
+            ),
+            config,
+            state_order: TickOrder::new(),
+            traj_order: TickOrder::new(),
+            latest: None,
+        })
+    }
+
+    /// The config in use.
+    pub fn config(&self) -> &SupervisorConfig {
+        &self.config
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.modes.mode()
+    }
+
+    /// Mode switches so far.
+    pub fn switches(&self) -> u64 {
+        self.modes.switches()
+    }
+
+    /// Tick of the latest state accepted.
+    pub fn latest_state_tick(&self) -> Option<u64> {
+        self.latest.map(|s| s.tick)
+    }
+
+    /// Accepts a state read from shared memory (`validate()`, ticks strictly increasing); a
+    /// refused one changes nothing.
+    pub fn on_state(&mut self, state: &StateMsg) -> Result<(), MsgError> {
+        state.validate()?;
+        self.state_order.accept("state", state.tick)?;
+        self.gate.observe(state);
+        self.latest = Some(*state);
+        Ok(())
+    }
+
+    /// Checks a trajectory read from shared memory without accepting its tick.
+    pub fn check_trajectory(&self, t: &TrajectoryMsg) -> Result<(), MsgError> {
+        t.validate()?;
+        let mut order = self.traj_order;
+        order.accept("trajectory", t.tick)
+    }
+
+    /// An operator's request (topic `mode_request`), applied with the next command.
+    pub fn request(&mut self, r: &ModeRequest) -> Result<Mode, MsgError> {
+        let mode = r.validate()?;
+        self.modes.request(mode);
+        Ok(mode)
+    }
+
+    /// Answers trajectory `k` with command `k`, using state `k` (which must be the latest state
+    /// accepted): decides the mode (Algorithm 1, line 1) and sends q̇_ref through the velocity
+    /// interface (line 4) or τ_ext − D q̇ through the torque interface (line 2, eq. 21), gated.
+    pub fn step(&mut self, t: &TrajectoryMsg) -> Result<Output, StepError> {
+        t.validate().map_err(StepError::Bad)?;
+        let latest = self.latest.map(|s| s.tick);
+        let state = match self.latest {
+            Some(s) if s.tick == t.tick => s,
+            _ => {
+                return Err(StepError::NoState {
+                    tick: t.tick,
+                    latest,
+                })
+            }
+        };
+        self.traj_order
+            .accept("trajectory", t.tick)
+            .map_err(StepError::Bad)?;
+        let event = self.modes.update(state.tick, &state.tau_ext_hat);
+        let mode = self.modes.mode();
+        let (kind, (values, gated_joints)) = match mode {
+            Mode::Trajectory => (CommandKind::Velocity, self.gate.velocity(&state, &t.dq_ref)),
+            Mode::Admittance => {
+                let d = &self.config.admittance_damping;
+                let tau: [f64; NJ] =
+                    std::array::from_fn(|i| state.tau_ext_hat[i] - d[i] * state.dq[i]);
+                (CommandKind::Torque, self.gate.torque(&state, &tau))
+            }
+        };
+        Ok(Output {
+            event,
+            command: CommandMsg {
+                tick: t.tick,
+                kind: kind as u32,
+                mode: mode as u32,
+                gated_joints,
+                reserved: 0,
+                values,
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use unstuck_msgs::{RobotModeCode, NO_TICK, TICK};
+
+    const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+
+    fn traj(k: u64, dq_ref: [f64; NJ]) -> TrajectoryMsg {
+        TrajectoryMsg {
+            tick: k,
+            goal_id: 1,
+            plan_deploy_tick: 0,
+            plan_misses: 0,
+            q_mpc: Q0,
+            dq_mpc: dq_ref,
+            ddq_mpc: [0.0; NJ],
+            dq_ns: [0.0; NJ],
+            dq_ref,
+            ns_unit: [0.0; NJ],
+            ns_scale: 0.0,
+            jacobian_rank: 6,
+            nullspace_on: 0,
+        }
+    }
+
+    fn state(k: u64, tau_ext: [f64; NJ], applied: u64) -> StateMsg {
+        let mut s = StateMsg::zeroed(k);
+        s.q = Q0;
+        s.q_d = Q0;
+        s.tau_ext_hat = tau_ext;
+        s.dq = [0.1; NJ];
+        s.dq_d = [0.1; NJ];
+        s.robot_mode = RobotModeCode::Move as u32;
+        s.applied_command_tick = applied;
+        s
+    }
+
+    fn sup() -> Supervisor {
+        Supervisor::new(Limits::panda(), SupervisorConfig::default()).expect("config")
+    }
+
+    #[test]
+    fn trajectory_mode_forwards_the_reference() {
+        let mut s = sup();
+        s.on_state(&state(0, [0.0; NJ], NO_TICK)).expect("valid");
+        let out = s.step(&traj(0, [0.1; NJ])).expect("answered");
+        assert!(out.event.is_none());
+        let c = out.command;
+        assert_eq!((c.tick, c.kind, c.mode, c.gated_joints), (0, 0, 0, 0));
+        assert_eq!(c.values, [0.1; NJ]);
+        assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn admittance_sends_tau_ext_plus_damping_gated() {
+        let mut s = sup();
+        let push = [0.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut event_at = None;
+        for k in 0..60u64 {
+            let applied = if k == 0 { NO_TICK } else { k - 1 };
+            let mut st = state(k, push, applied);
+            // The robot applied what we sent: the torque it holds is the last command.
+            st.tau_d = [0.3; NJ];
+            s.on_state(&st).expect("valid");
+            let out = s.step(&traj(k, [0.1; NJ])).expect("answered");
+            if let Some(e) = out.event {
+                assert_eq!(e.mode, Mode::Admittance as u32);
+                event_at = Some(k);
+                assert_eq!(out.command.kind, CommandKind::Torque as u32);
+            }
+            if out.command.kind == CommandKind::Torque as u32 {
+                let d = SupervisorConfig::default().admittance_damping;
+                for i in 0..NJ {
+                    let want = push[i] - d[i] * 0.1;
+                    let got = out.command.values[i];
+                    // Rate-limited to 0.99 Nm per tick from tau_d = 0.3 Nm.
+                    let step = 0.99 * 1000.0 * TICK;
+                    let expect = want.clamp(0.3 - step, 0.3 + step);
+                    assert!(
+                        (got - expect).abs() < 1e-12,
+                        "tick {k} joint {i}: {got} vs {expect}"
+                    );
+                }
+            }
+        }
+        assert_eq!(event_at, Some(20));
+        assert_eq!(s.mode(), Mode::Admittance);
+        // Pure eq. (21) with zero damping and a settled torque: τ = τ_ext exactly.
+        let mut s = Supervisor::new(
+            Limits::panda(),
+            SupervisorConfig {
+                admittance_damping: [0.0; NJ],
+                ..SupervisorConfig::default()
+            },
+        )
+        .expect("config");
+        s.request(&ModeRequest {
+            id: 1,
+            mode: Mode::Admittance as u32,
+            reserved: 0,
+        })
+        .expect("valid request");
+        let mut st = state(0, push, NO_TICK);
+        st.tau_d = push;
+        s.on_state(&st).expect("valid");
+        let out = s.step(&traj(0, [0.0; NJ])).expect("answered");
+        assert_eq!(out.event.expect("operator switch").reason, 1);
+        assert_eq!(out.command.values, push);
+        assert_eq!(out.command.gated_joints, 0);
+    }
+
+    #[test]
+    fn missing_or_bad_input_gets_no_command_and_changes_nothing() {
+        let mut s = sup();
+        assert!(matches!(
+            s.step(&traj(0, [0.0; NJ])),
+            Err(StepError::NoState {
+                tick: 0,
+                latest: None
+            })
+        ));
+        s.on_state(&state(5, [0.0; NJ], NO_TICK)).expect("valid");
+        assert!(s.on_state(&state(5, [0.0; NJ], NO_TICK)).is_err(), "repeat");
+        let mut bad = state(6, [0.0; NJ], NO_TICK);
+        bad.tau_ext_hat[2] = f64::NAN;
+        assert!(s.on_state(&bad).is_err());
+        assert_eq!(s.latest_state_tick(), Some(5));
+        assert!(s.step(&traj(4, [0.0; NJ])).is_err(), "not the latest state");
+        let mut t = traj(5, [0.0; NJ]);
+        t.dq_ref[0] = f64::INFINITY;
+        assert!(matches!(s.step(&t), Err(StepError::Bad(_))));
+        assert!(s
+            .request(&ModeRequest {
+                id: 0,
+                mode: 1,
+                reserved: 0
+            })
+            .is_err());
+        assert!(s
+            .request(&ModeRequest {
+                id: 3,
+                mode: 9,
+                reserved: 0
+            })
+            .is_err());
+        assert_eq!(s.mode(), Mode::Trajectory);
+        s.step(&traj(5, [0.0; NJ])).expect("answered");
+        assert!(s.check_trajectory(&traj(5, [0.0; NJ])).is_err(), "stale");
+    }
+}

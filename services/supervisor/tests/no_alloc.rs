@@ -1,0 +1,92 @@
+//! `Supervisor::on_state`, `request` and `step` allocate nothing: a counting global allocator
+//! watches trajectory ticks, a mode switch to admittance and torque ticks. Separate test binary,
+//! so the allocator only affects this test.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: forwards to the system allocator, only counting calls.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+use unstuck_model::Limits;
+use unstuck_msgs::{Mode, ModeRequest, RobotModeCode, StateMsg, TrajectoryMsg, NJ, NO_TICK};
+use unstuck_supervisor::{Supervisor, SupervisorConfig};
+
+#[test]
+fn the_tick_path_does_not_allocate() {
+    let mut sup = Supervisor::new(Limits::panda(), SupervisorConfig::default()).expect("config");
+    let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+    let before = allocs();
+    let mut applied = NO_TICK;
+    for k in 0..600u64 {
+        let mut s = StateMsg::zeroed(k);
+        s.q = q0;
+        s.q_d = q0;
+        s.robot_mode = RobotModeCode::Move as u32;
+        s.applied_command_tick = applied;
+        if (100..200).contains(&k) {
+            s.tau_ext_hat[1] = 6.0; // a push: admittance after 20 ms
+        }
+        sup.on_state(&s).expect("valid");
+        if k == 550 {
+            sup.request(&ModeRequest {
+                id: 1,
+                mode: Mode::Admittance as u32,
+                reserved: 0,
+            })
+            .expect("valid");
+        }
+        let t = TrajectoryMsg {
+            tick: k,
+            goal_id: 1,
+            plan_deploy_tick: 0,
+            plan_misses: 0,
+            q_mpc: q0,
+            dq_mpc: [0.2; NJ],
+            ddq_mpc: [0.0; NJ],
+            dq_ns: [0.0; NJ],
+            dq_ref: [0.2; NJ],
+            ns_unit: [0.0; NJ],
+            ns_scale: 0.0,
+            jacobian_rank: 6,
+            nullspace_on: 0,
+        };
+        let out = sup.step(&t).expect("answered");
+        applied = out.command.tick;
+    }
+    let n = allocs() - before;
+    assert_eq!(sup.switches(), 3);
+    assert_eq!(n, 0, "{n} allocations in the tick path");
+}
