@@ -1,4 +1,4 @@
-//! `unstuck run` as a user runs it: the real binary on the embedded default scenario.
+//! `unstuck run`'s own arguments: the default config it prints, unknown scenarios.
 
 use std::process::Command;
 
@@ -7,13 +7,9 @@ fn unstuck() -> Command {
 }
 
 #[test]
-fn default_run_writes_the_summary_fields() {
-    let dir = std::env::temp_dir().join(format!("unstuck-e2e-run-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join("summary.json");
+fn print_default_config_has_every_section() {
     let out = unstuck()
-        .args(["run", "--summary"])
-        .arg(&path)
+        .args(["run", "--print-default-config"])
         .output()
         .expect("runs");
     assert!(
@@ -22,28 +18,10 @@ fn default_run_writes_the_summary_fields() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("exp3-joint3-still"), "{text}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).expect("summary written"))
-            .expect("JSON");
-    for field in [
-        "final_q",
-        "goal_q",
-        "final_position_error_mm",
-        "final_orientation_error_deg",
-        "max_abs_dq",
-        "limit_violations",
-        "stiction_exposure",
-        "deadline_misses",
-        "ticks",
-        "mode_switches",
-        "status",
-    ] {
-        assert!(v.get(field).is_some(), "summary lacks {field}: {v}");
+    let t: toml::Table = toml::from_str(&text).expect("TOML");
+    for section in ["stack", "bridge", "planner", "shaper", "supervisor"] {
+        assert!(t.contains_key(section), "no [{section}] in\n{text}");
     }
-    assert_eq!(v["ticks"], 5500);
-    assert_eq!(v["limit_violations"], 0);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

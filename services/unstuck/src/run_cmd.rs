@@ -1,19 +1,52 @@
-//! `unstuck run`: runs a scenario and prints its summary (DESIGN §4).
+//! `unstuck run`: the launcher (DESIGN §4). It starts every process of the stack as its own OS
+//! process, watches them, runs a scenario to its end, prints a human summary and writes the JSON
+//! summary.
 //!
-//! Until the process stack (bridge, planner, shaper, supervisor over iceoryx2) is built, this runs
-//! the simulator alone: it holds the scenario's start configuration through the joint-velocity
-//! interface (zero velocity command) for the scenario's duration and reports what the arm did.
-//! Every joint stands still, so the stiction exposure is 100 % — the problem unstuck exists to
-//! solve.
+//! Order of events: the run's config file is written (the user's `--config` with the scenario's
+//! values on top) into the run directory; the planner, shaper and supervisor start and wait for
+//! state; the scenario's goal is sent to the planner (accepted as pending: no state yet); then
+//! the bridge starts the clock. That order makes lockstep runs deterministic from tick 0. The
+//! bridge ends the run at the scenario's duration; the launcher then stops the others with
+//! SIGTERM. A process that exits on its own is reported with its exit status and, with
+//! `--restart on-failure`, started again. Scenario faults (`[[faults]]`) kill a process at a
+//! given stack time and restart it after a delay, to see what the stack does.
 
-use std::path::PathBuf;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
-use unstuck_model::{JointVec, Panda};
-use unstuck_sim::{Command, Sim, SimConfig, DT};
+use anyhow::{bail, Context, Result};
+use unstuck_model::{Panda, NJ};
+use unstuck_msgs::{
+    BridgeEvent, BridgeEventKind, GoalRequest, GoalStatus, ModeEvent, PlannerStatus, RunReport,
+    StateMsg, TrajectoryMsg,
+};
+use unstuck_runtime::{ConfigFile, Ipc, Topic};
 
-use crate::scenario::{Scenario, DEFAULT_SCENARIO};
-use crate::summary::SummaryBuilder;
+use crate::scenario::{Fault, LoopMode, Scenario, DEFAULT_SCENARIO};
+use crate::summary::{ProcessReport, RunContext, Summary};
+
+/// The processes, in start order (the bridge last: it starts the clock).
+pub const PROCESSES: [&str; 4] = ["planner", "shaper", "supervisor", "bridge"];
+
+/// Restart policy for processes that exit on their own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Restart {
+    /// Report and go on without it.
+    Never,
+    /// Start it again when it exits with a failure (non-zero status or a signal).
+    OnFailure,
+}
+
+/// Clock mode on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClockArg {
+    /// Deterministic, as fast as the processes allow.
+    Lockstep,
+    /// 1 kHz wall clock.
+    Realtime,
+}
 
 /// Arguments of `unstuck run`.
 #[derive(Debug, clap::Args)]
@@ -21,42 +54,619 @@ pub struct RunArgs {
     /// A shipped scenario's name or a scenario TOML file.
     #[arg(long, default_value = DEFAULT_SCENARIO)]
     scenario: String,
-    /// Write the JSON summary to this file.
+    /// Clock mode (default: the scenario's, else the config's, else lockstep).
+    #[arg(long, value_enum)]
+    clock: Option<ClockArg>,
+    /// The stack's config file (sections per process); the scenario's values go on top.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Write the JSON summary to this file (default: summary.json in the run directory).
     #[arg(long, value_name = "FILE.json")]
     summary: Option<PathBuf>,
+    /// Directory for the run's config, logs and summary (default: runs/<scenario>-<unix time>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Namespace of the stack's shared memory (default: the config's, else "unstuck").
+    #[arg(long, value_name = "NAME")]
+    namespace: Option<String>,
+    /// What to do when a process exits on its own.
+    #[arg(long, value_enum, default_value = "never")]
+    restart: Restart,
+    /// Print the default config of every process (one file, a section each) and exit.
+    #[arg(long)]
+    print_default_config: bool,
+}
+
+/// Where the service binaries are: beside this executable (as cargo builds them), or in
+/// `UNSTUCK_BIN_DIR`.
+pub fn bin_dir() -> Result<PathBuf> {
+    if let Ok(d) = std::env::var("UNSTUCK_BIN_DIR") {
+        return Ok(PathBuf::from(d));
+    }
+    let exe = std::env::current_exe().context("locating the unstuck executable")?;
+    Ok(exe
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(".")))
+}
+
+fn binary(dir: &Path, process: &str) -> Result<PathBuf> {
+    let p = dir.join(format!("unstuck-{process}{}", std::env::consts::EXE_SUFFIX));
+    if !p.exists() {
+        bail!(
+            "{} is not built (build every binary with `cargo build --release`, or set UNSTUCK_BIN_DIR)",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+fn set(table: &mut toml::Table, path: &[&str], value: toml::Value) {
+    let (last, parents) = path.split_last().expect("non-empty path");
+    let mut t = table;
+    for key in parents {
+        let entry = t
+            .entry(key.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if !entry.is_table() {
+            *entry = toml::Value::Table(toml::Table::new());
+        }
+        t = entry.as_table_mut().expect("just made a table");
+    }
+    t.insert(last.to_string(), value);
+}
+
+fn floats(v: &[f64]) -> toml::Value {
+    toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect())
+}
+
+/// The run's config: the user's file with the scenario's values on top.
+pub fn run_config(
+    base: &toml::Table,
+    scenario: &Scenario,
+    panda: &Panda,
+    namespace: &str,
+    clock: ClockArg,
+) -> Result<toml::Table> {
+    let mut t = base.clone();
+    set(
+        &mut t,
+        &["stack", "namespace"],
+        toml::Value::String(namespace.into()),
+    );
+    let clock_name = match clock {
+        ClockArg::Lockstep => "lockstep",
+        ClockArg::Realtime => "realtime",
+    };
+    set(
+        &mut t,
+        &["stack", "clock"],
+        toml::Value::String(clock_name.into()),
+    );
+    let ticks = (scenario.duration() / 1e-3).round() as i64;
+    set(
+        &mut t,
+        &["bridge", "max_ticks"],
+        toml::Value::Integer(ticks),
+    );
+    set(
+        &mut t,
+        &["bridge", "exposure_window"],
+        floats(&[0.1 * scenario.tf, 0.9 * scenario.tf]),
+    );
+    set(
+        &mut t,
+        &["bridge", "sim", "seed"],
+        toml::Value::Integer(scenario.seed as i64),
+    );
+    set(&mut t, &["bridge", "sim", "q0"], floats(&scenario.q0));
+    let pushes = toml::Value::try_from(&scenario.pushes).context("scenario pushes")?;
+    set(&mut t, &["bridge", "sim", "pushes"], pushes);
+    let loop_name = match scenario.loop_mode {
+        LoopMode::Closed => "closed",
+        LoopMode::Open => "open",
+    };
+    set(
+        &mut t,
+        &["planner", "initial_state"],
+        toml::Value::String(loop_name.into()),
+    );
+    // The planner keeps room in the velocity bound for the null-space motion (Sec. II-B): |q̇_NS,i|
+    // ≤ α because q̇_nsu is a unit vector; capped at half of q̇_max so that a large α (the paper's
+    // Experiment 1 uses 3 rad/s) still leaves a plan; the supervisor's gate holds the limit.
+    let margin: Vec<f64> = (0..NJ)
+        .map(|i| {
+            if scenario.nullspace {
+                scenario.alpha.min(0.5 * panda.limits().dq_max[i])
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    set(&mut t, &["planner", "dq_margin"], floats(&margin));
+    set(
+        &mut t,
+        &["shaper", "nullspace"],
+        toml::Value::Boolean(scenario.nullspace),
+    );
+    set(
+        &mut t,
+        &["shaper", "alpha"],
+        toml::Value::Float(scenario.alpha),
+    );
+    set(
+        &mut t,
+        &["shaper", "nullspace_period"],
+        toml::Value::Float(scenario.nullspace_period),
+    );
+    if let Some(p) = scenario.nullspace_sine_period {
+        set(&mut t, &["shaper", "sine_period"], toml::Value::Float(p));
+    }
+    Ok(t)
+}
+
+/// One process of the stack, as the launcher runs it.
+#[derive(Debug)]
+struct Proc {
+    name: &'static str,
+    binary: PathBuf,
+    config: PathBuf,
+    log: PathBuf,
+    child: Option<Child>,
+    pid: u32,
+    restarts: u32,
+    exit: Option<String>,
+    /// Killed on purpose (a scenario fault): its exit is expected.
+    killed_by_fault: bool,
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => c.to_string(),
+        (None, Some(s)) => format!("signal {s}"),
+        _ => "unknown".into(),
+    }
+}
+
+impl Proc {
+    fn start(&mut self) -> Result<()> {
+        let log = File::options()
+            .create(true)
+            .append(true)
+            .open(&self.log)
+            .with_context(|| format!("log file {}", self.log.display()))?;
+        let child = Command::new(&self.binary)
+            .arg("--config")
+            .arg(&self.config)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {}", self.binary.display()))?;
+        self.pid = child.id();
+        self.child = Some(child);
+        self.exit = None;
+        self.killed_by_fault = false;
+        Ok(())
+    }
+
+    /// The exit status if it has exited since the last call.
+    fn poll(&mut self) -> Option<ExitStatus> {
+        let child = self.child.as_mut()?;
+        match child.try_wait() {
+            Ok(Some(s)) => {
+                self.child = None;
+                self.exit = Some(describe(s));
+                Some(s)
+            }
+            _ => None,
+        }
+    }
+
+    fn signal(&self, sig: rustix::process::Signal) {
+        if self.child.is_some() {
+            if let Some(pid) = rustix::process::Pid::from_raw(self.pid as i32) {
+                let _ = rustix::process::kill_process(pid, sig);
+            }
+        }
+    }
+
+    /// SIGTERM, then SIGKILL after `grace`.
+    fn stop(&mut self, grace: Duration) {
+        if self.child.is_none() {
+            return;
+        }
+        self.signal(rustix::process::Signal::TERM);
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline {
+            if self.poll().is_some() {
+                if self.exit.as_deref() == Some("0") {
+                    self.exit = Some("terminated".into());
+                }
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.child = None;
+        self.exit = Some("killed after SIGTERM timeout".into());
+    }
+
+    fn report(&self) -> ProcessReport {
+        ProcessReport {
+            name: self.name.to_string(),
+            pid: self.pid,
+            restarts: self.restarts,
+            exit: self.exit.clone().unwrap_or_else(|| "running".into()),
+            log: self.log.display().to_string(),
+        }
+    }
+}
+
+/// The last lines of a log file, for error messages.
+fn tail(path: &Path, lines: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+/// Prints the default config of every process as one file.
+fn print_default_config(dir: &Path) -> Result<()> {
+    let mut merged = toml::Table::new();
+    for p in PROCESSES {
+        let out = Command::new(binary(dir, p)?)
+            .arg("--print-default-config")
+            .output()?;
+        if !out.status.success() {
+            bail!(
+                "unstuck-{p} --print-default-config failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        let t: toml::Table = toml::from_str(&String::from_utf8_lossy(&out.stdout))
+            .with_context(|| format!("unstuck-{p} --print-default-config"))?;
+        for (k, v) in t {
+            merged.entry(k).or_insert(v);
+        }
+    }
+    print!("{}", toml::to_string(&merged)?);
+    Ok(())
 }
 
 /// Runs `unstuck run`.
 pub fn run(args: &RunArgs) -> Result<()> {
+    let dir = bin_dir()?;
+    if args.print_default_config {
+        return print_default_config(&dir);
+    }
     let panda = Panda::from_embedded()?;
     let scenario = Scenario::load(&args.scenario, panda.limits())?;
-    let config = SimConfig {
-        seed: scenario.seed,
-        q0: scenario.q0,
-        pushes: scenario.pushes.clone(),
-        ..SimConfig::default()
+    let user =
+        ConfigFile::read(args.config.as_deref()).map_err(|e| anyhow::anyhow!("--config: {e}"))?;
+    let user_table: toml::Table = match &args.config {
+        Some(p) => toml::from_str(&std::fs::read_to_string(p)?)?,
+        None => toml::Table::new(),
     };
-    let mut sim = Sim::new(panda.clone(), config)?;
-    let q0 = JointVec::from(scenario.q0);
-    let mut summary = SummaryBuilder::new(*panda.limits(), scenario.tf, q0);
-    let ticks = (scenario.duration() / DT).round() as u64;
-    let hold = Command::Velocity(JointVec::zeros());
-    for _ in 0..ticks {
-        let s = sim.step(&hold);
-        summary.tick(s.time, &s.q, &s.dq);
-    }
-    let status = match sim.state().error {
-        Some(e) => format!("reflex: {e}"),
+    let stack: unstuck_runtime::StackSection = user
+        .section("stack")
+        .map_err(|e| anyhow::anyhow!("--config: {e}"))?;
+    let namespace = args.namespace.clone().unwrap_or(stack.namespace.clone());
+    let from_setting = |c: unstuck_runtime::ClockSetting| match c {
+        unstuck_runtime::ClockSetting::Lockstep => ClockArg::Lockstep,
+        unstuck_runtime::ClockSetting::Realtime => ClockArg::Realtime,
+    };
+    let clock = args
+        .clock
+        .or(scenario.clock.map(from_setting))
+        .unwrap_or(from_setting(stack.clock));
+    let binaries: Vec<PathBuf> = PROCESSES
+        .iter()
+        .map(|p| binary(&dir, p))
+        .collect::<Result<_>>()?;
+
+    let run_dir = match &args.out {
+        Some(d) => d.clone(),
         None => {
-            "held start configuration (simulator only; the process stack is not built yet)".into()
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0);
+            PathBuf::from("runs").join(format!("{}-{secs}", scenario.name))
         }
     };
-    let out = summary.finish(&panda, &scenario.name, &status, &q0);
-    out.print_human();
-    if let Some(path) = &args.summary {
-        std::fs::write(path, serde_json::to_string_pretty(&out)? + "\n")
-            .with_context(|| format!("--summary {}", path.display()))?;
-        println!("summary       {}", path.display());
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("run directory {}", run_dir.display()))?;
+    let config_path = run_dir.join("config.toml");
+    let table = run_config(&user_table, &scenario, &panda, &namespace, clock)?;
+    std::fs::write(&config_path, toml::to_string(&table)?)
+        .with_context(|| format!("writing {}", config_path.display()))?;
+
+    let ipc = Ipc::new("launcher", &namespace)?;
+    let reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
+    let events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
+    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
+    let statuses = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
+    let goals = ipc.goal_client()?;
+
+    let mut procs: Vec<Proc> = PROCESSES
+        .iter()
+        .zip(binaries)
+        .map(|(name, binary)| Proc {
+            name,
+            binary,
+            config: config_path.clone(),
+            log: run_dir.join(format!("{name}.log")),
+            child: None,
+            pid: 0,
+            restarts: 0,
+            exit: None,
+            killed_by_fault: false,
+        })
+        .collect();
+    let wall = Instant::now();
+    println!(
+        "unstuck run: {} ({:?} clock, namespace {}), files in {}",
+        scenario.name,
+        clock,
+        namespace,
+        run_dir.display()
+    );
+
+    let outcome = drive(
+        &scenario,
+        args.restart,
+        &mut procs,
+        &ipc,
+        &goals,
+        Observers {
+            reports: &reports,
+            events: &events,
+            modes: &modes,
+            statuses: &statuses,
+            states: &states,
+            trajectories: &trajectories,
+        },
+    );
+    for p in procs.iter_mut() {
+        p.stop(Duration::from_secs(3));
+    }
+    let outcome = outcome?;
+    let ctx = RunContext {
+        scenario: scenario.name.clone(),
+        clock: format!("{clock:?}").to_lowercase(),
+        namespace,
+        status: outcome.status.clone(),
+        goal: scenario.goal,
+        plan_misses: outcome.plan_misses,
+        mode_switches: outcome.mode_switches,
+        replans: outcome.planner.map(|s| s.replans).unwrap_or(0),
+        replan_failures: outcome.planner.map(|s| s.failures).unwrap_or(0),
+        wall_s: wall.elapsed().as_secs_f64(),
+        events: outcome.events.clone(),
+        processes: procs.iter().map(Proc::report).collect(),
+        run_dir: run_dir.display().to_string(),
+    };
+    let Some(report) = outcome.report else {
+        bail!(
+            "{}: the bridge published no run report (see {})",
+            outcome.status,
+            run_dir.display()
+        );
+    };
+    let summary = Summary::new(&panda, &report, ctx);
+    summary.print_human();
+    let summary_path = args
+        .summary
+        .clone()
+        .unwrap_or_else(|| run_dir.join("summary.json"));
+    std::fs::write(
+        &summary_path,
+        serde_json::to_string_pretty(&summary)? + "\n",
+    )
+    .with_context(|| format!("--summary {}", summary_path.display()))?;
+    println!("summary         {}", summary_path.display());
+    if outcome.status != "completed" {
+        bail!("run did not complete: {}", outcome.status);
     }
     Ok(())
+}
+
+struct Observers<'a> {
+    reports: &'a unstuck_runtime::Subscriber<RunReport>,
+    events: &'a unstuck_runtime::Subscriber<BridgeEvent>,
+    modes: &'a unstuck_runtime::Subscriber<ModeEvent>,
+    statuses: &'a unstuck_runtime::Subscriber<PlannerStatus>,
+    states: &'a unstuck_runtime::Subscriber<StateMsg>,
+    trajectories: &'a unstuck_runtime::Subscriber<TrajectoryMsg>,
+}
+
+#[derive(Debug, Default)]
+struct Outcome {
+    status: String,
+    report: Option<RunReport>,
+    planner: Option<PlannerStatus>,
+    plan_misses: u64,
+    mode_switches: u64,
+    events: Vec<String>,
+}
+
+fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
+    sub: &unstuck_runtime::Subscriber<T>,
+    mut f: impl FnMut(T),
+) -> Result<()> {
+    while let Some(m) = sub.receive()? {
+        f(m);
+    }
+    Ok(())
+}
+
+fn drive(
+    scenario: &Scenario,
+    restart: Restart,
+    procs: &mut [Proc],
+    ipc: &Ipc,
+    goals: &unstuck_runtime::GoalClient,
+    obs: Observers<'_>,
+) -> Result<Outcome> {
+    let mut out = Outcome::default();
+    let (bridge, others) = procs.split_last_mut().expect("the bridge is last");
+    for p in others.iter_mut() {
+        p.start()?;
+    }
+    // The goal, before the clock starts.
+    let request = GoalRequest {
+        id: 1,
+        q_f: scenario.goal,
+        t_f: scenario.tf,
+    };
+    match goals.request(&request, Duration::from_secs(20))? {
+        None => bail!(
+            "the planner did not answer the goal within 20 s; its log ({}):\n{}",
+            others[0].log.display(),
+            tail(&others[0].log, 10)
+        ),
+        Some(r) if r.goal_status()? == GoalStatus::Rejected => {
+            bail!("the planner rejected the scenario's goal: {}", r.reason)
+        }
+        Some(_) => {}
+    }
+    bridge.start()?;
+
+    let mut faults: Vec<(Fault, bool, Option<f64>)> = scenario
+        .faults
+        .iter()
+        .map(|f| (f.clone(), false, None))
+        .collect();
+    let mut now = 0.0f64;
+    let limit = Instant::now() + Duration::from_secs_f64(scenario.duration() * 20.0 + 120.0);
+    loop {
+        obs.reports.wait(Duration::from_millis(10))?;
+        drain(obs.reports, |r| out.report = Some(r))?;
+        drain(obs.events, |e| {
+            let kind = e
+                .event_kind()
+                .map(|k| format!("{k:?}"))
+                .unwrap_or_else(|_| "unknown".into());
+            if !matches!(
+                e.event_kind(),
+                Ok(BridgeEventKind::Started | BridgeEventKind::Finished)
+            ) {
+                out.events.push(format!(
+                    "t={:.3} s {kind}: {}",
+                    e.tick as f64 * 1e-3,
+                    e.detail
+                ));
+            }
+        })?;
+        drain(obs.modes, |m| {
+            out.mode_switches = out.mode_switches.max(m.switches);
+            if let Ok((mode, prev, reason)) = m.validate() {
+                out.events.push(format!(
+                    "t={:.3} s mode {} → {} ({reason:?}, max |τ_ext| {:.2} Nm)",
+                    m.tick as f64 * 1e-3,
+                    prev.name(),
+                    mode.name(),
+                    m.tau_ext_max
+                ));
+            }
+        })?;
+        drain(obs.statuses, |s| out.planner = Some(s))?;
+        drain(obs.states, |s| now = now.max(s.time))?;
+        drain(obs.trajectories, |t| {
+            out.plan_misses = out.plan_misses.max(t.plan_misses)
+        })?;
+
+        // Scenario faults: kill at a stack time, restart after a delay.
+        for (f, killed, restart_at) in faults.iter_mut() {
+            if let Some(p) = others
+                .iter_mut()
+                .chain(std::iter::once(&mut *bridge))
+                .find(|p| p.name == f.kill)
+            {
+                if !*killed && now >= f.at {
+                    p.killed_by_fault = true;
+                    p.signal(rustix::process::Signal::KILL);
+                    *killed = true;
+                    *restart_at = f.restart_after.map(|d| now + d);
+                    out.events
+                        .push(format!("t={now:.3} s fault: killed {} (SIGKILL)", p.name));
+                }
+                if let Some(at) = *restart_at {
+                    if *killed && now >= at && p.child.is_none() {
+                        p.restarts += 1;
+                        p.start()?;
+                        *restart_at = None;
+                        out.events
+                            .push(format!("t={now:.3} s fault: restarted {}", p.name));
+                    }
+                }
+            }
+        }
+        for p in others.iter_mut() {
+            if let Some(status) = p.poll() {
+                if p.killed_by_fault {
+                    continue;
+                }
+                out.events.push(format!(
+                    "t={now:.3} s {} exited with status {}",
+                    p.name,
+                    describe(status)
+                ));
+                if restart == Restart::OnFailure && !status.success() && p.restarts < 5 {
+                    p.restarts += 1;
+                    p.start()?;
+                    out.events
+                        .push(format!("t={now:.3} s restarted {} (on-failure)", p.name));
+                }
+            }
+        }
+        if let Some(status) = bridge.poll() {
+            // Last reports and events.
+            std::thread::sleep(Duration::from_millis(20));
+            drain(obs.reports, |r| out.report = Some(r))?;
+            drain(obs.events, |e| {
+                if let Ok(BridgeEventKind::LockstepTimeout | BridgeEventKind::SafeStop) =
+                    e.event_kind()
+                {
+                    out.events.push(format!(
+                        "t={:.3} s {:?}: {}",
+                        e.tick as f64 * 1e-3,
+                        e.event_kind(),
+                        e.detail
+                    ));
+                }
+            })?;
+            drain(obs.statuses, |s| out.planner = Some(s))?;
+            drain(obs.trajectories, |t| {
+                out.plan_misses = out.plan_misses.max(t.plan_misses)
+            })?;
+            out.status = match (status.code(), out.report.map(|r| r.finished)) {
+                (Some(0), Some(1)) => "completed".into(),
+                (Some(3), _) => {
+                    "stopped: a participant did not answer in lockstep (see events)".into()
+                }
+                _ => format!(
+                    "the bridge exited with status {}; its log ({}):\n{}",
+                    describe(status),
+                    bridge.log.display(),
+                    tail(&bridge.log, 10)
+                ),
+            };
+            return Ok(out);
+        }
+        if ipc.shutdown_requested() {
+            out.status = "interrupted".into();
+            return Ok(out);
+        }
+        if Instant::now() > limit {
+            out.status = "the run took too long (launcher timeout)".into();
+            return Ok(out);
+        }
+    }
 }

@@ -7,7 +7,21 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_runtime::ClockSetting;
 use unstuck_sim::{Push, SimConfig};
+
+/// A fault the launcher injects: SIGKILL a process at a stack time, optionally start it again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    /// Stack time (s) at which the process is killed.
+    pub at: f64,
+    /// Which process: `planner`, `shaper`, `supervisor` or `bridge`.
+    pub kill: String,
+    /// Start it again this long after (s); never, when absent.
+    #[serde(default)]
+    pub restart_after: Option<f64>,
+}
 
 /// The paper's eq. (22) start configuration.
 pub const EQ22_Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
@@ -75,6 +89,12 @@ pub struct Scenario {
     /// Operator pushes on the end effector, `[[pushes]]` tables (see `unstuck_sim::Push`).
     #[serde(default)]
     pub pushes: Vec<Push>,
+    /// Clock mode this scenario is meant for (`unstuck run --clock` overrides it).
+    #[serde(default)]
+    pub clock: Option<ClockSetting>,
+    /// Faults to inject, `[[faults]]` tables.
+    #[serde(default)]
+    pub faults: Vec<Fault>,
 }
 
 fn default_name() -> String {
@@ -172,6 +192,26 @@ impl Scenario {
         }
         if !(self.settle >= 0.0 && self.settle <= 60.0) {
             bail!("settle = {} s is outside [0, 60] s", self.settle);
+        }
+        for (i, f) in self.faults.iter().enumerate() {
+            if !["planner", "shaper", "supervisor", "bridge"].contains(&f.kill.as_str()) {
+                bail!(
+                    "faults[{i}].kill = {:?} must be one of planner, shaper, supervisor, bridge",
+                    f.kill
+                );
+            }
+            if !(f.at >= 0.0 && f.at <= self.duration()) {
+                bail!(
+                    "faults[{i}].at = {} s is outside [0, {}] s (the run)",
+                    f.at,
+                    self.duration()
+                );
+            }
+            if let Some(d) = f.restart_after {
+                if !(d > 0.0 && d <= 60.0) {
+                    bail!("faults[{i}].restart_after = {d} s is outside (0, 60] s");
+                }
+            }
         }
         let sim = SimConfig {
             pushes: self.pushes.clone(),

@@ -1,16 +1,33 @@
-//! The run summary (DESIGN §4): accumulated tick by tick from the measured robot state, printed
-//! for people and written as JSON with the contract's field names.
+//! The run summary (DESIGN §4), built from the bridge's run report (which sees every tick, so
+//! nothing is lost to a slow observer), the planner's status and the mode events; printed for
+//! people and written as JSON with the contract's field names.
 
 use serde::Serialize;
-use unstuck_model::{JointVec, Limits, Panda, NJ};
+use unstuck_model::{JointVec, Panda, NJ};
+use unstuck_msgs::RunReport;
 
-/// Velocity below which a joint counts as still for the stiction exposure (rad/s).
+/// Velocity below which a joint counts as still for the stiction exposure (rad/s); the bridge
+/// counts with the same threshold.
 pub const STILL_VELOCITY: f64 = 0.01;
+
+/// What happened to one process during a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessReport {
+    pub name: String,
+    pub pid: u32,
+    pub restarts: u32,
+    /// Exit status as the launcher saw it ("0", "signal 9", "running" …).
+    pub exit: String,
+    pub log: String,
+}
 
 /// The JSON summary of one run.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub scenario: String,
+    pub clock: String,
+    pub namespace: String,
+    /// `completed`, or what stopped the run.
     pub status: String,
     pub final_q: [f64; NJ],
     pub goal_q: [f64; NJ],
@@ -21,96 +38,96 @@ pub struct Summary {
     pub limit_violations: u64,
     /// Per joint: the fraction of ticks in [0.1 T_F, 0.9 T_F] with |q̇ᵢ| < 0.01 rad/s.
     pub stiction_exposure: [f64; NJ],
+    /// Commands missing at the bridge's deadline plus plans missing at their deployment tick.
     pub deadline_misses: u64,
+    pub command_misses: u64,
+    pub plan_misses: u64,
     pub ticks: u64,
     pub mode_switches: u64,
-    /// Simulated seconds.
+    pub safe_stops: u64,
+    pub reflexes: u64,
+    pub bad_commands: u64,
+    pub replans: u64,
+    pub replan_failures: u64,
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    pub latency_max_us: f64,
     pub simulated_s: f64,
+    pub wall_s: f64,
+    pub events: Vec<String>,
+    pub processes: Vec<ProcessReport>,
+    pub run_dir: String,
 }
 
-/// Accumulates a [`Summary`] from each tick's measured state.
-#[derive(Debug, Clone)]
-pub struct SummaryBuilder {
-    limits: Limits,
-    tf: f64,
-    max_abs_dq: [f64; NJ],
-    still: [u64; NJ],
-    interior: u64,
-    limit_violations: u64,
-    ticks: u64,
-    last_q: JointVec,
-    last_t: f64,
-}
-
-impl SummaryBuilder {
-    /// Starts a summary for a motion with final time `tf`.
-    pub fn new(limits: Limits, tf: f64, q0: JointVec) -> Self {
-        SummaryBuilder {
-            limits,
-            tf,
-            max_abs_dq: [0.0; NJ],
-            still: [0; NJ],
-            interior: 0,
-            limit_violations: 0,
-            ticks: 0,
-            last_q: q0,
-            last_t: 0.0,
-        }
-    }
-
-    /// Adds one tick's measured joint positions and velocities at time `t` (s).
-    pub fn tick(&mut self, t: f64, q: &JointVec, dq: &JointVec) {
-        self.ticks += 1;
-        for i in 0..NJ {
-            self.max_abs_dq[i] = self.max_abs_dq[i].max(dq[i].abs());
-        }
-        if self.limits.check_q(q).is_err() || self.limits.check_dq(dq).is_err() {
-            self.limit_violations += 1;
-        }
-        if t >= 0.1 * self.tf && t <= 0.9 * self.tf {
-            self.interior += 1;
-            for i in 0..NJ {
-                if dq[i].abs() < STILL_VELOCITY {
-                    self.still[i] += 1;
-                }
-            }
-        }
-        self.last_q = *q;
-        self.last_t = t;
-    }
-
-    /// The summary, with the end-effector errors of the last measured q against `goal`.
-    pub fn finish(&self, panda: &Panda, scenario: &str, status: &str, goal: &JointVec) -> Summary {
-        let reached = panda.ee_pose(&self.last_q);
-        let target = panda.ee_pose(goal);
-        let pos_err = (reached.translation.vector - target.translation.vector).norm();
-        let rot_err = (target.rotation * reached.rotation.inverse()).angle();
-        let exposure = std::array::from_fn(|i| {
-            if self.interior == 0 {
-                0.0
-            } else {
-                self.still[i] as f64 / self.interior as f64
-            }
-        });
-        Summary {
-            scenario: scenario.to_string(),
-            status: status.to_string(),
-            final_q: self.last_q.into(),
-            goal_q: (*goal).into(),
-            final_position_error_mm: pos_err * 1e3,
-            final_orientation_error_deg: rot_err.to_degrees(),
-            max_abs_dq: self.max_abs_dq,
-            limit_violations: self.limit_violations,
-            stiction_exposure: exposure,
-            deadline_misses: 0,
-            ticks: self.ticks,
-            mode_switches: 0,
-            simulated_s: self.last_t,
-        }
-    }
+/// The parts of a summary that are not in the run report.
+#[derive(Debug, Clone, Default)]
+pub struct RunContext {
+    pub scenario: String,
+    pub clock: String,
+    pub namespace: String,
+    pub status: String,
+    pub goal: [f64; NJ],
+    pub plan_misses: u64,
+    pub mode_switches: u64,
+    pub replans: u64,
+    pub replan_failures: u64,
+    pub wall_s: f64,
+    pub events: Vec<String>,
+    pub processes: Vec<ProcessReport>,
+    pub run_dir: String,
 }
 
 impl Summary {
+    /// Combines the bridge's last run report with the run's context.
+    pub fn new(panda: &Panda, report: &RunReport, ctx: RunContext) -> Self {
+        let final_q = JointVec::from(report.final_q);
+        let goal = JointVec::from(ctx.goal);
+        let reached = panda.ee_pose(&final_q);
+        let target = panda.ee_pose(&goal);
+        let exposure = std::array::from_fn(|i| {
+            if report.window_ticks == 0 {
+                0.0
+            } else {
+                report.still_ticks[i] as f64 / report.window_ticks as f64
+            }
+        });
+        Summary {
+            scenario: ctx.scenario,
+            clock: ctx.clock,
+            namespace: ctx.namespace,
+            status: ctx.status,
+            final_q: report.final_q,
+            goal_q: ctx.goal,
+            final_position_error_mm: (reached.translation.vector - target.translation.vector)
+                .norm()
+                * 1e3,
+            final_orientation_error_deg: (target.rotation * reached.rotation.inverse())
+                .angle()
+                .to_degrees(),
+            max_abs_dq: report.max_abs_dq,
+            limit_violations: report.limit_violations,
+            stiction_exposure: exposure,
+            deadline_misses: report.missed_commands + ctx.plan_misses,
+            command_misses: report.missed_commands,
+            plan_misses: ctx.plan_misses,
+            ticks: report.ticks,
+            mode_switches: ctx.mode_switches,
+            safe_stops: report.safe_stops,
+            reflexes: report.reflexes,
+            bad_commands: report.bad_commands,
+            replans: ctx.replans,
+            replan_failures: ctx.replan_failures,
+            latency_p50_us: report.latency_p50_us,
+            latency_p99_us: report.latency_p99_us,
+            latency_max_us: report.latency_max_us,
+            simulated_s: report.tick as f64 * 1e-3,
+            wall_s: ctx.wall_s,
+            events: ctx.events,
+            processes: ctx.processes,
+            run_dir: ctx.run_dir,
+        }
+    }
+
     /// Prints the summary for people.
     pub fn print_human(&self) {
         let row = |v: &[f64; NJ], scale: f64| {
@@ -119,27 +136,52 @@ impl Summary {
                 .collect::<Vec<_>>()
                 .join(" ")
         };
-        println!("scenario      {}", self.scenario);
-        println!("status        {}", self.status);
         println!(
-            "ticks         {} ({:.3} s simulated)",
-            self.ticks, self.simulated_s
+            "scenario        {}  ({} clock, namespace {})",
+            self.scenario, self.clock, self.namespace
         );
-        println!("final q       {} rad", row(&self.final_q, 1.0));
-        println!("goal q        {} rad", row(&self.goal_q, 1.0));
+        println!("status          {}", self.status);
         println!(
-            "final error   {:.3} mm, {:.3} deg (end effector, eq. 23)",
+            "time            {:.3} s simulated in {:.2} s wall ({} ticks)",
+            self.simulated_s, self.wall_s, self.ticks
+        );
+        println!("final q         {} rad", row(&self.final_q, 1.0));
+        println!("goal q          {} rad", row(&self.goal_q, 1.0));
+        println!(
+            "final error     {:.3} mm, {:.3} deg (end effector, eq. 23)",
             self.final_position_error_mm, self.final_orientation_error_deg
         );
-        println!("max |dq|      {} rad/s", row(&self.max_abs_dq, 1.0));
+        println!("max |dq|        {} rad/s", row(&self.max_abs_dq, 1.0));
         println!(
-            "still (%)     {}   (|dq| < {STILL_VELOCITY} rad/s in [0.1, 0.9] T_F)",
+            "still (%)       {}   (|dq| < {STILL_VELOCITY} rad/s in [0.1, 0.9] T_F)",
             row(&self.stiction_exposure, 100.0)
         );
         println!(
-            "limit violations {}   deadline misses {}   mode switches {}",
-            self.limit_violations, self.deadline_misses, self.mode_switches
+            "replans         {} ({} failed)   mode switches {}   safe stops {}   reflexes {}",
+            self.replans, self.replan_failures, self.mode_switches, self.safe_stops, self.reflexes
         );
+        println!(
+            "limits          {} violations   deadline misses {} (commands {}, plans {})",
+            self.limit_violations, self.deadline_misses, self.command_misses, self.plan_misses
+        );
+        if self.latency_max_us > 0.0 {
+            println!(
+                "latency         state → command p50 {:.0} µs  p99 {:.0} µs  max {:.0} µs",
+                self.latency_p50_us, self.latency_p99_us, self.latency_max_us
+            );
+        }
+        for e in &self.events {
+            println!("event           {e}");
+        }
+        for p in &self.processes {
+            if p.restarts > 0 || !(p.exit == "0" || p.exit == "terminated") {
+                println!(
+                    "process         {} (pid {}): exit {}, {} restarts, log {}",
+                    p.name, p.pid, p.exit, p.restarts, p.log
+                );
+            }
+        }
+        println!("run files       {}", self.run_dir);
     }
 }
 
@@ -147,29 +189,54 @@ impl Summary {
 mod tests {
     use super::*;
 
-    #[test]
-    fn exposure_counts_only_the_interior() {
-        let p = Panda::from_embedded().expect("urdf");
-        let q = JointVec::from_column_slice(&[0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]);
-        let mut b = SummaryBuilder::new(*p.limits(), 1.0, q);
-        for k in 0..=1000 {
-            let t = k as f64 * 1e-3;
-            // Joint 1 moves only inside the interior's first half; joint 2 always moves.
-            let mut dq = JointVec::zeros();
-            dq[0] = if t < 0.5 { 0.1 } else { 0.0 };
-            dq[1] = 0.2;
-            b.tick(t, &q, &dq);
+    fn report() -> RunReport {
+        RunReport {
+            tick: 1000,
+            ticks: 1000,
+            final_q: [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0],
+            max_abs_dq: [0.1; NJ],
+            limit_violations: 0,
+            window_ticks: 800,
+            still_ticks: [400, 0, 800, 0, 0, 0, 0],
+            missed_commands: 2,
+            safe_stops: 0,
+            reflexes: 0,
+            bad_commands: 0,
+            velocity_ticks: 1000,
+            torque_ticks: 0,
+            latency_p50_us: 0.0,
+            latency_p99_us: 0.0,
+            latency_max_us: 0.0,
+            finished: 1,
+            reserved: 0,
         }
-        let s = b.finish(&p, "t", "ok", &q);
-        assert!(
-            (s.stiction_exposure[0] - 0.5).abs() < 0.01,
-            "{}",
-            s.stiction_exposure[0]
-        );
-        assert_eq!(s.stiction_exposure[1], 0.0);
+    }
+
+    #[test]
+    fn exposure_and_errors_from_the_report() {
+        let p = Panda::from_embedded().expect("urdf");
+        let r = report();
+        let ctx = RunContext {
+            goal: r.final_q,
+            plan_misses: 3,
+            ..RunContext::default()
+        };
+        let s = Summary::new(&p, &r, ctx);
+        assert_eq!(s.stiction_exposure[0], 0.5);
         assert_eq!(s.stiction_exposure[2], 1.0);
+        assert_eq!(s.deadline_misses, 5);
         assert!(s.final_position_error_mm < 1e-9);
-        assert_eq!(s.ticks, 1001);
-        assert_eq!(s.max_abs_dq[1], 0.2);
+        // 1 cm along z moves the flange by about 1 cm.
+        let mut g = r.final_q;
+        g[1] += 0.01;
+        let s = Summary::new(
+            &p,
+            &r,
+            RunContext {
+                goal: g,
+                ..RunContext::default()
+            },
+        );
+        assert!(s.final_position_error_mm > 1.0 && s.final_position_error_mm < 20.0);
     }
 }

@@ -9,4 +9,5 @@ pub mod logging;
 pub use cli::ProcessArgs;
 pub use clock::TickClock;
 pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
+pub use iceoryx2::prelude::ZeroCopySend;
 pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic};
