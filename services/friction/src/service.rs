@@ -1,0 +1,193 @@
+//! The iceoryx2 adapter: woken by `state`, processes every state in order, publishes `friction`
+//! for each estimate and `friction_stats` every `stats_period` of state time, when the bridge
+//! reports the end of the run, and before exiting. An observer: nobody waits for it.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use tracing::{debug, info, warn};
+use unstuck_model::Panda;
+use unstuck_msgs::{
+    service, BridgeEvent, BridgeEventKind, FrictionMsg, FrictionStatsMsg, StateMsg,
+};
+use unstuck_runtime::{Ipc, Publisher, Topic};
+
+use crate::stats::dispersion;
+use crate::{FrictionConfig, FrictionNode, RateLimited};
+
+/// How long one wait on `state` lasts before the shutdown flag is checked again.
+const WAIT: Duration = Duration::from_millis(100);
+/// How often "waiting for …" is logged while nothing arrives.
+const WAITING_LOG: Duration = Duration::from_secs(3);
+
+/// Runs the estimator until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
+pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
+    let panda = Panda::from_embedded().context("robot model")?;
+    let mut node = Box::new(FrictionNode::new(panda, config).map_err(anyhow::Error::msg)?);
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
+    let estimates = ipc.publisher::<FrictionMsg>(Topic::Friction)?;
+    let stats = ipc.publisher::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    let c = node.config();
+    info!(
+        namespace = ipc.namespace(),
+        window = c.window,
+        torque_filter = ?c.torque_filter,
+        bins = c.bin_edges.len() - 1,
+        stats_period = c.stats_period,
+        near_zero = c.near_zero,
+        include_idle = c.include_idle,
+        "friction ready"
+    );
+
+    let mut bad_state = RateLimited::default();
+    let mut bad_event = RateLimited::default();
+    let mut gap_log = RateLimited::default();
+    let mut last_state = Instant::now();
+    let mut last_waiting_log: Option<Instant> = None;
+    let mut streaming = false;
+    let mut gaps_logged = 0;
+    let mut restarts_logged = 0;
+
+    loop {
+        let mut stopping = ipc.shutdown_requested();
+        let woke = if stopping {
+            false
+        } else {
+            match states.wait(WAIT) {
+                Ok(w) => w,
+                // A signal interrupts the wait itself: stop the same way as when it is seen
+                // between waits.
+                Err(_) if ipc.shutdown_requested() => {
+                    stopping = true;
+                    false
+                }
+                Err(e) => return Err(e.into()),
+            }
+        };
+        if !stopping
+            && !woke
+            && last_state.elapsed() >= WAITING_LOG
+            && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
+        {
+            info!(
+                topic = service::STATE,
+                "waiting for state on {}",
+                service::STATE
+            );
+            last_waiting_log = Some(Instant::now());
+            streaming = false;
+        }
+        // Every state, in order: the filter needs consecutive ticks.
+        while let Some(s) = states.receive()? {
+            last_state = Instant::now();
+            match node.on_state(&s) {
+                Ok(Some(est)) => {
+                    estimates.send(&est)?;
+                    if !streaming {
+                        info!(
+                            tick = s.tick,
+                            estimate_tick = est.tick,
+                            "state arrived; publishing estimates on {}",
+                            service::FRICTION
+                        );
+                        streaming = true;
+                    }
+                    debug!(tick = est.tick, tau_fric = ?est.tau_fric, "friction");
+                }
+                Ok(None) => {
+                    if !streaming && node.gaps() == 0 {
+                        debug!(tick = s.tick, "filling the filter window");
+                    }
+                }
+                Err(e) => {
+                    if let Some(n) = bad_state.allow() {
+                        warn!(
+                            dropped = node.counters().dropped,
+                            suppressed = n,
+                            "state dropped: {e}"
+                        );
+                    }
+                }
+            }
+            if let Some(m) = node.stats_due() {
+                publish_stats(&stats, &m, node.config().near_zero, false)?;
+            }
+        }
+        if node.gaps() > gaps_logged {
+            if let Some(n) = gap_log.allow() {
+                warn!(
+                    gaps = node.gaps(),
+                    suppressed = n,
+                    "states lost (fell behind or the bridge skipped ticks): filter restarted"
+                );
+            }
+            gaps_logged = node.gaps();
+        }
+        if node.counters().restarts > restarts_logged {
+            restarts_logged = node.counters().restarts;
+            info!(
+                tick = node.last_tick(),
+                restarts = restarts_logged,
+                "the bridge restarted its clock: filter restarted"
+            );
+        }
+        // End of the run: the bridge's `Finished` follows its last state, so every state is in.
+        while let Some(ev) = events.receive()? {
+            match ev.event_kind() {
+                Ok(BridgeEventKind::Finished) => {
+                    info!(tick = ev.tick, "bridge finished the run");
+                    publish_stats(&stats, &node.stats_msg(), node.config().near_zero, true)?;
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    if let Some(n) = bad_event.allow() {
+                        warn!(suppressed = n, "bridge event dropped: {e}");
+                    }
+                }
+            }
+        }
+        if stopping {
+            break;
+        }
+    }
+    publish_stats(&stats, &node.stats_msg(), node.config().near_zero, true)?;
+    let k = node.counters();
+    info!(
+        states = k.states,
+        estimates = k.estimates,
+        in_stats = k.in_stats,
+        dropped_states = k.dropped,
+        gaps = node.gaps(),
+        restarts = k.restarts,
+        outside_bins = ?node.stats().outside(),
+        "friction stopped"
+    );
+    Ok(())
+}
+
+/// Publishes statistics; `summary` also logs the dispersion per joint at info.
+fn publish_stats(
+    publisher: &Publisher<FrictionStatsMsg>,
+    m: &FrictionStatsMsg,
+    near_zero: f64,
+    summary: bool,
+) -> anyhow::Result<()> {
+    publisher.send(m)?;
+    if summary {
+        let d = dispersion(m, near_zero);
+        let fmt = |x: Option<f64>| x.map_or_else(|| "-".to_string(), |v| format!("{v:.4}"));
+        let near: Vec<String> = d.iter().map(|j| fmt(j.near_zero)).collect();
+        let far: Vec<String> = d.iter().map(|j| fmt(j.elsewhere)).collect();
+        info!(
+            tick = m.tick,
+            near_zero = near_zero,
+            sigma_near_zero = %near.join(","),
+            sigma_elsewhere = %far.join(","),
+            "friction statistics published (final)"
+        );
+    } else {
+        debug!(tick = m.tick, "friction statistics published");
+    }
+    Ok(())
+}

@@ -1,0 +1,91 @@
+//! `FrictionNode::on_state` (validation, estimate, statistics) and `stats_due` allocate
+//! nothing: a counting global allocator watches 2 s of simulated states, a gap and bad states.
+//! Separate test binary, so the allocator only affects this test.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use unstuck_friction::{FrictionConfig, FrictionNode};
+use unstuck_model::{JointVec, Panda};
+use unstuck_msgs::{RobotModeCode, StateMsg};
+use unstuck_sim::{Command, Sim, SimConfig};
+
+struct Counting;
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: forwards to the system allocator, only counting calls.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+#[test]
+fn the_tick_path_does_not_allocate() {
+    let panda = Panda::from_embedded().expect("model");
+    let mut sim = Sim::new(panda.clone(), SimConfig::default()).expect("sim");
+    let mut node =
+        Box::new(FrictionNode::new(panda.clone(), FrictionConfig::default()).expect("n"));
+    // Precompute the states (the simulator and the message mapping are not under test).
+    let mut states = Vec::with_capacity(2000);
+    for k in 0..2000u64 {
+        let mut v = JointVec::zeros();
+        v[0] = 0.2 * (k as f64 * 1e-3 * 3.0).sin();
+        let s = *sim.step(&Command::Velocity(v));
+        let mut m = StateMsg::zeroed(s.tick);
+        m.q = s.q.into();
+        m.tau_ext_hat = s.tau_ext_hat.into();
+        m.tau_d = s.tau_j_d.into();
+        m.gravity = panda.gravity(&s.q).into();
+        m.robot_mode = RobotModeCode::Move as u32;
+        if k == 1000 {
+            continue; // a lost state: a gap
+        }
+        states.push(m);
+    }
+    let mut bad = states[10];
+    bad.tau_d[0] = f64::NAN;
+    // Valid-state path only: a rejected state formats its error (allocation is fine there, it
+    // is not the per-tick path).
+    let before = allocs();
+    let mut estimates = 0;
+    let mut stats = 0;
+    for s in &states {
+        if let Ok(Some(_)) = node.on_state(s) {
+            estimates += 1;
+        }
+        if node.stats_due().is_some() {
+            stats += 1;
+        }
+    }
+    let after = allocs();
+    assert_eq!(after - before, 0, "allocations in the tick path");
+    assert_eq!(node.gaps(), 1);
+    assert!(estimates > 1900 && stats >= 3, "{estimates} {stats}");
+    assert!(node.on_state(&bad).is_err());
+}
