@@ -1,13 +1,18 @@
 #![doc = include_str!("../README.md")]
 
 pub mod config;
+pub mod node;
 pub mod planner;
 mod qp;
 pub mod schedule;
+pub mod section;
+pub mod service;
 
 pub use config::{ConfigError, InitialStateMode, PlannerConfig, R_WEIGHT};
+pub use node::{Dropped, Output, PlannerNode};
 pub use planner::{JointState, PlanError, Planner, PlanningLimits, SolveInfo, MIN_STEP};
 pub use qp::SolverFailure;
 pub use schedule::{initial_state, Mpc, ReplanEvent, Schedule};
+pub use section::PlannerSection;
 
 const _: () = assert!(unstuck_model::NJ == unstuck_trajectory::NJ);

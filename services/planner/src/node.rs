@@ -1,0 +1,584 @@
+//! [`PlannerNode`]: the planner process's logic without transport. It takes goal requests, mode
+//! events and state samples (as the messages of `unstuck-msgs`), checks every one of them, runs
+//! the [`Mpc`] and returns the `plan` and `planner_status` messages to publish. The iceoryx2
+//! adapter ([`crate::service`]) only moves messages in and out.
+
+use std::time::{Duration, Instant};
+
+use unstuck_model::{LimitKind, LimitViolation, Limits, NJ};
+use unstuck_msgs::{
+    GoalRequest, GoalResponse, GoalStatus, Mode, ModeEvent, MsgError, PlanMsg, PlanStatus,
+    PlannerState, PlannerStatus, StateMsg, Text, TickOrder, NO_TICK, TICK,
+};
+use unstuck_trajectory::Plan;
+
+use crate::config::{ConfigError, InitialStateMode};
+use crate::planner::{JointState, Planner};
+use crate::schedule::{Mpc, ReplanEvent};
+use crate::section::PlannerSection;
+
+/// Mode events that arrived ahead of the state they take effect at.
+const MODE_QUEUE: usize = 16;
+
+/// Counts of messages refused (dropped, nothing changed).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Dropped {
+    /// State samples (bad values, stale or repeated tick).
+    pub states: u64,
+    /// Mode events (bad codes, stale tick, queue full).
+    pub modes: u64,
+    /// Goals rejected.
+    pub goals: u64,
+}
+
+/// At most one warning a second per kind of bad input.
+#[derive(Debug, Default)]
+struct Throttle {
+    last: Option<Instant>,
+    suppressed: u64,
+}
+
+impl Throttle {
+    /// Whether to log now; counts the suppressed ones.
+    fn ready(&mut self) -> Option<u64> {
+        let now = Instant::now();
+        match self.last {
+            Some(t) if now.duration_since(t) < Duration::from_secs(1) => {
+                self.suppressed += 1;
+                None
+            }
+            _ => {
+                self.last = Some(now);
+                Some(std::mem::take(&mut self.suppressed))
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Goal {
+    id: u64,
+    q_f: [f64; NJ],
+    t_f: f64,
+}
+
+/// What one state sample produced.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Output {
+    /// A plan to publish (before the status).
+    pub plan: Option<PlanMsg>,
+    /// A status to publish: in lockstep after every state (the acknowledgement), in realtime on
+    /// changes and at replan slots.
+    pub status: Option<PlannerStatus>,
+}
+
+/// The planner process's logic (see the crate README, "The service").
+#[derive(Debug)]
+pub struct PlannerNode {
+    mpc: Mpc,
+    cfg: PlannerSection,
+    lockstep: bool,
+    goal: Option<Goal>,
+    /// Idle, Pending, Active or Finishing; Suspended is reported from `suspended`.
+    phase: PlannerState,
+    /// The goal (re)starts from the measured state at the next state sample.
+    start_pending: bool,
+    suspended: bool,
+    latest: Option<StateMsg>,
+    state_order: TickOrder,
+    mode_order: TickOrder,
+    modes: [Option<ModeEvent>; MODE_QUEUE],
+    /// The plan in force as last published (what a KeptPrevious carries).
+    last_plan: Option<Plan>,
+    replans: u64,
+    failures: u64,
+    last_error: Text,
+    next_index: u32,
+    last_tick: u64,
+    status_dirty: bool,
+    last_signature: Option<(u32, u64, u64, u64)>,
+    dropped: Dropped,
+    warn_state: Throttle,
+    warn_mode: Throttle,
+    trial: Plan,
+}
+
+fn deploy_tick(t: f64) -> u64 {
+    (t / TICK).round().max(0.0) as u64
+}
+
+impl PlannerNode {
+    /// A node for the Panda's limits. `lockstep` follows `[stack] clock`.
+    pub fn new(cfg: PlannerSection, lockstep: bool) -> Result<Self, ConfigError> {
+        Self::with_limits(&Limits::panda(), cfg, lockstep)
+    }
+
+    /// A node for given robot limits.
+    pub fn with_limits(
+        limits: &Limits,
+        cfg: PlannerSection,
+        lockstep: bool,
+    ) -> Result<Self, ConfigError> {
+        if let Err(range) = cfg.validate_with(limits) {
+            return Err(ConfigError {
+                field: "planner".into(),
+                value: f64::NAN,
+                range,
+            });
+        }
+        let planner = Planner::new(limits, cfg.planner_config())?;
+        Ok(PlannerNode {
+            mpc: Mpc::new(planner),
+            cfg,
+            lockstep,
+            goal: None,
+            phase: PlannerState::Idle,
+            start_pending: false,
+            suspended: false,
+            latest: None,
+            state_order: TickOrder::new(),
+            mode_order: TickOrder::new(),
+            modes: [None; MODE_QUEUE],
+            last_plan: None,
+            replans: 0,
+            failures: 0,
+            last_error: Text::empty(),
+            next_index: 0,
+            last_tick: NO_TICK,
+            status_dirty: false,
+            last_signature: None,
+            dropped: Dropped::default(),
+            warn_state: Throttle::default(),
+            warn_mode: Throttle::default(),
+            trial: Plan::hold([0.0; NJ], 0.0),
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &PlannerSection {
+        &self.cfg
+    }
+
+    /// Messages refused so far.
+    pub fn dropped(&self) -> Dropped {
+        self.dropped
+    }
+
+    /// The latest accepted state sample.
+    pub fn latest_state(&self) -> Option<&StateMsg> {
+        self.latest.as_ref()
+    }
+
+    /// The reported planner state.
+    pub fn state(&self) -> PlannerState {
+        if self.suspended {
+            PlannerState::Suspended
+        } else {
+            self.phase
+        }
+    }
+
+    /// The current status, answering state `last_tick` (NO_TICK before the first state).
+    pub fn status(&self) -> PlannerStatus {
+        let (goal_id, goal_q, t_f) = match &self.goal {
+            Some(g) => (g.id, g.q_f, g.t_f),
+            None => (0, [0.0; NJ], 0.0),
+        };
+        PlannerStatus {
+            tick: self.last_tick,
+            state: self.state() as u32,
+            metaperiod_ticks: self.cfg.metaperiod_ticks(),
+            delay_ticks: self.cfg.delay_ticks(),
+            reserved: 0,
+            goal_id,
+            goal_q,
+            t_f,
+            replans: self.replans,
+            failures: self.failures,
+            next_slot_tick: self.next_slot_tick(),
+            last_error: self.last_error,
+        }
+    }
+
+    /// The status, once, after something changed outside a state sample (a goal accepted).
+    pub fn take_status_change(&mut self) -> Option<PlannerStatus> {
+        if !self.status_dirty {
+            return None;
+        }
+        self.status_dirty = false;
+        let s = self.status();
+        self.last_signature = Some(Self::signature(&s));
+        Some(s)
+    }
+
+    fn signature(s: &PlannerStatus) -> (u32, u64, u64, u64) {
+        (s.state, s.goal_id, s.replans, s.failures)
+    }
+
+    /// Tick of the state the next replan reads, if one is scheduled.
+    fn next_slot_tick(&self) -> u64 {
+        if self.suspended || self.start_pending || self.phase != PlannerState::Active {
+            return NO_TICK;
+        }
+        match self.mpc.schedule() {
+            Some(s) if self.next_index < s.count() => {
+                deploy_tick(s.deploy_time(self.next_index) - self.cfg.delay)
+            }
+            _ => NO_TICK,
+        }
+    }
+
+    fn now(&self) -> f64 {
+        self.latest.map_or(0.0, |s| s.time)
+    }
+
+    fn respond(&mut self, req: &GoalRequest, reason: Option<String>) -> GoalResponse {
+        let (status, reason) = match reason {
+            None => (GoalStatus::Accepted, Text::empty()),
+            Some(r) => {
+                self.dropped.goals += 1;
+                tracing::warn!(goal_id = req.id, reason = %r, "goal rejected");
+                (GoalStatus::Rejected, Text::new(&r))
+            }
+        };
+        GoalResponse {
+            id: req.id,
+            status: status as u32,
+            reserved: 0,
+            now: self.now(),
+            reason,
+        }
+    }
+
+    /// Answers a goal request (protocol, "Goals"). A rejected goal changes nothing; an accepted
+    /// one replaces the current goal and starts from the next state sample.
+    pub fn on_goal(&mut self, req: &GoalRequest) -> GoalResponse {
+        match self.check_goal(req) {
+            Err(reason) => self.respond(req, Some(reason)),
+            Ok(()) => {
+                let g = Goal {
+                    id: req.id,
+                    q_f: req.q_f,
+                    t_f: req.t_f,
+                };
+                if self.goal == Some(g) {
+                    // The same request again (a client resending): nothing changes.
+                    return self.respond(req, None);
+                }
+                self.goal = Some(g);
+                self.mpc.clear();
+                self.phase = PlannerState::Pending;
+                self.start_pending = true;
+                self.replans = 0;
+                self.failures = 0;
+                self.last_error = Text::empty();
+                self.next_index = 0;
+                self.status_dirty = true;
+                tracing::info!(
+                    goal_id = g.id,
+                    q_f = ?g.q_f,
+                    t_f = g.t_f,
+                    now = self.now(),
+                    suspended = self.suspended,
+                    "goal accepted; the first plan starts from the next state"
+                );
+                self.respond(req, None)
+            }
+        }
+    }
+
+    fn check_goal(&mut self, req: &GoalRequest) -> Result<(), String> {
+        req.validate().map_err(|e| e.to_string())?;
+        let lim = *self.mpc.planner().limits();
+        for i in 0..NJ {
+            let q = req.q_f[i];
+            if !(q >= lim.q_min[i] && q <= lim.q_max[i]) {
+                let v = LimitViolation {
+                    joint: i + 1,
+                    kind: LimitKind::Position,
+                    value: q,
+                    lower: lim.q_min[i],
+                    upper: lim.q_max[i],
+                };
+                return Err(format!("goal.q_f: {v}"));
+            }
+        }
+        let now = self.now();
+        let earliest = now + self.cfg.delay + self.cfg.min_remaining;
+        if !(req.t_f > earliest) {
+            return Err(format!(
+                "goal.t_f = {} s must be after now + delay + min_remaining = {now} + {} + {} = \
+                 {earliest} s",
+                req.t_f, self.cfg.delay, self.cfg.min_remaining
+            ));
+        }
+        // With a state to start from (and no person guiding the arm), the first solve decides.
+        if let (Some(s), false) = (self.latest, self.suspended) {
+            let x0 = self.measured(&s);
+            let t_k = s.time + self.cfg.delay;
+            let d = self.cfg.delay;
+            let x0 = JointState {
+                q: std::array::from_fn(|i| x0.q[i] + x0.dq[i] * d),
+                ..x0
+            };
+            self.mpc
+                .planner_mut()
+                .plan(&x0, &req.q_f, t_k, req.t_f, &mut self.trial)
+                .map_err(|e| format!("goal: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// The measured state a (re)start plans from: q and q̇ measured (q̇ = 0 when every joint is
+    /// slower than `rest_speed`; otherwise clamped into the planning box), q̈ = 0.
+    fn measured(&self, s: &StateMsg) -> JointState {
+        let at_rest = s.dq.iter().all(|v| v.abs() < self.cfg.rest_speed);
+        let lim = self.mpc.planner().limits();
+        let dq = if at_rest {
+            [0.0; NJ]
+        } else {
+            std::array::from_fn(|i| {
+                let m = lim.dq_max[i] * (1.0 - 1e-6);
+                s.dq[i].clamp(-m, m)
+            })
+        };
+        JointState {
+            q: s.q,
+            dq,
+            ddq: [0.0; NJ],
+        }
+    }
+
+    /// Takes one mode event (drained from `mode`); it applies at the first state sample whose
+    /// tick is at or after the event's. A bad or stale one is dropped.
+    pub fn on_mode(&mut self, ev: &ModeEvent) -> Result<(), MsgError> {
+        let r = ev
+            .validate()
+            .and_then(|_| self.mode_order.accept("mode", ev.tick));
+        if let Err(e) = r {
+            self.dropped.modes += 1;
+            if let Some(n) = self.warn_mode.ready() {
+                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.modes, "mode event dropped");
+            }
+            return Err(e);
+        }
+        match self.modes.iter_mut().find(|m| m.is_none()) {
+            Some(slot) => *slot = Some(*ev),
+            None => {
+                self.dropped.modes += 1;
+                tracing::warn!(tick = ev.tick, "mode event dropped: queue full");
+            }
+        }
+        // Before any state (or for a tick already seen), apply now.
+        if self.latest.is_none_or(|s| ev.tick <= s.tick) {
+            self.apply_modes(self.latest.map_or(u64::MAX, |s| s.tick));
+        }
+        Ok(())
+    }
+
+    fn apply_modes(&mut self, upto: u64) {
+        loop {
+            // The oldest due event first.
+            let next = self
+                .modes
+                .iter()
+                .enumerate()
+                .filter_map(|(i, m)| m.filter(|e| e.tick <= upto).map(|e| (i, e)))
+                .min_by_key(|(_, e)| e.tick);
+            let Some((i, ev)) = next else { return };
+            self.modes[i] = None;
+            let admittance = ev.mode == Mode::Admittance as u32;
+            if admittance && !self.suspended {
+                self.suspended = true;
+                self.status_dirty = true;
+                tracing::info!(tick = ev.tick, "admittance: replanning suspended");
+            } else if !admittance && self.suspended {
+                self.suspended = false;
+                self.status_dirty = true;
+                if self.goal.is_some() && self.phase != PlannerState::Idle {
+                    self.start_pending = true;
+                    self.phase = PlannerState::Pending;
+                }
+                tracing::info!(
+                    tick = ev.tick,
+                    "trajectory mode: replanning from the measured state to the same goal and T_F"
+                );
+            }
+        }
+    }
+
+    /// Handles one state sample: checks it, applies due mode events, (re)starts the goal or runs
+    /// a due replan, and returns what to publish. A bad sample is dropped (`Err`), counted and
+    /// changes nothing.
+    pub fn on_state(&mut self, s: &StateMsg) -> Result<Output, MsgError> {
+        if let Err(e) = self.accept_state(s) {
+            self.dropped.states += 1;
+            if let Some(n) = self.warn_state.ready() {
+                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.states, "state dropped");
+            }
+            return Err(e);
+        }
+        self.latest = Some(*s);
+        self.last_tick = s.tick;
+        self.apply_modes(s.tick);
+
+        let mut out = Output::default();
+        let mut replanned = false;
+        if !self.suspended {
+            if self.start_pending {
+                self.start_pending = false;
+                if let Some(g) = self.goal {
+                    replanned = true;
+                    out.plan = self.start(s, g);
+                }
+            } else if self.phase == PlannerState::Active {
+                let x = self.measured(s);
+                let first = self.mpc.plan_in_force().is_none();
+                if let Some(ev) = self.mpc.on_state(s.tick, s.time, &x) {
+                    replanned = true;
+                    out.plan = self.replanned(s, &ev, first);
+                }
+            }
+            if self.phase == PlannerState::Active && self.mpc.is_done() {
+                self.phase = PlannerState::Finishing;
+                tracing::info!(tick = s.tick, replans = self.replans, "last replan done");
+            }
+            if let Some(g) = self.goal {
+                if self.phase == PlannerState::Finishing && s.time >= g.t_f - 1e-9 {
+                    self.phase = PlannerState::Idle;
+                    tracing::info!(goal_id = g.id, tick = s.tick, "T_F reached");
+                }
+            }
+        }
+
+        let status = self.status();
+        let sig = Self::signature(&status);
+        if self.lockstep || replanned || self.status_dirty || self.last_signature != Some(sig) {
+            self.status_dirty = false;
+            self.last_signature = Some(sig);
+            out.status = Some(status);
+        }
+        Ok(out)
+    }
+
+    fn accept_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
+        s.validate()?;
+        if s.tick == 0 && self.state_order.last().is_some_and(|t| t > 0) {
+            // The bridge restarted its clock: time starts again; so does the goal.
+            tracing::info!(
+                last = self.state_order.last(),
+                "state tick 0: the bridge restarted"
+            );
+            self.state_order.reset();
+            if self.goal.is_some() && self.phase != PlannerState::Idle {
+                self.start_pending = true;
+                self.phase = PlannerState::Pending;
+                self.mpc.clear();
+            }
+        }
+        self.state_order.accept("state", s.tick)
+    }
+
+    /// First plan of a goal (or after an intervention): from the measured state at `s`,
+    /// deployed δ later, with a fresh schedule. If T_F is too close, reports it and holds.
+    fn start(&mut self, s: &StateMsg, g: Goal) -> Option<PlanMsg> {
+        let x = self.measured(s);
+        if let Err(e) = self.mpc.set_goal(g.q_f, g.t_f, s.time) {
+            self.failures += 1;
+            self.last_error = Text::new(&format!("cannot restart goal {}: {e}; holding", g.id));
+            self.phase = PlannerState::Finishing;
+            tracing::warn!(goal_id = g.id, tick = s.tick, error = %e, "T_F too close to plan: holding the measured position");
+            let mut hold = Plan::hold(s.q, s.time + self.cfg.delay);
+            hold.state_tick = s.tick;
+            self.last_plan = Some(hold);
+            return Some(PlanMsg {
+                goal_id: g.id,
+                deploy_tick: s.tick + self.cfg.delay_ticks() as u64,
+                next_deploy_tick: NO_TICK,
+                status: PlanStatus::Solved as u32,
+                closed_loop: 1,
+                solve_time_us: 0.0,
+                cost: 0.0,
+                plan: hold,
+            });
+        }
+        self.phase = PlannerState::Active;
+        self.next_index = 0;
+        match self.mpc.on_state(s.tick, s.time, &x) {
+            Some(ev) => self.replanned(s, &ev, true),
+            None => None,
+        }
+    }
+
+    /// Turns a replan's outcome into the plan message; `first`: the initial state was the
+    /// measured one (no plan in force for this goal yet).
+    fn replanned(&mut self, s: &StateMsg, ev: &ReplanEvent, first: bool) -> Option<PlanMsg> {
+        let goal_id = self.goal.map_or(0, |g| g.id);
+        let sched = self.mpc.schedule()?;
+        self.next_index = ev.index + 1;
+        let next_deploy_tick = if self.next_index < sched.count() {
+            deploy_tick(sched.deploy_time(self.next_index))
+        } else {
+            NO_TICK
+        };
+        let closed_loop = first || self.cfg.initial_state == InitialStateMode::Closed;
+        let deploy = deploy_tick(ev.t_k);
+        match ev.result {
+            Ok(info) => {
+                let plan = *self.mpc.plan_in_force()?;
+                self.replans += 1;
+                self.last_plan = Some(plan);
+                tracing::debug!(
+                    tick = s.tick,
+                    index = ev.index,
+                    deploy,
+                    solve_time_us = info.solve_time_us,
+                    "replan"
+                );
+                Some(PlanMsg {
+                    goal_id,
+                    deploy_tick: deploy,
+                    next_deploy_tick,
+                    status: PlanStatus::Solved as u32,
+                    closed_loop: closed_loop as u32,
+                    solve_time_us: info.solve_time_us,
+                    cost: info.cost,
+                    plan,
+                })
+            }
+            Err(e) => {
+                self.failures += 1;
+                self.last_error = Text::new(&format!("replan {} (tick {}): {e}", ev.index, s.tick));
+                tracing::warn!(
+                    tick = s.tick,
+                    index = ev.index,
+                    status = e.status(),
+                    error = %e,
+                    failures = self.failures,
+                    "replan failed; the plan in force stays"
+                );
+                self.kept_previous(goal_id, deploy, next_deploy_tick, closed_loop)
+            }
+        }
+    }
+
+    fn kept_previous(
+        &self,
+        goal_id: u64,
+        deploy_tick: u64,
+        next_deploy_tick: u64,
+        closed_loop: bool,
+    ) -> Option<PlanMsg> {
+        let plan = self.last_plan?;
+        Some(PlanMsg {
+            goal_id,
+            deploy_tick,
+            next_deploy_tick,
+            status: PlanStatus::KeptPrevious as u32,
+            closed_loop: closed_loop as u32,
+            solve_time_us: 0.0,
+            cost: 0.0,
+            plan,
+        })
+    }
+}

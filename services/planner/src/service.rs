@@ -1,0 +1,103 @@
+//! The `unstuck-planner` process: the iceoryx2 adapter around [`PlannerNode`]. It waits on
+//! `state` with a short timeout, and at every wake-up (or timeout) answers goal requests, drains
+//! `mode`, then drains `state`, publishing each plan before the status that acknowledges it.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use unstuck_msgs::{service as names, ModeEvent, PlanMsg, PlannerStatus, StateMsg};
+use unstuck_runtime::{ClockSetting, Ipc, StackSection, Topic};
+
+use crate::node::PlannerNode;
+use crate::section::PlannerSection;
+
+/// Longest wait on `state` before goal requests are checked again.
+pub const POLL: Duration = Duration::from_millis(20);
+/// How often "waiting for state" is logged, and how often the status is re-sent while no state
+/// flows (so that a subscriber that joined late gets the history sample: iceoryx2 delivers
+/// history when the publisher next updates its connections, i.e. on a send).
+pub const IDLE_PERIOD: Duration = Duration::from_secs(2);
+
+/// Runs the planner until SIGINT/SIGTERM or until `stop` is set. Errors are the shared-memory
+/// layer's (a port that cannot be created or a send that fails).
+pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicBool) -> Result<()> {
+    let lockstep = stack.clock == ClockSetting::Lockstep;
+    let mut node = PlannerNode::new(*cfg, lockstep).context("planner config")?;
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
+    let plans = ipc.publisher::<PlanMsg>(Topic::Plan)?;
+    let statuses = ipc.publisher::<PlannerStatus>(Topic::PlannerStatus)?;
+    let goals = ipc.goal_server()?;
+
+    tracing::info!(
+        namespace = ipc.namespace(),
+        clock = ?stack.clock,
+        metaperiod = cfg.metaperiod,
+        delay = cfg.delay,
+        min_remaining = cfg.min_remaining,
+        dq_margin = ?cfg.dq_margin,
+        initial_state = ?cfg.initial_state,
+        "planner ready"
+    );
+    // Announce: a bridge started later gets it from the history.
+    statuses.send(&node.status())?;
+
+    let mut last_state = Instant::now();
+    let mut last_idle = Instant::now();
+    let mut seen_state = false;
+    loop {
+        if stop.load(Ordering::Relaxed) || ipc.shutdown_requested() {
+            tracing::info!(dropped = ?node.dropped(), "planner stopping");
+            return Ok(());
+        }
+        if let Err(e) = states.wait(POLL) {
+            // SIGINT/SIGTERM interrupts the wait. (`shutdown_requested` is true only once:
+            // iceoryx2 consumes the signal when it reports it.)
+            if ipc.shutdown_requested() || e.detail.contains("Interrupt") {
+                tracing::info!(dropped = ?node.dropped(), "planner stopping");
+                return Ok(());
+            }
+            return Err(e.into());
+        }
+
+        goals.serve(|req| node.on_goal(req))?;
+        if let Some(s) = node.take_status_change() {
+            statuses.send(&s)?;
+        }
+        while let Some(ev) = modes.receive()? {
+            let _ = node.on_mode(&ev);
+        }
+        let mut got = false;
+        while let Some(s) = states.receive()? {
+            got = true;
+            if let Ok(out) = node.on_state(&s) {
+                if let Some(p) = &out.plan {
+                    plans.send(p)?;
+                }
+                if let Some(st) = &out.status {
+                    statuses.send(st)?;
+                }
+            }
+            // Mode events published while this state was handled, before the next one.
+            while let Some(ev) = modes.receive()? {
+                let _ = node.on_mode(&ev);
+            }
+        }
+        if got {
+            last_state = Instant::now();
+            if !seen_state {
+                seen_state = true;
+                tracing::info!(tick = node.latest_state().map(|s| s.tick), "state flowing");
+            }
+        } else if last_state.elapsed() >= IDLE_PERIOD && last_idle.elapsed() >= IDLE_PERIOD {
+            last_idle = Instant::now();
+            tracing::info!(
+                state = ?node.state(),
+                "waiting for state on {}",
+                names::STATE
+            );
+            statuses.send(&node.status())?;
+        }
+    }
+}
