@@ -20,6 +20,9 @@ pub struct SupervisorConfig {
     /// Joint damping added in admittance mode, τ = τ_ext − D q̇ (Nm·s/rad per joint, [0, 10]);
     /// all 0 is the paper's pure eq. (21).
     pub admittance_damping: [f64; NJ],
+    /// In admittance mode, joint speed (rad/s per joint, (0, q̇_max]) above which the gate
+    /// drops torques that push the joint faster and brakes it back.
+    pub admittance_max_velocity: [f64; NJ],
     /// Every limit the gate enforces is scaled by (1 − margin), [0, 0.2].
     pub gate_margin: f64,
     /// Distance kept from the position limits (rad, [0, 0.2]): velocity commands are braked so
@@ -40,6 +43,8 @@ impl Default for SupervisorConfig {
             enter_dwell: 0.02,
             exit_dwell: 0.3,
             admittance_damping: [1.0, 1.0, 1.0, 1.0, 0.3, 0.3, 0.1],
+            // Half of q̇_max: a guided arm has no business moving faster.
+            admittance_max_velocity: [1.0875, 1.0875, 1.0875, 1.0875, 1.305, 1.305, 1.305],
             gate_margin: 0.01,
             position_margin: 0.02,
             brake_zone: 0.1,
@@ -79,6 +84,13 @@ impl SupervisorConfig {
                     i + 1
                 ));
             }
+            in_range(
+                &format!("admittance_max_velocity[{}]", i + 1),
+                self.admittance_max_velocity[i],
+                1e-3,
+                unstuck_model::Limits::panda().dq_max[i],
+                "rad/s",
+            )?;
             in_range(
                 &format!("admittance_damping[{}]", i + 1),
                 self.admittance_damping[i],

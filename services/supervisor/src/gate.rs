@@ -26,11 +26,16 @@
 //! `brake_zone` before each position limit (spring 0.5 τ_max/brake_zone on the penetration,
 //! damper 0.1 τ_max per rad/s on the velocity towards the limit).
 //!
+//! In torque mode a joint faster than `torque_velocity_limit` gets no torque that pushes it
+//! further and the joint-space braking torque −M(q) e / T (e the velocity above the limit, T =
+//! [`VELOCITY_BRAKE_TIME`]; the full mass matrix, so that joint coupling cannot defeat it): the person
+//! guiding the arm cannot drive it past a safe speed, whatever the torque sensor reads.
+//!
 //! A non-finite entry anywhere in a request replaces the whole request by a hold: velocity 0
 //! (braked within the rate limits) or torque 0 (gravity compensation only, rate-limited).
 //! `gated_joints` bit i is set when joint i+1's output differs from its request.
 
-use unstuck_model::{JointVec, Limits};
+use unstuck_model::{JointMatrix, JointVec, Limits};
 use unstuck_msgs::{CommandKind, RobotModeCode, StateMsg, NJ, NO_TICK, TICK};
 
 /// Commands remembered to tell which one the robot applied (`state.applied_command_tick`).
@@ -61,7 +66,14 @@ pub struct GateSettings {
     pub position_margin: f64,
     /// Torque braking zone before the position margin (rad).
     pub brake_zone: f64,
+    /// Torque mode: joint speed (rad/s) above which the gate cancels any torque that pushes the
+    /// joint faster and brakes it back (a simulated or real hand can push harder than is safe).
+    pub torque_velocity_limit: [f64; NJ],
 }
+
+/// Time constant of the torque-mode speed brake (s): τ_b = −M e / T (e the velocity above the
+/// limit), stable at 1 kHz since T ≫ 1 ms.
+pub const VELOCITY_BRAKE_TIME: f64 = 0.02;
 
 /// The safety gate. Feed it every state ([`Gate::observe`]) and pass every command through
 /// [`Gate::velocity`] or [`Gate::torque`].
@@ -217,14 +229,38 @@ impl Gate {
 
     /// Gates a torque request (Nm, without gravity) answering `state`; returns the command and
     /// the gated joint bits.
-    pub fn torque(&mut self, state: &StateMsg, request: &[f64; NJ]) -> ([f64; NJ], u32) {
+    /// `mass` is the mass matrix M(q) at `state.q` (kg·m²), for the speed brake.
+    pub fn torque(
+        &mut self,
+        state: &StateMsg,
+        request: &[f64; NJ],
+        mass: &JointMatrix,
+    ) -> ([f64; NJ], u32) {
         let hold = request.iter().any(|x| !x.is_finite());
         let l = &self.limits;
         let k = 1.0 - self.s.margin;
+        // Speed brake, in joint space so that the coupling between joints does not defeat it:
+        // τ_b = −M e / T with e the velocity in excess of the limit.
+        let excess = JointVec::from_fn(|i, _| {
+            let v = self.s.torque_velocity_limit[i];
+            state.dq[i] - state.dq[i].clamp(-v, v)
+        });
+        let brake = if excess.iter().all(|e| *e == 0.0) {
+            JointVec::zeros()
+        } else {
+            -(mass * excess) / VELOCITY_BRAKE_TIME
+        };
         let mut out = [0.0; NJ];
         let mut bits = 0u32;
         for i in 0..NJ {
             let mut tau = if hold { 0.0 } else { request[i] };
+            // A joint over the limit gets no torque that pushes it further.
+            if excess[i] != 0.0 && tau * state.dq[i] > 0.0 {
+                tau = 0.0;
+            }
+            if brake[i].is_finite() {
+                tau += brake[i];
+            }
             // Braking torque in the zone before each position limit.
             let spring = 0.5 * l.tau_max[i] / self.s.brake_zone;
             let damper = 0.1 * l.tau_max[i];
@@ -268,8 +304,38 @@ mod tests {
                 margin: 0.01,
                 position_margin: 0.02,
                 brake_zone: 0.1,
+                torque_velocity_limit: [1.0; NJ],
             },
         )
+    }
+
+    #[test]
+    fn torque_mode_never_pushes_a_fast_joint_faster() {
+        let mut g = gate();
+        let mut s = StateMsg::zeroed(1);
+        s.q = Q0;
+        s.dq[4] = 1.5; // over the 1 rad/s limit
+        s.dq[5] = -1.2;
+        // The robot already applies what the gate will ask for, so the rate limit stays out of it.
+        s.tau_d = [3.0, 3.0, 3.0, 3.0, -1.25, 3.5, 3.0];
+        g.observe(&s);
+        let mass =
+            JointMatrix::from_diagonal(&JointVec::from([0.5, 1.5, 1.0, 1.0, 0.05, 0.05, 0.007]));
+        let (cmd, bits) = g.torque(&s, &[3.0; NJ], &mass);
+        // Joint 5: the pushing torque is dropped, the brake is M (|q̇| − 1)/T = 0.05·0.5/0.02.
+        assert!(
+            (cmd[4] + 0.05 * 0.5 / VELOCITY_BRAKE_TIME).abs() < 1e-12,
+            "{}",
+            cmd[4]
+        );
+        // Joint 6 moves the other way: the request (+3) brakes it already, and more is added.
+        assert!(
+            (cmd[5] - (3.0 + 0.05 * 0.2 / VELOCITY_BRAKE_TIME)).abs() < 1e-12,
+            "{}",
+            cmd[5]
+        );
+        assert_eq!(cmd[0], 3.0);
+        assert!(bits & (1 << 4) != 0 && bits & (1 << 5) != 0 && bits & 1 == 0);
     }
 
     /// A stand-in robot that applies commands the way the Panda (and the simulator) does and
@@ -483,7 +549,7 @@ mod tests {
             let torque = (k / 250) % 2 == 1 || (k > 5000 && k % 2 == 0);
             if torque {
                 let tau = req.map(|x| 100.0 * x);
-                let (cmd, _) = g.torque(&s, &tau);
+                let (cmd, _) = g.torque(&s, &tau, &JointMatrix::identity());
                 robot.apply(CommandKind::Torque, &cmd, &s.dq);
                 // The gravity the robot adds changes a little as the arm moves.
                 robot.gravity[1] = -20.0 + 5.0 * (k as f64 * 0.01).sin();
@@ -519,7 +585,7 @@ mod tests {
             g.observe(&s);
             let req: [f64; NJ] =
                 std::array::from_fn(|i| 2.0 * ((k as f64) * 0.01 + i as f64).sin());
-            let (cmd, bits) = g.torque(&s, &req);
+            let (cmd, bits) = g.torque(&s, &req, &JointMatrix::identity());
             if k > 10 {
                 assert_eq!((cmd, bits), (req, 0), "tick {k}");
             }
@@ -561,7 +627,7 @@ mod tests {
         s.dq = [0.3; NJ]; // moving in torque mode
         s.dq_d = [0.3; NJ];
         g.observe(&s);
-        g.torque(&s, &[0.0; NJ]);
+        g.torque(&s, &[0.0; NJ], &JointMatrix::identity());
         s.tick = 11;
         s.time = 0.011;
         s.applied_command_tick = 10;
@@ -588,7 +654,7 @@ mod tests {
         s.dq[0] = 0.5;
         s.tau_d = [0.0; NJ];
         g.observe(&s);
-        let (cmd, bits) = g.torque(&s, &[0.0; NJ]);
+        let (cmd, bits) = g.torque(&s, &[0.0; NJ], &JointMatrix::identity());
         assert!(cmd[0] < 0.0 && bits & 1 == 1);
         assert!(cmd[1..].iter().all(|&t| t == 0.0));
     }

@@ -59,7 +59,7 @@ fn drain_states(
 pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
     let panda = Panda::from_embedded().context("robot model")?;
     let state_wait = Duration::from_secs_f64(config.state_wait);
-    let mut sup = Supervisor::new(*panda.limits(), config).map_err(anyhow::Error::msg)?;
+    let mut sup = Supervisor::new(panda.clone(), config).map_err(anyhow::Error::msg)?;
     let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
     let requests = ipc.subscriber::<ModeRequest>(Topic::ModeRequest)?;

@@ -1,7 +1,7 @@
 //! [`Supervisor`]: Algorithm 1 (hybrid dual-mode controller) behind the safety gate, no
 //! transport.
 
-use unstuck_model::Limits;
+use unstuck_model::{JointVec, Panda};
 use unstuck_msgs::{
     CommandKind, CommandMsg, Mode, ModeEvent, ModeRequest, MsgError, StateMsg, TickOrder,
     TrajectoryMsg, NJ,
@@ -56,11 +56,14 @@ pub struct Supervisor {
     state_order: TickOrder,
     traj_order: TickOrder,
     latest: Option<StateMsg>,
+    /// The robot model, for the joint inertias the torque-mode speed brake needs.
+    panda: Panda,
 }
 
 impl Supervisor {
     /// A supervisor for the robot's `limits` with a validated config.
-    pub fn new(limits: Limits, config: SupervisorConfig) -> Result<Self, String> {
+    pub fn new(panda: Panda, config: SupervisorConfig) -> Result<Self, String> {
+        let limits = *panda.limits();
         config.validate()?;
         Ok(Supervisor {
             modes: ModeMachine::new(&config),
@@ -70,12 +73,14 @@ impl Supervisor {
                     margin: config.gate_margin,
                     position_margin: config.position_margin,
                     brake_zone: config.brake_zone,
+                    torque_velocity_limit: config.admittance_max_velocity,
                 },
             ),
             config,
             state_order: TickOrder::new(),
             traj_order: TickOrder::new(),
             latest: None,
+            panda,
         })
     }
 
@@ -149,7 +154,8 @@ impl Supervisor {
                 let d = &self.config.admittance_damping;
                 let tau: [f64; NJ] =
                     std::array::from_fn(|i| state.tau_ext_hat[i] - d[i] * state.dq[i]);
-                (CommandKind::Torque, self.gate.torque(&state, &tau))
+                let m = self.panda.mass_matrix(&JointVec::from(state.q));
+                (CommandKind::Torque, self.gate.torque(&state, &tau, &m))
             }
         };
         Ok(Output {
@@ -204,7 +210,11 @@ mod tests {
     }
 
     fn sup() -> Supervisor {
-        Supervisor::new(Limits::panda(), SupervisorConfig::default()).expect("config")
+        Supervisor::new(
+            Panda::from_embedded().expect("urdf"),
+            SupervisorConfig::default(),
+        )
+        .expect("config")
     }
 
     #[test]
@@ -255,7 +265,7 @@ mod tests {
         assert_eq!(s.mode(), Mode::Admittance);
         // Pure eq. (21) with zero damping and a settled torque: τ = τ_ext exactly.
         let mut s = Supervisor::new(
-            Limits::panda(),
+            Panda::from_embedded().expect("urdf"),
             SupervisorConfig {
                 admittance_damping: [0.0; NJ],
                 ..SupervisorConfig::default()

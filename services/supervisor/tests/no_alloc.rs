@@ -40,13 +40,16 @@ fn allocs() -> usize {
     ALLOCS.with(|c| c.get())
 }
 
-use unstuck_model::Limits;
 use unstuck_msgs::{Mode, ModeRequest, RobotModeCode, StateMsg, TrajectoryMsg, NJ, NO_TICK};
 use unstuck_supervisor::{Supervisor, SupervisorConfig};
 
 #[test]
 fn the_tick_path_does_not_allocate() {
-    let mut sup = Supervisor::new(Limits::panda(), SupervisorConfig::default()).expect("config");
+    let mut sup = Supervisor::new(
+        unstuck_model::Panda::from_embedded().expect("urdf"),
+        SupervisorConfig::default(),
+    )
+    .expect("config");
     let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
     let before = allocs();
     let mut applied = NO_TICK;

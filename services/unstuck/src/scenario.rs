@@ -33,8 +33,28 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../scenarios/exp3-joint3-still.toml"),
     ),
     (
+        "exp3-no-nullspace",
+        include_str!("../scenarios/exp3-no-nullspace.toml"),
+    ),
+    (
+        "exp2-open-loop",
+        include_str!("../scenarios/exp2-open-loop.toml"),
+    ),
+    (
+        "exp2-open-loop-no-nullspace",
+        include_str!("../scenarios/exp2-open-loop-no-nullspace.toml"),
+    ),
+    (
         "exp1-nullspace-only",
         include_str!("../scenarios/exp1-nullspace-only.toml"),
+    ),
+    (
+        "push-during-motion",
+        include_str!("../scenarios/push-during-motion.toml"),
+    ),
+    (
+        "fault-shaper-kill",
+        include_str!("../scenarios/fault-shaper-kill.toml"),
     ),
 ];
 
@@ -234,6 +254,14 @@ mod tests {
     #[test]
     fn every_shipped_scenario_parses() {
         let l = Limits::panda();
+        let files = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios"))
+            .expect("scenarios dir")
+            .count();
+        assert_eq!(
+            files,
+            EMBEDDED.len(),
+            "every file in scenarios/ is embedded"
+        );
         for (name, text) in EMBEDDED {
             let s = Scenario::parse(text, &l).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             assert_eq!(&s.name, name);
