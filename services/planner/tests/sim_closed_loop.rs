@@ -1,0 +1,110 @@
+//! Library-level closed loop against the simulator: the [`Mpc`] replans every metaperiod from the
+//! simulated robot's measured joint positions (noise, quantisation, friction with stiction, the
+//! imperfect internal joint controller) and the velocity interface is fed the plan's average
+//! velocity over each 1 ms step, as the shaper does. The goal is reached at T_F.
+
+use unstuck_model::{JointVec, Panda, NJ};
+use unstuck_planner::{InitialStateMode, JointState, Mpc, Planner, PlannerConfig};
+use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
+use unstuck_trajectory::Plan;
+
+const DT: f64 = 1e-3;
+const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+
+/// Runs one goal; returns (joint error at T_F (rad, max over joints), end-effector error (m)).
+fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64) {
+    let panda = Panda::from_embedded().expect("urdf");
+    let cfg = PlannerConfig {
+        initial_state: mode,
+        ..Default::default()
+    };
+    let mut mpc = Mpc::new(Planner::new(panda.limits(), cfg).expect("planner"));
+    let mut sim = Sim::new(
+        panda.clone(),
+        SimConfig {
+            seed,
+            q0: Q0,
+            ..SimConfig::default()
+        },
+    )
+    .expect("sim");
+    mpc.set_goal(q_f, t_f, 0.0).expect("goal");
+    let mut active: Option<Plan> = None;
+    let mut pending: Option<Plan> = None;
+    let n = (t_f / DT).round() as u64;
+    for tick in 0..n {
+        let t = tick as f64 * DT;
+        let s = *sim.state();
+        assert_eq!(
+            s.mode == RobotMode::Reflex,
+            false,
+            "reflex at t = {t}: {:?}",
+            s.error
+        );
+        let measured = JointState {
+            q: s.q.into(),
+            dq: if active.is_some() {
+                s.dq.into()
+            } else {
+                [0.0; NJ]
+            },
+            ddq: [0.0; NJ],
+        };
+        if let Some(ev) = mpc.on_state(tick, t, &measured) {
+            ev.result.expect("every replan solves");
+            pending = mpc.plan_in_force().copied();
+        }
+        if let Some(p) = pending {
+            if t + 1e-9 >= p.t_k {
+                active = Some(p);
+                pending = None;
+            }
+        }
+        let v = match &active {
+            // The average plan velocity over the step: the robot integrates it into its desired
+            // position, so the desired position follows the plan exactly.
+            Some(p) => {
+                let (a, b) = (p.sample(t), p.sample(t + DT));
+                JointVec::from_fn(|i, _| (b.q[i] - a.q[i]) / DT)
+            }
+            None => JointVec::zeros(),
+        };
+        sim.step(&Command::Velocity(v));
+    }
+    let q = sim.truth().q;
+    let qf = JointVec::from(q_f);
+    let joint_err = (q - qf).amax();
+    let ee_err =
+        (panda.ee_pose(&q).translation.vector - panda.ee_pose(&qf).translation.vector).norm();
+    (joint_err, ee_err)
+}
+
+#[test]
+fn closed_loop_reaches_the_goal_in_the_simulator() {
+    for (goal, tf, seed) in [
+        ([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6], 5.0, 1),
+        ([-0.6, 0.2, 0.4, -1.6, -0.5, 2.2, -0.8], 4.0, 2),
+    ] {
+        let (joint, ee) = run(InitialStateMode::Closed, goal, tf, seed);
+        eprintln!(
+            "closed loop, goal {goal:?}: {:.3} mm, {joint:.2e} rad",
+            ee * 1e3
+        );
+        // The arm is still moving into q_F through the impedance loop at T_F: a few tenths of
+        // a millimetre remain (measured ~0.1–0.4 mm).
+        assert!(ee < 1e-3, "end-effector error {:.3} mm at T_F", ee * 1e3);
+        assert!(joint < 5e-3, "joint error {joint:.2e} rad at T_F");
+    }
+}
+
+#[test]
+fn open_loop_also_arrives_without_null_space_motion() {
+    let (_, ee) = run(
+        InitialStateMode::Open,
+        [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6],
+        5.0,
+        1,
+    );
+    eprintln!("open loop: {:.3} mm", ee * 1e3);
+    assert!(ee < 2e-3, "end-effector error {:.3} mm at T_F", ee * 1e3);
+}

@@ -1,0 +1,211 @@
+//! The whole stack, as a user runs it: `unstuck run` starts the real bridge, planner, shaper and
+//! supervisor processes over iceoryx2 shared memory and writes the JSON summary. Each test uses
+//! its own namespace and run directory, so tests can run side by side.
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+use std::time::Duration;
+
+use serde_json::Value;
+
+/// Stack tests run one at a time: each starts five processes, and the realtime ones need the
+/// machine's two cores to keep their 1 ms deadlines.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// A fresh run directory and namespace for one test.
+fn place(tag: &str) -> (PathBuf, String) {
+    let ns = format!("e{}{tag}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("unstuck-e2e-{ns}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("run dir");
+    (dir, ns)
+}
+
+/// Runs `unstuck run` with `args` and returns its output and the summary JSON (if written).
+fn run(tag: &str, args: &[&str]) -> (Output, Option<Value>, PathBuf) {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, ns) = place(tag);
+    let summary = dir.join("summary.json");
+    let out = unstuck_e2e::bin("unstuck")
+        .arg("run")
+        .args(args)
+        .arg("--namespace")
+        .arg(&ns)
+        .arg("--out")
+        .arg(&dir)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .expect("unstuck run starts");
+    let json = std::fs::read_to_string(&summary)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    (out, json, dir)
+}
+
+fn f64s(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
+}
+
+fn explain(out: &Output, dir: &Path) -> String {
+    let mut s = format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for p in ["bridge", "planner", "shaper", "supervisor"] {
+        let log = std::fs::read_to_string(dir.join(format!("{p}.log"))).unwrap_or_default();
+        let tail: Vec<&str> = log.lines().rev().take(8).collect();
+        s += &format!(
+            "\n--- {p}.log (last lines, newest first)\n{}",
+            tail.join("\n")
+        );
+    }
+    s
+}
+
+#[test]
+fn default_scenario_in_lockstep_meets_the_goal_and_keeps_joint_3_moving() {
+    let (out, json, dir) = run("d", &[]);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let s = json.expect("summary written");
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["clock"], "lockstep");
+    let err = s["final_position_error_mm"].as_f64().expect("error");
+    assert!(err < 1.0, "final end-effector error {err} mm");
+    let exposure = f64s(&s["stiction_exposure"]);
+    assert!(
+        exposure[2] < 0.05,
+        "joint 3 still {:.1} % of the motion",
+        exposure[2] * 100.0
+    );
+    assert_eq!(s["limit_violations"], 0);
+    assert_eq!(s["deadline_misses"], 0);
+    assert!(s["replans"].as_u64().expect("replans") >= 40, "{s}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("final error"), "{text}");
+}
+
+#[test]
+fn lockstep_runs_are_identical() {
+    let (a, sa, da) = run("r1", &["--scenario", "exp3-joint3-still"]);
+    let (b, sb, db) = run("r2", &["--scenario", "exp3-joint3-still"]);
+    assert!(a.status.success(), "{}", explain(&a, &da));
+    assert!(b.status.success(), "{}", explain(&b, &db));
+    let (sa, sb) = (sa.expect("summary"), sb.expect("summary"));
+    for field in [
+        "final_q",
+        "final_position_error_mm",
+        "final_orientation_error_deg",
+        "max_abs_dq",
+        "stiction_exposure",
+        "limit_violations",
+        "ticks",
+        "replans",
+        "mode_switches",
+        "deadline_misses",
+    ] {
+        assert_eq!(
+            sa[field], sb[field],
+            "{field} differs between two lockstep runs"
+        );
+    }
+}
+
+#[test]
+fn without_null_space_motion_joint_3_stands_still() {
+    let (out, json, dir) = run("n", &["--scenario", "exp3-no-nullspace"]);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let s = json.expect("summary");
+    let exposure = f64s(&s["stiction_exposure"]);
+    assert!(
+        exposure[2] > 0.9,
+        "joint 3 should stand still without null-space motion: {exposure:?}"
+    );
+    assert!(s["final_position_error_mm"].as_f64().expect("error") < 1.0);
+}
+
+#[test]
+fn short_realtime_run_completes() {
+    let (dir, _) = place("rts");
+    let scenario = dir.join("short.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"short-realtime\"\ngoal = [0.2, -0.6, 0.0, -2.2, 0.1, 1.7, 0.2]\ntf = 1.5\nalpha = 0.3\n",
+    )
+    .expect("scenario");
+    let (out, json, dir) = run(
+        "rt",
+        &[
+            "--scenario",
+            scenario.to_str().expect("utf-8"),
+            "--clock",
+            "realtime",
+        ],
+    );
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let s = json.expect("summary");
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["clock"], "realtime");
+    assert_eq!(s["limit_violations"], 0);
+    assert_eq!(s["safe_stops"], 0, "{s}");
+    assert!(s["latency_max_us"].as_f64().expect("latency") > 0.0);
+}
+
+#[test]
+fn killing_the_shaper_in_realtime_stops_the_arm_safely_and_a_restart_goes_on() {
+    let (out, json, dir) = run("k", &["--scenario", "fault-shaper-kill"]);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let s = json.expect("summary");
+    assert!(s["safe_stops"].as_u64().expect("safe stops") >= 1, "{s}");
+    assert_eq!(s["limit_violations"], 0);
+    assert_eq!(
+        s["reflexes"], 0,
+        "the stop stays within the robot's limits: {s}"
+    );
+    let events = s["events"].to_string();
+    assert!(events.contains("SafeStop"), "{events}");
+    assert!(events.contains("Resumed"), "{events}");
+    assert!(events.contains("restarted shaper"), "{events}");
+    // The motion went on after the restart and still reached the goal.
+    let err = s["final_position_error_mm"].as_f64().expect("error");
+    assert!(err < 5.0, "final error {err} mm after the restart");
+}
+
+#[test]
+fn an_operator_push_switches_to_admittance_and_back_and_the_goal_is_still_met() {
+    let (out, json, dir) = run("p", &["--scenario", "push-during-motion"]);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let s = json.expect("summary");
+    assert!(s["mode_switches"].as_u64().expect("switches") >= 2, "{s}");
+    let events = s["events"].to_string();
+    assert!(events.contains("trajectory → admittance"), "{events}");
+    assert!(events.contains("admittance → trajectory"), "{events}");
+    assert_eq!(s["limit_violations"], 0);
+    let err = s["final_position_error_mm"].as_f64().expect("error");
+    assert!(err < 1.0, "final error {err} mm after the intervention");
+}
+
+#[test]
+fn a_bad_scenario_goal_is_refused_before_anything_moves() {
+    let (dir, _) = place("bg");
+    let scenario = dir.join("bad.toml");
+    std::fs::write(
+        &scenario,
+        "goal = [0.0, 0.0, 0.0, 0.5, 0.0, 1.0, 0.0]\ntf = 3.0\n",
+    )
+    .expect("scenario");
+    let (out, _, _) = run("bgr", &["--scenario", scenario.to_str().expect("utf-8")]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("goal: joint 4 q = 0.5 rad is outside [-3.0718, -0.0698] rad"),
+        "{err}"
+    );
+    let _ = Duration::ZERO;
+}
