@@ -483,9 +483,21 @@ impl PlannerNode {
     /// deployed δ later, with a fresh schedule. If T_F is too close, reports it and holds.
     fn start(&mut self, s: &StateMsg, g: Goal) -> Option<PlanMsg> {
         let x = self.measured(s);
-        if let Err(e) = self.mpc.set_goal(g.q_f, g.t_f, s.time) {
+        let remaining = g.t_f - (s.time + self.cfg.delay);
+        let started = if remaining < self.cfg.min_remaining {
+            Err(format!(
+                "T_F - t_k = {remaining:.3} s is below min_remaining = {} s",
+                self.cfg.min_remaining
+            ))
+        } else {
+            self.mpc
+                .set_goal(g.q_f, g.t_f, s.time)
+                .map_err(|e| e.to_string())
+        };
+        if let Err(e) = started {
+            self.mpc.clear();
             self.failures += 1;
-            self.last_error = Text::new(&format!("cannot restart goal {}: {e}; holding", g.id));
+            self.last_error = Text::new(&format!("cannot (re)start goal {}: {e}; holding", g.id));
             self.phase = PlannerState::Finishing;
             tracing::warn!(goal_id = g.id, tick = s.tick, error = %e, "T_F too close to plan: holding the measured position");
             let mut hold = Plan::hold(s.q, s.time + self.cfg.delay);
@@ -580,5 +592,196 @@ impl PlannerNode {
             cost: 0.0,
             plan,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+    const QF: [f64; NJ] = [0.3, -0.6, 0.0, -2.1, 0.0, 1.8, 0.3];
+
+    fn at(tick: u64, q: [f64; NJ]) -> StateMsg {
+        let mut s = StateMsg::zeroed(tick);
+        s.q = q;
+        s
+    }
+
+    fn goal(id: u64, q_f: [f64; NJ], t_f: f64) -> GoalRequest {
+        GoalRequest { id, q_f, t_f }
+    }
+
+    fn reject(n: &mut PlannerNode, g: GoalRequest) -> String {
+        let before = n.status();
+        let r = n.on_goal(&g);
+        assert_eq!(r.goal_status().unwrap(), GoalStatus::Rejected);
+        assert_eq!(n.status(), before, "a rejected goal changes nothing");
+        r.reason.as_str().to_string()
+    }
+
+    #[test]
+    fn goals_are_checked_and_rejections_change_nothing() {
+        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        assert_eq!(n.state(), PlannerState::Idle);
+        assert_eq!(
+            reject(&mut n, goal(0, QF, 2.0)),
+            "goal.id: must be non-zero"
+        );
+        let mut q = QF;
+        q[6] = f64::INFINITY;
+        assert_eq!(
+            reject(&mut n, goal(1, q, 2.0)),
+            "goal.q_f[7]: inf is not a finite number"
+        );
+        let mut q = QF;
+        q[3] = 0.5;
+        let e = reject(&mut n, goal(1, q, 2.0));
+        assert!(
+            e.starts_with("goal.q_f: joint 4 q = 0.5 rad is outside"),
+            "{e}"
+        );
+        let e = reject(&mut n, goal(1, QF, 0.07));
+        assert_eq!(
+            e,
+            "goal.t_f = 0.07 s must be after now + delay + min_remaining = 0 + 0.02 + 0.05 = \
+             0.07 s"
+        );
+        // Accepted before any state: Pending, no plan yet.
+        let r = n.on_goal(&goal(5, QF, 2.0));
+        assert_eq!(r.goal_status().unwrap(), GoalStatus::Accepted);
+        assert_eq!(n.state(), PlannerState::Pending);
+        assert_eq!(n.take_status_change().unwrap().goal_id, 5);
+        assert!(n.take_status_change().is_none());
+
+        // The first state starts the goal: a plan deployed δ later, from the measured state.
+        let out = n.on_state(&at(0, Q0)).unwrap();
+        let p = out.plan.expect("first plan");
+        assert_eq!((p.deploy_tick, p.next_deploy_tick), (20, 120));
+        assert_eq!(p.plan.q.map(|r| r[0]), Q0);
+        assert_eq!(out.status.unwrap().tick, 0);
+        assert_eq!(n.state(), PlannerState::Active);
+
+        // While running: a goal the first solve finds infeasible names the joint and limit.
+        let s = n.on_state(&at(1, Q0)).unwrap();
+        assert!(s.plan.is_none());
+        let mut far = QF;
+        far[0] = 2.5;
+        let e = reject(&mut n, goal(6, far, 0.3));
+        assert!(
+            e.starts_with("goal: infeasible: joint 1 cannot reach"),
+            "{e}"
+        );
+        assert_eq!(n.status().goal_id, 5);
+        // Too late relative to the latest state.
+        let e = reject(&mut n, goal(6, QF, 0.071));
+        assert!(
+            e.contains("now + delay + min_remaining = 0.001 + 0.02 + 0.05"),
+            "{e}"
+        );
+        assert_eq!(n.dropped().goals, 6);
+        // The same request again is accepted without a restart; a new one replaces the goal.
+        assert_eq!(
+            n.on_goal(&goal(5, QF, 2.0)).goal_status().unwrap(),
+            GoalStatus::Accepted
+        );
+        assert_eq!(n.state(), PlannerState::Active);
+        n.on_goal(&goal(9, Q0, 3.0));
+        assert_eq!(n.state(), PlannerState::Pending);
+        let p = n
+            .on_state(&at(2, QF))
+            .unwrap()
+            .plan
+            .expect("plan of the new goal");
+        assert_eq!((p.goal_id, p.deploy_tick), (9, 22));
+    }
+
+    #[test]
+    fn bad_states_and_modes_are_dropped() {
+        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        n.on_state(&at(5, Q0)).unwrap();
+        let before = n.status();
+        let mut bad = at(6, Q0);
+        bad.dq[1] = f64::NAN;
+        assert!(n.on_state(&bad).is_err());
+        assert!(n.on_state(&at(5, Q0)).is_err(), "repeated tick");
+        assert!(n.on_state(&at(3, Q0)).is_err(), "stale tick");
+        assert_eq!(n.status(), before);
+        assert_eq!(n.dropped().states, 3);
+        let mut ev = ModeEvent {
+            tick: 6,
+            mode: 9,
+            previous: 0,
+            reason: 0,
+            reserved: 0,
+            tau_ext_max: 0.0,
+            switches: 1,
+        };
+        assert!(n.on_mode(&ev).is_err());
+        ev.mode = Mode::Admittance as u32;
+        n.on_mode(&ev).unwrap();
+        assert!(n.on_mode(&ev).is_err(), "same tick again");
+        assert_eq!(n.dropped().modes, 2);
+        // Takes effect at its tick, not before.
+        assert_eq!(n.state(), PlannerState::Idle);
+        n.on_state(&at(6, Q0)).unwrap();
+        assert_eq!(n.state(), PlannerState::Suspended);
+    }
+
+    #[test]
+    fn restart_too_close_to_tf_holds_and_reports() {
+        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        n.on_goal(&goal(1, QF, 0.5));
+        n.on_state(&at(0, Q0)).unwrap();
+        let ev = |tick, mode: Mode| ModeEvent {
+            tick,
+            mode: mode as u32,
+            previous: 1 - mode as u32,
+            reason: 1,
+            reserved: 0,
+            tau_ext_max: 0.0,
+            switches: 1,
+        };
+        n.on_mode(&ev(10, Mode::Admittance)).unwrap();
+        for k in 1..=460 {
+            n.on_state(&at(k, Q0)).unwrap();
+        }
+        assert_eq!(n.state(), PlannerState::Suspended);
+        n.on_mode(&ev(460, Mode::Trajectory)).unwrap();
+        let out = n.on_state(&at(461, Q0)).unwrap();
+        let p = out.plan.expect("a hold plan");
+        assert_eq!(p.next_deploy_tick, NO_TICK);
+        assert!(p.plan.dq.iter().flatten().all(|&v| v == 0.0));
+        assert_eq!(p.plan.q.map(|r| r[0]), Q0);
+        let st = out.status.unwrap();
+        assert_eq!(st.failures, 1);
+        assert!(
+            st.last_error.as_str().contains("holding"),
+            "{}",
+            st.last_error
+        );
+        assert_eq!(n.state(), PlannerState::Finishing);
+    }
+
+    #[test]
+    fn realtime_status_only_on_changes_and_slots() {
+        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        assert!(
+            n.on_state(&at(0, Q0)).unwrap().status.is_some(),
+            "first state"
+        );
+        assert!(n.on_state(&at(1, Q0)).unwrap().status.is_none());
+        n.on_goal(&goal(1, QF, 2.0));
+        assert!(n.take_status_change().is_some());
+        let out = n.on_state(&at(2, Q0)).unwrap();
+        assert!(out.plan.is_some() && out.status.is_some());
+        let mut published = 0;
+        for k in 3..=400 {
+            if n.on_state(&at(k, Q0)).unwrap().status.is_some() {
+                published += 1;
+            }
+        }
+        // Slots at 102, 202, 302.
+        assert_eq!(published, 3);
     }
 }
