@@ -145,6 +145,7 @@ const POS_MAX_RAMP: [f64; 7] = [5.0e-4, 1.25e-3, 7.5e-4, 2.1e-4, 8.6e-4, 5.2e-4,
 const VEL_RMS_RAMP: [f64; 7] = [1.7e-3, 2.1e-3, 2.0e-3, 6.3e-4, 4.3e-3, 2.2e-3, 1.15e-2];
 const VEL_MAX_RAMP: [f64; 7] = [8.6e-3, 5.5e-3, 6.8e-3, 3.3e-3, 4.6e-2, 2.1e-2, 8.7e-2];
 const POS_RMS_SINE: [f64; 7] = [2.2e-4, 2.0e-4, 3.0e-4, 1.1e-4, 4.7e-4, 2.4e-4, 2.8e-3];
-const POS_MAX_SINE: [f64; 7] = [3.7e-4, 3.4e-4, 4.6e-4, 2.1e-4, 1.2e-3, 5.5e-4, 3.2e-3];
+// Joint 6: 5.55e-4 measured once the model carries the motors' armature inertia (×1.3).
+const POS_MAX_SINE: [f64; 7] = [3.7e-4, 3.4e-4, 4.6e-4, 2.1e-4, 1.2e-3, 7.2e-4, 3.2e-3];
 const VEL_RMS_SINE: [f64; 7] = [9.6e-4, 9.4e-4, 1.2e-3, 8.9e-4, 6.5e-3, 3.1e-3, 1.8e-2];
 const VEL_MAX_SINE: [f64; 7] = [7.2e-3, 5.7e-3, 6.0e-3, 1.3e-2, 6.8e-2, 3.9e-2, 1.2e-1];

@@ -1,4 +1,5 @@
-//! Rigid-body dynamics of the arm (eq. 20 without friction): M(q) q̈ + C(q, q̇) q̇ + g(q) = τ.
+//! Rigid-body dynamics of the arm (eq. 20 without friction): M(q) q̈ + C(q, q̇) q̇ + g(q) = τ,
+//! with each motor's reflected rotor inertia (armature) on the diagonal of M.
 //!
 //! Inverse dynamics is the recursive Newton–Euler algorithm (RNEA) in body frames; the mass
 //! matrix is the composite-rigid-body algorithm (CRBA) in spatial (Plücker) algebra, a separate
@@ -59,7 +60,7 @@ impl Panda {
                 force[k] += f_child;
                 moment[k] += n_child;
             }
-            tau[k] = self.bodies[k].axis.dot(&moment[k]);
+            tau[k] = self.bodies[k].axis.dot(&moment[k]) + self.armature[k] * ddq[k];
         }
         tau
     }
@@ -107,7 +108,7 @@ impl Panda {
         let mut m = JointMatrix::zeros();
         for i in 0..NJ {
             let mut f = inertia[i] * axis[i];
-            m[(i, i)] = axis[i].dot(&f);
+            m[(i, i)] = axis[i].dot(&f) + self.armature[i];
             let mut j = i;
             while j > 0 {
                 f = xform[j].transpose() * f;

@@ -109,7 +109,16 @@ pub struct Panda {
     pub(crate) gravity: Vector3<f64>,
     limits: Limits,
     joint_names: [String; NJ],
+    /// Reflected rotor inertia of each joint's motor (kg·m²), added to the mass matrix diagonal.
+    pub(crate) armature: [f64; NJ],
 }
+
+/// Default reflected rotor (armature) inertia per joint (kg·m²). The URDF has none; the Panda's
+/// motors behind ~100:1 gears reflect an inertia of this order, and it is what keeps a 1 kHz
+/// joint impedance loop stable where the links alone are nearly weightless (joint 7, or joints 1
+/// and 3 turning against each other when joint 2 is near 0). 0.1 kg·m² as in MuJoCo Menagerie's
+/// Panda model; `set_armature` changes it.
+pub const DEFAULT_ARMATURE: [f64; NJ] = [0.1; NJ];
 
 fn pose_to_isometry(p: &urdf_rs::Pose) -> Isometry3<f64> {
     let rot = UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]);
@@ -282,6 +291,7 @@ impl Panda {
             gravity: Vector3::new(0.0, 0.0, -STANDARD_GRAVITY),
             limits: Limits::panda_with_positions(q_min, q_max),
             joint_names,
+            armature: DEFAULT_ARMATURE,
         })
     }
 
@@ -313,6 +323,16 @@ impl Panda {
     /// The gravity vector in the base frame (m/s²).
     pub fn gravity_vector(&self) -> Vector3<f64> {
         self.gravity
+    }
+
+    /// Sets the reflected rotor inertia per joint (kg·m², ≥ 0); see [`DEFAULT_ARMATURE`].
+    pub fn set_armature(&mut self, armature: [f64; NJ]) {
+        self.armature = armature.map(|a| if a.is_finite() { a.max(0.0) } else { 0.0 });
+    }
+
+    /// The reflected rotor inertia per joint (kg·m²).
+    pub fn armature(&self) -> &[f64; NJ] {
+        &self.armature
     }
 
     /// Total mass of the moving bodies (kg), hand and fingers included.
