@@ -5,10 +5,12 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod goal_cmd;
 mod model_cmd;
 mod plan_cmd;
 mod run_cmd;
 mod scenario;
+mod status_cmd;
 mod summary;
 
 /// unstuck: fixed-time MPC with null-space motion for the Franka Emika Panda.
@@ -27,6 +29,10 @@ enum Command {
     Plan(plan_cmd::PlanArgs),
     /// Run a scenario (default: the paper's Experiment 3) and print its summary.
     Run(run_cmd::RunArgs),
+    /// Send a goal to the running stack's planner (exit 2 when rejected, 1 when no planner).
+    Goal(goal_cmd::GoalArgs),
+    /// The running stack's latest state, planner status, mode and run report.
+    Status(status_cmd::StatusArgs),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +41,8 @@ fn main() -> ExitCode {
         Command::Model(a) => model_cmd::run(a),
         Command::Run(a) => run_cmd::run(a),
         Command::Plan(a) => plan_cmd::run(a),
+        Command::Goal(a) => return goal_cmd::run(a),
+        Command::Status(a) => return status_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,181 @@
+//! `unstuck status [--namespace N] [--json]`: the latest state, planner status, mode and run
+//! report of a running stack (DESIGN §4). Exit 1 when nothing answers.
+//!
+//! iceoryx2 hands a late subscriber the history sample when the publisher next sends: the
+//! bridge's state and the planner's status arrive at once while a run goes on (the idle planner
+//! re-sends its status every 2 s); the mode and run report of a stack that stopped publishing may
+//! not.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+use unstuck_msgs::{Mode, ModeEvent, PlannerStatus, RunReport, StateMsg, NO_TICK};
+use unstuck_runtime::{Ipc, Topic};
+
+/// Longest wait for the topics.
+const WAIT: Duration = Duration::from_millis(2500);
+
+/// Arguments of `unstuck status`.
+#[derive(Debug, clap::Args)]
+pub struct StatusArgs {
+    /// The stack's namespace.
+    #[arg(long, value_name = "N", default_value = "unstuck")]
+    namespace: String,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Keeps the newest sample of a subscriber.
+macro_rules! drain {
+    ($sub:expr, $slot:expr) => {
+        while let Some(v) = $sub.receive()? {
+            $slot = Some(v);
+        }
+    };
+}
+
+fn tick(t: u64) -> Value {
+    if t == NO_TICK {
+        Value::Null
+    } else {
+        json!(t)
+    }
+}
+
+/// Runs `unstuck status`.
+pub fn run(args: &StatusArgs) -> ExitCode {
+    match collect(&args.namespace) {
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+        Ok(v) if v.iter().all(Value::is_null) => {
+            eprintln!("nothing is running in namespace {}", args.namespace);
+            ExitCode::from(1)
+        }
+        Ok([state, planner, mode, report]) => {
+            if args.json {
+                let out = json!({
+                    "namespace": args.namespace,
+                    "state": state,
+                    "planner": planner,
+                    "mode": mode,
+                    "run_report": report,
+                });
+                println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+            } else {
+                print_text(&args.namespace, &state, &planner, &mode, &report);
+            }
+            ExitCode::SUCCESS
+        }
+    }
+}
+
+fn collect(ns: &str) -> anyhow::Result<[Value; 4]> {
+    let ipc = Ipc::new("unstuck-status", ns)?;
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let statuses = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
+    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
+    let reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
+    let (mut s, mut p, mut m, mut r) = (None, None, None, None);
+    let deadline = Instant::now() + WAIT;
+    loop {
+        drain!(states, s);
+        drain!(statuses, p);
+        drain!(modes, m);
+        drain!(reports, r);
+        if (s.is_some() && p.is_some() && m.is_some() && r.is_some()) || Instant::now() >= deadline
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let state = s.filter(|s| s.validate().is_ok()).map_or(Value::Null, |s| {
+        json!({
+            "tick": s.tick, "time": s.time, "robot_mode": format!("{:?}", s.mode().ok()),
+            "q": s.q, "dq": s.dq, "missed_total": s.missed_total,
+        })
+    });
+    let planner = p.map_or(Value::Null, |p| {
+        json!({
+            "tick": tick(p.tick),
+            "state": p.planner_state().map(|x| format!("{x:?}")).unwrap_or_else(|e| e.to_string()),
+            "goal_id": p.goal_id, "goal_q": p.goal_q, "t_f": p.t_f,
+            "replans": p.replans, "failures": p.failures,
+            "next_slot_tick": tick(p.next_slot_tick),
+            "metaperiod_ticks": p.metaperiod_ticks, "delay_ticks": p.delay_ticks,
+            "last_error": p.last_error.as_str(),
+        })
+    });
+    let mode = m.map_or(Value::Null, |m| {
+        json!({
+            "tick": m.tick,
+            "mode": Mode::from_code(m.mode).map_or("unknown", Mode::name),
+            "switches": m.switches,
+        })
+    });
+    let report = r.map_or(Value::Null, |r| {
+        json!({
+            "tick": r.tick, "ticks": r.ticks, "finished": r.finished == 1,
+            "final_q": r.final_q, "max_abs_dq": r.max_abs_dq,
+            "limit_violations": r.limit_violations, "missed_commands": r.missed_commands,
+            "safe_stops": r.safe_stops, "reflexes": r.reflexes,
+        })
+    });
+    Ok([state, planner, mode, report])
+}
+
+/// A JSON value as text, strings without quotes.
+fn txt(v: &Value) -> String {
+    v.as_str().map_or_else(|| v.to_string(), str::to_string)
+}
+
+fn print_text(ns: &str, state: &Value, planner: &Value, mode: &Value, report: &Value) {
+    println!("namespace {ns}");
+    match state {
+        Value::Null => println!("state:      none (no bridge publishing)"),
+        s => println!(
+            "state:      tick {} t = {:.3} s, robot {}, q = {}",
+            s["tick"],
+            s["time"].as_f64().unwrap_or(0.0),
+            txt(&s["robot_mode"]),
+            s["q"]
+        ),
+    }
+    match planner {
+        Value::Null => println!("planner:    none"),
+        p => {
+            println!(
+                "planner:    {} goal {} q_f = {} T_F = {} s, replans {}, failures {}, next slot {}",
+                txt(&p["state"]),
+                p["goal_id"],
+                p["goal_q"],
+                p["t_f"],
+                p["replans"],
+                p["failures"],
+                p["next_slot_tick"]
+            );
+            if let Some(e) = p["last_error"].as_str().filter(|e| !e.is_empty()) {
+                println!("            last error: {e}");
+            }
+        }
+    }
+    match mode {
+        Value::Null => println!("mode:       no mode event"),
+        m => println!(
+            "mode:       {} since tick {} ({} switches)",
+            txt(&m["mode"]),
+            m["tick"],
+            m["switches"]
+        ),
+    }
+    match report {
+        Value::Null => println!("run report: none"),
+        r => println!(
+            "run report: {} ticks, finished {}, limit violations {}, missed commands {}, safe stops {}",
+            r["ticks"], r["finished"], r["limit_violations"], r["missed_commands"], r["safe_stops"]
+        ),
+    }
+}

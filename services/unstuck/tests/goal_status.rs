@@ -1,0 +1,111 @@
+//! `unstuck goal` and `unstuck status` against a namespace where nothing runs, and against the
+//! real `unstuck-planner` binary.
+
+use std::process::{Command, Stdio};
+
+const CLI: &str = env!("CARGO_BIN_EXE_unstuck");
+
+fn planner_bin() -> std::path::PathBuf {
+    // The planner binary is built in the same target directory.
+    let mut p = std::path::PathBuf::from(CLI);
+    p.set_file_name("unstuck-planner");
+    p
+}
+
+#[test]
+fn nothing_running_is_exit_1() {
+    let ns = format!("t{}none", std::process::id());
+    let out = Command::new(CLI)
+        .args([
+            "goal",
+            "--qf",
+            "0,0,0,-1,0,1,0",
+            "--tf",
+            "3",
+            "--namespace",
+            &ns,
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.trim(),
+        format!("error: no planner is running in namespace {ns}")
+    );
+    let out = Command::new(CLI)
+        .args(["status", "--namespace", &ns])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(1));
+    let out = Command::new(CLI)
+        .args([
+            "goal",
+            "--qf",
+            "0,0,0,1,0,1,0",
+            "--tf",
+            "3",
+            "--namespace",
+            &ns,
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2), "bad --qf");
+}
+
+#[test]
+fn goal_and_status_with_a_planner() {
+    let bin = planner_bin();
+    if !bin.exists() {
+        eprintln!("skipped: {} not built", bin.display());
+        return;
+    }
+    let ns = format!("t{}gs", std::process::id());
+    let mut planner = Command::new(&bin)
+        .args(["--namespace", &ns])
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("planner starts");
+    let goal = |tf: &str| {
+        Command::new(CLI)
+            .args([
+                "goal",
+                "--qf",
+                "0,0,0,-1,0,1,0",
+                "--tf",
+                tf,
+                "--namespace",
+                &ns,
+            ])
+            .output()
+            .expect("runs")
+    };
+    let ok = goal("3");
+    let rejected = goal("0.01");
+    let status = Command::new(CLI)
+        .args(["status", "--namespace", &ns, "--json"])
+        .output()
+        .expect("runs");
+    let _ = Command::new("kill")
+        .args(["-TERM", &planner.id().to_string()])
+        .status();
+    let _ = planner.wait();
+
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("accepted"));
+    assert_eq!(rejected.status.code(), Some(2));
+    let line = String::from_utf8_lossy(&rejected.stdout);
+    assert!(
+        line.contains("rejected: goal.t_f = 0.01 s must be after"),
+        "{line}"
+    );
+    assert_eq!(status.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&status.stdout).expect("json");
+    assert_eq!(v["planner"]["state"], "Pending");
+    assert!(v["state"].is_null());
+}
