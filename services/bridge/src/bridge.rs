@@ -42,6 +42,7 @@ pub struct Bridge<B: Backend> {
     handover: bool,
     reflex_at: Option<u64>,
     planner_announced: bool,
+    wait_for_planner: bool,
     planner_ack: Option<u64>,
     stats: RunStats,
     counts: [u64; 7],
@@ -71,6 +72,7 @@ impl<B: Backend> Bridge<B> {
             handover: false,
             reflex_at: None,
             planner_announced: false,
+            wait_for_planner: config.wait_for_planner,
             planner_ack: None,
             stats: RunStats::new(limits, config.exposure_window),
             counts: [0; 7],
@@ -211,6 +213,11 @@ impl<B: Backend> Bridge<B> {
             self.planner_ack = Some(self.planner_ack.map_or(s.tick, |a| a.max(s.tick)));
         }
         Ok(())
+    }
+
+    /// Whether lockstep waits for a planner's announcement before the first step.
+    pub fn wait_for_planner(&self) -> bool {
+        self.wait_for_planner
     }
 
     /// Whether a planner has announced itself.

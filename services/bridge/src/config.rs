@@ -36,6 +36,10 @@ pub struct BridgeConfig {
     pub auto_recover: bool,
     /// Delay between a reflex and the automatic recovery (s), counted in ticks. 0..=60.
     pub recover_delay: f64,
+    /// Lockstep: do not step past tick 0 before a planner has announced itself (a
+    /// `planner_status` arrived), so that its first plan answers state 0 in every run. The
+    /// launcher sets it; a bridge started alone leaves it off and runs without a planner.
+    pub wait_for_planner: bool,
     /// The simulator (`backend = "sim"`).
     pub sim: SimConfig,
 }
@@ -50,6 +54,7 @@ impl Default for BridgeConfig {
             exposure_window: [0.0, 0.0],
             auto_recover: false,
             recover_delay: 0.5,
+            wait_for_planner: false,
             sim: SimConfig::default(),
         }
     }

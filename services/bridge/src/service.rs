@@ -280,6 +280,7 @@ fn lockstep<B: Backend>(
     b: &mut Bridge<B>,
 ) -> Result<Outcome> {
     let timeout = Duration::from_secs_f64(stack.lockstep_timeout);
+    let wait_for_planner = b.wait_for_planner();
     let mut last_log = Instant::now();
     loop {
         if b.finished() {
@@ -288,11 +289,23 @@ fn lockstep<B: Backend>(
         let mut since = Instant::now();
         loop {
             io.drain(b)?;
-            if b.has_command() && b.planner_ready() {
+            let planner_known = !wait_for_planner || b.planner_announced();
+            if b.has_command() && b.planner_ready() && planner_known {
                 break;
             }
             let now = Instant::now();
-            if !b.first_command_seen() {
+            if !planner_known {
+                // Start-up: wait (without limit) for the planner the launcher started.
+                since = now;
+                if now - last_log >= WAIT_LOG_PERIOD {
+                    info!(
+                        tick = b.tick(),
+                        "waiting for the planner on {}",
+                        names::PLANNER_STATUS
+                    );
+                    last_log = now;
+                }
+            } else if !b.first_command_seen() {
                 // Start-up: the very first command is waited for without limit.
                 since = now;
                 if now - last_log >= WAIT_LOG_PERIOD {
@@ -322,7 +335,7 @@ fn lockstep<B: Backend>(
             } else {
                 POLL
             };
-            let got = if b.has_command() {
+            let got = if b.has_command() || !planner_known {
                 io.statuses.wait(left)?
             } else {
                 io.commands.wait(left)?

@@ -90,6 +90,15 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
                 seen_state = true;
                 tracing::info!(tick = node.latest_state().map(|s| s.tick), "state flowing");
             }
+        } else if !seen_state {
+            // Until states flow, re-announce every poll: a bridge that subscribed after the
+            // first announcement receives it (iceoryx2 delivers history on a send), and a
+            // lockstep bridge with `wait_for_planner` waits for exactly this.
+            statuses.send(&node.status())?;
+            if last_idle.elapsed() >= IDLE_PERIOD {
+                last_idle = Instant::now();
+                tracing::info!(state = ?node.state(), "waiting for state on {}", names::STATE);
+            }
         } else if last_state.elapsed() >= IDLE_PERIOD && last_idle.elapsed() >= IDLE_PERIOD {
             last_idle = Instant::now();
             tracing::info!(

@@ -35,9 +35,9 @@ fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64
     for tick in 0..n {
         let t = tick as f64 * DT;
         let s = *sim.state();
-        assert_eq!(
-            s.mode == RobotMode::Reflex,
-            false,
+        assert_ne!(
+            s.mode,
+            RobotMode::Reflex,
             "reflex at t = {t}: {:?}",
             s.error
         );

@@ -149,6 +149,13 @@ pub fn run_config(
         &["bridge", "max_ticks"],
         toml::Value::Integer(ticks),
     );
+    // The planner is started first; in lockstep the bridge waits for it before tick 1, so the
+    // first plan answers state 0 in every run.
+    set(
+        &mut t,
+        &["bridge", "wait_for_planner"],
+        toml::Value::Boolean(true),
+    );
     set(
         &mut t,
         &["bridge", "exposure_window"],
