@@ -209,3 +209,94 @@ fn a_bad_scenario_goal_is_refused_before_anything_moves() {
     );
     let _ = Duration::ZERO;
 }
+
+/// Polls `unstuck status --json` until the stack's state flows (or gives up).
+fn wait_for_state(ns: &str) -> Value {
+    for _ in 0..100 {
+        let out = unstuck_e2e::bin("unstuck")
+            .args(["status", "--json", "--namespace", ns])
+            .output()
+            .expect("status");
+        if out.status.success() {
+            let v: Value = serde_json::from_slice(&out.stdout).expect("status JSON");
+            if v["state"]["time"].as_f64().unwrap_or(0.0) > 0.5 {
+                return v;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("the stack in namespace {ns} never published state");
+}
+
+#[test]
+fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, ns) = place("g");
+    // A realtime stack holding its start configuration (goal = q0, no null-space motion) for 6 s.
+    let scenario = dir.join("hold.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"hold\"\ngoal = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]\ntf = 6.0\nnullspace = false\n",
+    )
+    .expect("scenario");
+    let summary = dir.join("summary.json");
+    let mut stack = unstuck_e2e::bin("unstuck")
+        .args(["run", "--clock", "realtime", "--scenario"])
+        .arg(&scenario)
+        .args(["--namespace", &ns, "--out"])
+        .arg(&dir)
+        .arg("--summary")
+        .arg(&summary)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("unstuck run starts");
+    let before = wait_for_state(&ns);
+    let goal = |qf: &str, tf: &str| {
+        unstuck_e2e::bin("unstuck")
+            .args(["goal", "--namespace", &ns, "--qf", qf, "--tf", tf])
+            .output()
+            .expect("goal")
+    };
+    let cases = [
+        (
+            "0,-0.79,0,-2.36,0,1.57",
+            "4.0",
+            "--qf: expected 7 comma-separated numbers",
+        ),
+        ("0,-0.79,NaN,-2.36,0,1.57,0", "4.0", "--qf: entry 3 is NaN"),
+        (
+            "0,-0.79,0,0.5,0,1.57,0",
+            "4.0",
+            "--qf: joint 4 q = 0.5 rad is outside [-3.0718, -0.0698] rad",
+        ),
+        // T_F in the past: the planner's own check (absolute stack time; the stack is past 0.5 s).
+        ("0.2,-0.79,0,-2.36,0,1.57,0", "0.2", "rejected"),
+    ];
+    for (qf, tf, expected) in cases {
+        let out = goal(qf, tf);
+        assert!(!out.status.success(), "goal {qf} @ {tf} should be rejected");
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(text.contains(expected), "goal {qf} @ {tf}: {text}");
+        assert_eq!(text.trim().lines().count(), 1, "one line: {text}");
+    }
+    let after = wait_for_state(&ns);
+    let q = |v: &Value| f64s(&v["state"]["q"]);
+    for (a, b) in q(&before).iter().zip(q(&after)) {
+        assert!(
+            (a - b).abs() < 2e-3,
+            "the arm moved: {:?} → {:?}",
+            q(&before),
+            q(&after)
+        );
+    }
+    let status = stack.wait().expect("unstuck run ends");
+    assert!(status.success(), "{status:?}");
+    let s: Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
+    let max = f64s(&s["max_abs_dq"]).into_iter().fold(0.0, f64::max);
+    assert!(max < 0.02, "the arm stayed still: max |dq| {max} rad/s");
+}
