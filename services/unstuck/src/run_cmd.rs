@@ -19,8 +19,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use unstuck_model::{Panda, NJ};
 use unstuck_msgs::{
-    BridgeEvent, BridgeEventKind, GoalRequest, GoalStatus, ModeEvent, PlannerStatus, RunReport,
-    StateMsg, TrajectoryMsg,
+    BridgeEvent, BridgeEventKind, FrictionStatsMsg, GoalRequest, GoalStatus, ModeEvent,
+    PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
 };
 use unstuck_runtime::{ConfigFile, Ipc, Topic};
 
@@ -28,7 +28,11 @@ use crate::scenario::{Fault, LoopMode, Scenario, DEFAULT_SCENARIO};
 use crate::summary::{ProcessReport, RunContext, Summary};
 
 /// The processes, in start order (the bridge last: it starts the clock).
-pub const PROCESSES: [&str; 4] = ["planner", "shaper", "supervisor", "bridge"];
+pub const PROCESSES: [&str; 5] = ["planner", "shaper", "supervisor", "friction", "bridge"];
+
+/// Velocity (rad/s) below which friction statistics count as "near zero velocity" in the
+/// summary (the friction estimator's default `near_zero`).
+const FRICTION_NEAR_ZERO: f64 = 0.02;
 
 /// Restart policy for processes that exit on their own.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -399,6 +403,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let statuses = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
     let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
+    let friction = ipc.subscriber::<FrictionStatsMsg>(Topic::FrictionStats)?;
     let goals = ipc.goal_client()?;
 
     let mut procs: Vec<Proc> = PROCESSES
@@ -438,12 +443,23 @@ pub fn run(args: &RunArgs) -> Result<()> {
             statuses: &statuses,
             states: &states,
             trajectories: &trajectories,
+            friction: &friction,
         },
     );
     for p in procs.iter_mut() {
         p.stop(Duration::from_secs(3));
     }
-    let outcome = outcome?;
+    let mut outcome = outcome?;
+    // The friction estimator publishes its final statistics on the bridge's `Finished` and on
+    // SIGTERM.
+    drain(&friction, |f| {
+        if unstuck_friction::validate_stats(&f).is_ok() {
+            outcome.friction = Some(f);
+        }
+    })?;
+    let dispersion = outcome
+        .friction
+        .map(|f| unstuck_friction::dispersion(&f, FRICTION_NEAR_ZERO));
     let ctx = RunContext {
         scenario: scenario.name.clone(),
         clock: format!("{clock:?}").to_lowercase(),
@@ -458,6 +474,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         events: outcome.events.clone(),
         processes: procs.iter().map(Proc::report).collect(),
         run_dir: run_dir.display().to_string(),
+        friction_near_zero: dispersion.map(|d| d.map(|x| x.near_zero)),
+        friction_elsewhere: dispersion.map(|d| d.map(|x| x.elsewhere)),
     };
     let Some(report) = outcome.report else {
         bail!(
@@ -491,6 +509,7 @@ struct Observers<'a> {
     statuses: &'a unstuck_runtime::Subscriber<PlannerStatus>,
     states: &'a unstuck_runtime::Subscriber<StateMsg>,
     trajectories: &'a unstuck_runtime::Subscriber<TrajectoryMsg>,
+    friction: &'a unstuck_runtime::Subscriber<FrictionStatsMsg>,
 }
 
 #[derive(Debug, Default)]
@@ -501,6 +520,7 @@ struct Outcome {
     plan_misses: u64,
     mode_switches: u64,
     events: Vec<String>,
+    friction: Option<FrictionStatsMsg>,
 }
 
 fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
@@ -587,6 +607,13 @@ fn drive(
         drain(obs.states, |s| now = now.max(s.time))?;
         drain(obs.trajectories, |t| {
             out.plan_misses = out.plan_misses.max(t.plan_misses)
+        })?;
+        // Read every topic all along: an iceoryx2 subscriber that never reads has no open
+        // connection, and what is sent to it meanwhile is lost.
+        drain(obs.friction, |f| {
+            if unstuck_friction::validate_stats(&f).is_ok() {
+                out.friction = Some(f);
+            }
         })?;
 
         // Scenario faults: kill at a stack time, restart after a delay.

@@ -57,6 +57,10 @@ pub struct Summary {
     pub events: Vec<String>,
     pub processes: Vec<ProcessReport>,
     pub run_dir: String,
+    /// σ of the friction estimate (eq. 24) per joint near zero velocity (|q̇| < 0.02 rad/s) and
+    /// elsewhere (Nm; the paper's Fig. 8); null where a joint had too few samples.
+    pub friction_sigma_near_zero_nm: Option<[Option<f64>; NJ]>,
+    pub friction_sigma_elsewhere_nm: Option<[Option<f64>; NJ]>,
 }
 
 /// The parts of a summary that are not in the run report.
@@ -75,6 +79,8 @@ pub struct RunContext {
     pub events: Vec<String>,
     pub processes: Vec<ProcessReport>,
     pub run_dir: String,
+    pub friction_near_zero: Option<[Option<f64>; NJ]>,
+    pub friction_elsewhere: Option<[Option<f64>; NJ]>,
 }
 
 impl Summary {
@@ -125,6 +131,8 @@ impl Summary {
             events: ctx.events,
             processes: ctx.processes,
             run_dir: ctx.run_dir,
+            friction_sigma_near_zero_nm: ctx.friction_near_zero,
+            friction_sigma_elsewhere_nm: ctx.friction_elsewhere,
         }
     }
 
@@ -169,6 +177,18 @@ impl Summary {
                 "latency         state → command p50 {:.0} µs  p99 {:.0} µs  max {:.0} µs",
                 self.latency_p50_us, self.latency_p99_us, self.latency_max_us
             );
+        }
+        if let (Some(a), Some(b)) = (
+            &self.friction_sigma_near_zero_nm,
+            &self.friction_sigma_elsewhere_nm,
+        ) {
+            let cell = |x: &Option<f64>| x.map_or("       -".to_string(), |v| format!("{v:>8.3}"));
+            let row = |v: &[Option<f64>; NJ]| v.iter().map(cell).collect::<Vec<_>>().join(" ");
+            println!(
+                "σ friction     {} Nm  near zero velocity (eq. 24, Fig. 8)",
+                row(a)
+            );
+            println!("               {} Nm  elsewhere", row(b));
         }
         for e in &self.events {
             println!("event           {e}");

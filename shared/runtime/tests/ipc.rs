@@ -103,3 +103,23 @@ fn goal_request_response() {
     assert_eq!(resp.goal_status().expect("status"), GoalStatus::Rejected);
     assert_eq!(resp.reason.as_str(), "t_f = 3 s is not after now");
 }
+
+#[test]
+fn a_publisher_that_starts_after_its_subscriber_reaches_it() {
+    let ns = namespace("e");
+    let b = Ipc::new("sub", &ns).expect("node");
+    let s = b.subscriber::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats).expect("subscriber");
+    let a = Ipc::new("pub", &ns).expect("node");
+    let p = a.publisher::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats).expect("publisher");
+    let m = unstuck_msgs::FrictionStatsMsg {
+        tick: 9,
+        bins: 1,
+        reserved: 0,
+        edges: [0.0; unstuck_msgs::MAX_VELOCITY_BINS + 1],
+        count: [[0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
+        mean: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
+        std: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
+    };
+    assert_eq!(p.send(&m).expect("send"), 1, "the subscriber is connected at the first send");
+    assert_eq!(s.receive().expect("receive").map(|m| m.tick), Some(9));
+}
