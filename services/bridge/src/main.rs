@@ -5,13 +5,12 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use unstuck_bridge::BridgeConfig;
-use unstuck_runtime::config::default_section_toml;
-use unstuck_runtime::{load_config, Ipc, ProcessArgs, StackSection};
+use unstuck_runtime::ProcessArgs;
 
 /// The bridge: owns the robot (the simulator) and the clock; publishes state at 1 kHz and
 /// applies commands.
 #[derive(Debug, Parser)]
-#[command(name = "unstuck-bridge", version)]
+#[command(name = "unstuck-bridge", version, about)]
 struct Args {
     #[command(flatten)]
     process: ProcessArgs,
@@ -19,45 +18,14 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.process.print_default_config {
-        print!(
-            "{}\n{}",
-            default_section_toml::<StackSection>("stack"),
-            default_section_toml::<BridgeConfig>("bridge")
-        );
-        return ExitCode::SUCCESS;
-    }
-    let (mut stack, config) = match load_config(
-        args.process.config.as_deref(),
-        "bridge",
-        BridgeConfig::validate,
-    ) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    if let Some(ns) = &args.process.namespace {
-        stack.namespace = ns.clone();
-        if let Err(e) = stack.validate() {
-            eprintln!("error: --namespace: {e}");
-            return ExitCode::from(2);
-        }
-    }
-    unstuck_runtime::logging::init("bridge");
-    let ipc = match Ipc::new("bridge", &stack.namespace) {
-        Ok(i) => i,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match unstuck_bridge::run(&ipc, &stack, &config) {
-        Ok(outcome) => ExitCode::from(outcome.exit_code()),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
+    match unstuck_runtime::start("bridge", "bridge", &args.process, BridgeConfig::validate) {
+        Ok((ipc, stack, config)) => match unstuck_bridge::run(&ipc, &stack, &config) {
+            Ok(outcome) => ExitCode::from(outcome.exit_code()),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(1)
+            }
+        },
+        Err(code) => code,
     }
 }

@@ -3,7 +3,6 @@
 pub mod config;
 pub mod estimator;
 pub mod node;
-mod ratelimit;
 pub mod savgol;
 pub mod service;
 pub mod stats;
@@ -11,10 +10,10 @@ pub mod stats;
 pub use config::{FrictionConfig, TorqueFilter, DEFAULT_BIN_EDGES};
 pub use estimator::{Estimate, FrictionEstimator};
 pub use node::{FrictionNode, NodeCounters, RESTART_TICKS};
-pub use ratelimit::RateLimited;
 pub use savgol::{SavitzkyGolay, MAX_HALF_WINDOW};
 pub use service::run;
 pub use stats::{dispersion, validate_stats, Dispersion, VelocityStats};
+pub use unstuck_runtime::RateLimited;
 
 /// The process name (iceoryx2 node, logs).
 pub const PROCESS: &str = "friction";

@@ -1,12 +1,12 @@
 //! `unstuck-planner`: the MPC planner process (see the crate README, "The service").
 
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
 
 use clap::Parser;
+use std::sync::atomic::AtomicBool;
+
 use unstuck_planner::{service, PlannerSection};
-use unstuck_runtime::config::default_section_toml;
-use unstuck_runtime::{load_config, logging, Ipc, ProcessArgs, StackSection};
+use unstuck_runtime::ProcessArgs;
 
 /// The unstuck planner: shrinking-horizon fixed-time MPC (eqs. 5–14), replanning every
 /// metaperiod from the bridge's state, serving goals.
@@ -19,46 +19,16 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.process.print_default_config {
-        print!(
-            "{}\n{}",
-            default_section_toml::<StackSection>("stack"),
-            default_section_toml::<PlannerSection>("planner")
-        );
-        return ExitCode::SUCCESS;
-    }
-    let (mut stack, cfg) = match load_config(
-        args.process.config.as_deref(),
+    static STOP: AtomicBool = AtomicBool::new(false);
+    match unstuck_runtime::start(
         "planner",
+        "planner",
+        &args.process,
         PlannerSection::validate,
     ) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
+        Ok((ipc, stack, cfg)) => {
+            unstuck_runtime::exit_code(service::run(&ipc, &stack, &cfg, &STOP))
         }
-    };
-    if let Some(ns) = &args.process.namespace {
-        stack.namespace = ns.clone();
-        if let Err(e) = stack.validate() {
-            eprintln!("error: --namespace: {e}");
-            return ExitCode::from(2);
-        }
-    }
-    logging::init("planner");
-    let ipc = match Ipc::new("planner", &stack.namespace) {
-        Ok(i) => i,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    static STOP: AtomicBool = AtomicBool::new(false);
-    match service::run(&ipc, &stack, &cfg, &STOP) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
+        Err(code) => code,
     }
 }

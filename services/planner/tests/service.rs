@@ -210,7 +210,8 @@ fn lockstep_replans_acks_keeps_previous_and_suspends() {
         }
         bridge.states.send(&s).expect("send state");
         let got = bridge.wait_status(Some(k));
-        for st in &got {
+        // Announcements (tick NO_TICK, re-sent while no state flowed yet) acknowledge nothing.
+        for st in got.iter().filter(|st| st.tick != unstuck_msgs::NO_TICK) {
             assert!(st.tick <= k, "status ahead: {} at {k}", st.tick);
         }
         let ack = *got.iter().rev().find(|x| x.tick == k).expect("ack of k");

@@ -3,8 +3,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use unstuck_runtime::config::default_section_toml;
-use unstuck_runtime::{load_config, logging, Ipc, ProcessArgs, StackSection};
+use unstuck_runtime::ProcessArgs;
 use unstuck_shaper::{ShaperConfig, PROCESS};
 
 /// The shaper: the 1 kHz reference q̇_ref = q̇_MPC + q̇_NS (eqs. 16–19).
@@ -17,41 +16,8 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.process.print_default_config {
-        print!(
-            "{}\n{}",
-            default_section_toml::<StackSection>("stack"),
-            default_section_toml::<ShaperConfig>("shaper")
-        );
-        return ExitCode::SUCCESS;
-    }
-    let (mut stack, config) = match load_config::<ShaperConfig>(
-        args.process.config.as_deref(),
-        "shaper",
-        ShaperConfig::validate,
-    ) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    if let Some(ns) = args.process.namespace {
-        stack.namespace = ns;
-        if let Err(e) = stack.validate() {
-            eprintln!("error: --namespace: {e}");
-            return ExitCode::from(2);
-        }
-    }
-    logging::init(PROCESS);
-    let result = Ipc::new(PROCESS, &stack.namespace)
-        .map_err(anyhow::Error::from)
-        .and_then(|ipc| unstuck_shaper::run(&ipc, config));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
+    match unstuck_runtime::start(PROCESS, "shaper", &args.process, ShaperConfig::validate) {
+        Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_shaper::run(&ipc, config)),
+        Err(code) => code,
     }
 }

@@ -3,16 +3,15 @@
 pub mod config;
 pub mod gate;
 pub mod modes;
-mod ratelimit;
 pub mod service;
 mod supervisor;
 
 pub use config::SupervisorConfig;
 pub use gate::{Gate, GateSettings};
 pub use modes::ModeMachine;
-pub use ratelimit::RateLimited;
 pub use service::run;
 pub use supervisor::{Output, StepError, Supervisor};
+pub use unstuck_runtime::RateLimited;
 
 /// The process name (iceoryx2 node, logs).
 pub const PROCESS: &str = "supervisor";

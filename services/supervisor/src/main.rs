@@ -3,8 +3,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use unstuck_runtime::config::default_section_toml;
-use unstuck_runtime::{load_config, logging, Ipc, ProcessArgs, StackSection};
+use unstuck_runtime::ProcessArgs;
 use unstuck_supervisor::{SupervisorConfig, PROCESS};
 
 /// The supervisor: Algorithm 1 (trajectory vs admittance mode) and the safety gate.
@@ -17,41 +16,13 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.process.print_default_config {
-        print!(
-            "{}\n{}",
-            default_section_toml::<StackSection>("stack"),
-            default_section_toml::<SupervisorConfig>("supervisor")
-        );
-        return ExitCode::SUCCESS;
-    }
-    let (mut stack, config) = match load_config::<SupervisorConfig>(
-        args.process.config.as_deref(),
+    match unstuck_runtime::start(
+        PROCESS,
         "supervisor",
+        &args.process,
         SupervisorConfig::validate,
     ) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    if let Some(ns) = args.process.namespace {
-        stack.namespace = ns;
-        if let Err(e) = stack.validate() {
-            eprintln!("error: --namespace: {e}");
-            return ExitCode::from(2);
-        }
-    }
-    logging::init(PROCESS);
-    let result = Ipc::new(PROCESS, &stack.namespace)
-        .map_err(anyhow::Error::from)
-        .and_then(|ipc| unstuck_supervisor::run(&ipc, config));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
+        Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_supervisor::run(&ipc, config)),
+        Err(code) => code,
     }
 }

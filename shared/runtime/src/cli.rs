@@ -1,6 +1,13 @@
 //! The arguments every process binary takes (DESIGN §4).
 
 use std::path::PathBuf;
+use std::process::ExitCode;
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::config::{default_section_toml, load_config, StackSection};
+use crate::Ipc;
 
 /// `--config FILE`, `--print-default-config`, `--namespace NAME`.
 #[derive(Debug, Clone, clap::Args)]
@@ -14,4 +21,54 @@ pub struct ProcessArgs {
     /// Override `[stack] namespace` (which stack's shared memory to join).
     #[arg(long, value_name = "NAME")]
     pub namespace: Option<String>,
+}
+
+/// What every process's `main` does before its own loop (DESIGN §4): with
+/// `--print-default-config` print `[stack]` and `section`'s defaults and stop (exit 0);
+/// otherwise load `[stack]` and `section` from `--config` (bad config: one line, exit 2), apply
+/// `--namespace`, set up logging and join the stack as `process` (failure: exit 1). `Err` holds
+/// the exit code `main` returns.
+pub fn start<T: Serialize + DeserializeOwned + Default>(
+    process: &'static str,
+    section: &'static str,
+    args: &ProcessArgs,
+    validate: impl FnOnce(&T) -> Result<(), String>,
+) -> Result<(Ipc, StackSection, T), ExitCode> {
+    if args.print_default_config {
+        print!(
+            "{}\n{}",
+            default_section_toml::<StackSection>("stack"),
+            default_section_toml::<T>(section)
+        );
+        return Err(ExitCode::SUCCESS);
+    }
+    let (mut stack, config) =
+        load_config::<T>(args.config.as_deref(), section, validate).map_err(|e| {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        })?;
+    if let Some(ns) = &args.namespace {
+        stack.namespace = ns.clone();
+        stack.validate().map_err(|e| {
+            eprintln!("error: --namespace: {e}");
+            ExitCode::from(2)
+        })?;
+    }
+    crate::logging::init(process);
+    let ipc = Ipc::new(process, &stack.namespace).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(1)
+    })?;
+    Ok((ipc, stack, config))
+}
+
+/// Exit status of a process's run: 0, or the error on one line and 1.
+pub fn exit_code(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
 }

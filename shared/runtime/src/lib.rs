@@ -5,9 +5,11 @@ pub mod clock;
 pub mod config;
 pub mod ipc;
 pub mod logging;
+pub mod ratelimit;
 
-pub use cli::ProcessArgs;
+pub use cli::{exit_code, start, ProcessArgs};
 pub use clock::TickClock;
 pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
 pub use iceoryx2::prelude::ZeroCopySend;
 pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic};
+pub use ratelimit::RateLimited;

@@ -108,9 +108,13 @@ fn goal_request_response() {
 fn a_publisher_that_starts_after_its_subscriber_reaches_it() {
     let ns = namespace("e");
     let b = Ipc::new("sub", &ns).expect("node");
-    let s = b.subscriber::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats).expect("subscriber");
+    let s = b
+        .subscriber::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats)
+        .expect("subscriber");
     let a = Ipc::new("pub", &ns).expect("node");
-    let p = a.publisher::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats).expect("publisher");
+    let p = a
+        .publisher::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats)
+        .expect("publisher");
     let m = unstuck_msgs::FrictionStatsMsg {
         tick: 9,
         bins: 1,
@@ -120,6 +124,10 @@ fn a_publisher_that_starts_after_its_subscriber_reaches_it() {
         mean: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
         std: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
     };
-    assert_eq!(p.send(&m).expect("send"), 1, "the subscriber is connected at the first send");
+    assert_eq!(
+        p.send(&m).expect("send"),
+        1,
+        "the subscriber is connected at the first send"
+    );
     assert_eq!(s.receive().expect("receive").map(|m| m.tick), Some(9));
 }
