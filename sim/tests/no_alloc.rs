@@ -2,31 +2,11 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use unstuck_model::JointVec;
 use unstuck_sim::{Command, Push, SimConfig};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
 
 #[test]
 fn step_does_not_allocate() {
@@ -42,7 +22,7 @@ fn step_does_not_allocate() {
     };
     let mut s = common::sim(cfg);
     let mut acc = 0.0;
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = unstuck_bench::allocations();
     // Every path of a tick: idle, velocity (with stick-slip), torque, a refusal, reflex, recovery.
     for k in 0..600 {
         let t = k as f64 * 1e-3;
@@ -59,7 +39,7 @@ fn step_does_not_allocate() {
         }
         acc += s.step(&c).q[0] + s.truth().tau_fric[3];
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = unstuck_bench::allocations();
     assert!(acc.is_finite());
     assert_eq!(
         after - before,

@@ -3,33 +3,13 @@
 //! hand-over. Events (safe stop, resumed) format their text once; they are taken out of the
 //! count. A counting global allocator watches.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use unstuck_bridge::{Bridge, BridgeConfig, SimBackend};
 use unstuck_model::Panda;
 use unstuck_msgs::{ClockMode, CommandKind, CommandMsg, Mode, NJ};
 use unstuck_sim::Sim;
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
 
 fn command(tick: u64, v: f64) -> CommandMsg {
     CommandMsg {
@@ -51,7 +31,7 @@ fn ticks_do_not_allocate() {
     let mut events = 0;
     for _ in 0..700 {
         let k = b.tick();
-        let before = ALLOCS.load(Ordering::SeqCst);
+        let before = unstuck_bench::allocations();
         if !(200..500).contains(&k) {
             let v = b.state().dq_d[0];
             let target = if k < 200 { 0.2 } else { -0.05 };
@@ -59,7 +39,7 @@ fn ticks_do_not_allocate() {
                 .expect("valid");
         }
         b.step().expect("step");
-        let n = ALLOCS.load(Ordering::SeqCst) - before;
+        let n = unstuck_bench::allocations() - before;
         // Ticks that produced an event may allocate its text.
         let mut had_event = false;
         while b.pop_event().is_some() {

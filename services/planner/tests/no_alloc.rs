@@ -6,44 +6,12 @@
 //! `HashMap`s of `Timers`), so that number is not 0; the planner's own code adds nothing.
 //! Separate test binary, so the allocator only affects these tests.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use unstuck_model::{Limits, NJ};
 use unstuck_planner::{JointState, Mpc, PlanError, Planner, PlannerConfig};
 use unstuck_trajectory::Plan;
 
-struct Counting;
-thread_local! {
-    /// Allocations made by this thread (tests run in parallel threads).
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn bump() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
 
 const Q_HOME: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
@@ -77,9 +45,9 @@ fn clarabel_allocs_per_solve() -> usize {
 }
 
 fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCS.with(Cell::get);
+    let before = unstuck_bench::allocations();
     let r = f();
-    (r, ALLOCS.with(Cell::get) - before)
+    (r, unstuck_bench::allocations() - before)
 }
 
 #[test]

@@ -2,48 +2,15 @@
 //! run with plans, plan switches, a deadline miss and null-space sampling. Separate test binary,
 //! so the allocator only affects this test.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use unstuck_model::Panda;
 use unstuck_msgs::{PlanMsg, PlanStatus, StateMsg, NJ, NO_TICK, TICK};
 use unstuck_shaper::{Shaper, ShaperConfig};
 use unstuck_trajectory::Plan;
 
-struct Counting;
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn bump() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
 
-fn allocs() -> usize {
-    ALLOCS.with(|c| c.get())
-}
+use unstuck_bench::allocations as allocs;
 
 #[test]
 fn the_tick_path_does_not_allocate() {

@@ -1,5 +1,9 @@
 //! Percentile timing for the bench binaries (`cargo bench`): run a closure many times, print
-//! p50 / p90 / p99 / max. Wall-clock numbers from a shared 2-core machine: read them as such.
+//! p50 / p90 / p99 / max; and the counting allocator of the allocation tests. Wall-clock numbers from a shared 2-core machine: read them as such.
+
+mod alloc;
+
+pub use alloc::{allocations, CountingAllocator};
 
 use std::hint::black_box;
 use std::time::Instant;

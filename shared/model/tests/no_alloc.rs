@@ -1,29 +1,9 @@
 //! The per-tick model functions allocate nothing: a counting global allocator watches them.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use unstuck_model::{align_sign, JointVec, NullSpace, Panda};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
 
 #[test]
 fn per_tick_functions_do_not_allocate() {
@@ -32,7 +12,7 @@ fn per_tick_functions_do_not_allocate() {
     let dq = JointVec::from_element(0.2);
     let qa = JointVec::from_element(1.0);
     let mut prev = JointVec::from_element(1.0);
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = unstuck_bench::allocations();
     let mut acc = 0.0;
     for _ in 0..100 {
         acc += p.link_poses(&q)[7].translation.x;
@@ -48,7 +28,7 @@ fn per_tick_functions_do_not_allocate() {
         acc += p.forward_dynamics(&q, &dq, &dq).sum();
         acc += p.kinetic_energy(&q, &dq) + p.potential_energy(&q);
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = unstuck_bench::allocations();
     assert!(acc.is_finite());
     assert_eq!(after - before, 0, "per-tick model functions allocated");
 }
