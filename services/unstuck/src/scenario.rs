@@ -56,6 +56,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "fault-shaper-kill",
         include_str!("../scenarios/fault-shaper-kill.toml"),
     ),
+    ("bench-60s", include_str!("../scenarios/bench-60s.toml")),
 ];
 
 /// The scenario `unstuck run` runs with no arguments.
