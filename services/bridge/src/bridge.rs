@@ -135,7 +135,18 @@ impl<B: Backend> Bridge<B> {
     /// stale, newer ones impossible, a second one for k a duplicate) and its values are within
     /// the robot's range (|q̇ᵢ| ≤ q̇_max; |τᵢ + gᵢ(q)| ≤ τ_max at the current q). A refused
     /// command is counted and changes nothing: it is as if it had not been sent.
+    ///
+    /// In realtime a valid command that arrives after the bridge has stepped past its tick is
+    /// late, not bad: the step already counted it as a missed command; it is dropped without a
+    /// `BadInput` event.
     pub fn offer_command(&mut self, c: &CommandMsg) -> Result<(), MsgError> {
+        let late = self.clock == ClockMode::Realtime
+            && c.tick < self.state.tick
+            && self.last_accepted.is_none_or(|last| c.tick > last)
+            && c.validate().is_ok();
+        if late {
+            return Ok(());
+        }
         let r = self.check_command(c);
         match r {
             Ok(()) => {
@@ -503,12 +514,19 @@ mod tests {
     }
 
     #[test]
-    fn stale_tick_is_named_as_such() {
+    fn a_late_command_in_realtime_is_a_miss_not_bad_input() {
         let mut b = bridge(ClockMode::Realtime, BridgeConfig::default());
         b.step().expect("step");
         b.step().expect("step");
-        let e = b.offer_command(&velocity(1, 0.0)).unwrap_err().to_string();
-        assert_eq!(e, "command.tick: tick 1 is stale: the bridge is at state 2");
+        // The answer to state 1 arrives at state 2: the step already went without it.
+        assert!(b.offer_command(&velocity(1, 0.0)).is_ok());
+        assert!(!b.has_command(), "a late command is not applied");
+        assert_eq!(b.stats().bad_commands(), 0);
+        // A NaN is still bad input, late or not.
+        let mut bad = velocity(1, 0.0);
+        bad.values[0] = f64::NAN;
+        assert!(b.offer_command(&bad).is_err());
+        assert_eq!(b.stats().bad_commands(), 1);
     }
 
     #[test]
