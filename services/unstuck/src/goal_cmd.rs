@@ -89,20 +89,22 @@ pub fn run(args: &GoalArgs) -> ExitCode {
             1,
             format!("no planner is running in namespace {}", args.namespace),
         ),
-        Ok(Some(r)) => match r.goal_status() {
-            Ok(GoalStatus::Accepted) => {
-                println!(
+        Ok(Some(r)) => {
+            match r.goal_status() {
+                Ok(GoalStatus::Accepted) => {
+                    out!(
                     "goal {} accepted: q_f = {:?} rad at T_F = {:.3} s (stack time now {:.3} s)",
                     request.id, request.q_f, request.t_f, r.now
                 );
-                ExitCode::SUCCESS
+                    ExitCode::SUCCESS
+                }
+                Ok(GoalStatus::Rejected) => {
+                    out!("goal {} rejected: {}", request.id, r.reason);
+                    ExitCode::from(2)
+                }
+                Err(e) => fail(1, format!("bad answer from the planner: {e}")),
             }
-            Ok(GoalStatus::Rejected) => {
-                println!("goal {} rejected: {}", request.id, r.reason);
-                ExitCode::from(2)
-            }
-            Err(e) => fail(1, format!("bad answer from the planner: {e}")),
-        },
+        }
     }
 }
 

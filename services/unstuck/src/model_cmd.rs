@@ -113,7 +113,7 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         potential_energy: panda.potential_energy(&q),
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        out!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_human(&report);
     }
@@ -128,22 +128,26 @@ fn fmt_row(v: &[f64]) -> String {
 }
 
 fn print_human(r: &ModelReport) {
-    println!("q            [rad]   {}", fmt_row(&r.q));
-    println!("dq           [rad/s] {}", fmt_row(&r.dq));
-    println!(
+    out!("q            [rad]   {}", fmt_row(&r.q));
+    out!("dq           [rad/s] {}", fmt_row(&r.dq));
+    out!(
         "end effector [m]     x {:.4}  y {:.4}  z {:.4}",
-        r.position[0], r.position[1], r.position[2]
+        r.position[0],
+        r.position[1],
+        r.position[2]
     );
     let e = r.euler_zyx.map(f64::to_degrees);
-    println!(
+    out!(
         "orientation  [deg]   ZYX  z {:.2}  y {:.2}  x {:.2}",
-        e[0], e[1], e[2]
+        e[0],
+        e[1],
+        e[2]
     );
-    println!("rotation");
+    out!("rotation");
     for row in &r.rotation {
-        println!("    {}", fmt_row(row));
+        out!("    {}", fmt_row(row));
     }
-    println!(
+    out!(
         "jacobian (rows wx wy wz vx vy vz)   rank {}  sigma_min {:.3e}  manipulability {:.4e}{}",
         r.jacobian_rank,
         r.sigma_min,
@@ -155,17 +159,18 @@ fn print_human(r: &ModelReport) {
         }
     );
     for row in &r.jacobian {
-        println!("    {}", fmt_row(row));
+        out!("    {}", fmt_row(row));
     }
-    println!("null space (unit)    {}", fmt_row(&r.nullspace));
-    println!("mass matrix [kg m^2]");
+    out!("null space (unit)    {}", fmt_row(&r.nullspace));
+    out!("mass matrix [kg m^2]");
     for row in &r.mass_matrix {
-        println!("    {}", fmt_row(row));
+        out!("    {}", fmt_row(row));
     }
-    println!("gravity g(q)  [Nm]   {}", fmt_row(&r.gravity));
-    println!("coriolis C q̇ [Nm]   {}", fmt_row(&r.coriolis));
-    println!(
+    out!("gravity g(q)  [Nm]   {}", fmt_row(&r.gravity));
+    out!("coriolis C q̇ [Nm]   {}", fmt_row(&r.coriolis));
+    out!(
         "energy [J]           kinetic {:.4}  potential {:.4}",
-        r.kinetic_energy, r.potential_energy
+        r.kinetic_energy,
+        r.potential_energy
     );
 }

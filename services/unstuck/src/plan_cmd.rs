@@ -131,7 +131,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                     iterations: info.iterations,
                     terminal_error: info.terminal_error,
                 };
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                out!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print_human(&plan, planner.limits(), &info);
             }
@@ -160,7 +160,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                     limit,
                     required_s,
                 };
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                out!("{}", serde_json::to_string_pretty(&report)?);
             }
             bail!("{e}")
         }
@@ -168,14 +168,24 @@ pub fn run(args: &PlanArgs) -> Result<()> {
 }
 
 fn print_human(p: &Plan, lim: &unstuck_planner::PlanningLimits, info: &unstuck_planner::SolveInfo) {
-    println!(
+    out!(
         "status: solved   T_F = {:.3} s   H = {HORIZON}   h = {:.4} s   cost = {:.6}   \
          solve {:.0} µs ({} iterations max)   terminal error {:.1e}",
-        p.t_f, p.h, info.cost, info.solve_time_us, info.iterations, info.terminal_error
+        p.t_f,
+        p.h,
+        info.cost,
+        info.solve_time_us,
+        info.iterations,
+        info.terminal_error
     );
-    println!(
+    out!(
         "{:>5} {:>9} {:>9} {:>16} {:>16} {:>16}",
-        "joint", "q0", "qF", "max|dq| (limit)", "max|ddq| (limit)", "max|jerk| (lim)"
+        "joint",
+        "q0",
+        "qF",
+        "max|dq| (limit)",
+        "max|ddq| (limit)",
+        "max|jerk| (lim)"
     );
     let n = (p.t_f / 1e-3).ceil() as usize;
     for i in 0..NJ {
@@ -186,7 +196,7 @@ fn print_human(p: &Plan, lim: &unstuck_planner::PlanningLimits, info: &unstuck_p
             a = a.max(s.ddq.abs());
             j = j.max(s.jerk.abs());
         }
-        println!(
+        out!(
             "{:>5} {:>9.4} {:>9.4} {:>7.3} ({:>6.3}) {:>7.2} ({:>6.2}) {:>7.0} ({:>6.0})",
             i + 1,
             p.q[i][0],

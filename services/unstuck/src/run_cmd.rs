@@ -422,7 +422,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         })
         .collect();
     let wall = Instant::now();
-    println!(
+    out!(
         "unstuck run: {} ({:?} clock, namespace {}), files in {}",
         scenario.name,
         clock,
@@ -495,7 +495,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         serde_json::to_string_pretty(&summary)? + "\n",
     )
     .with_context(|| format!("--summary {}", summary_path.display()))?;
-    println!("summary         {}", summary_path.display());
+    out!("summary         {}", summary_path.display());
     if outcome.status != "completed" {
         bail!("run did not complete: {}", outcome.status);
     }

@@ -64,7 +64,7 @@ pub fn run(args: &StatusArgs) -> ExitCode {
                     "mode": mode,
                     "run_report": report,
                 });
-                println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+                out!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
             } else {
                 print_text(&args.namespace, &state, &planner, &mode, &report);
             }
@@ -133,10 +133,10 @@ fn txt(v: &Value) -> String {
 }
 
 fn print_text(ns: &str, state: &Value, planner: &Value, mode: &Value, report: &Value) {
-    println!("namespace {ns}");
+    out!("namespace {ns}");
     match state {
-        Value::Null => println!("state:      none (no bridge publishing)"),
-        s => println!(
+        Value::Null => out!("state:      none (no bridge publishing)"),
+        s => out!(
             "state:      tick {} t = {:.3} s, robot {}, q = {}",
             s["tick"],
             s["time"].as_f64().unwrap_or(0.0),
@@ -145,9 +145,9 @@ fn print_text(ns: &str, state: &Value, planner: &Value, mode: &Value, report: &V
         ),
     }
     match planner {
-        Value::Null => println!("planner:    none"),
+        Value::Null => out!("planner:    none"),
         p => {
-            println!(
+            out!(
                 "planner:    {} goal {} q_f = {} T_F = {} s, replans {}, failures {}, next slot {}",
                 txt(&p["state"]),
                 p["goal_id"],
@@ -158,13 +158,13 @@ fn print_text(ns: &str, state: &Value, planner: &Value, mode: &Value, report: &V
                 p["next_slot_tick"]
             );
             if let Some(e) = p["last_error"].as_str().filter(|e| !e.is_empty()) {
-                println!("            last error: {e}");
+                out!("            last error: {e}");
             }
         }
     }
     match mode {
-        Value::Null => println!("mode:       no mode event"),
-        m => println!(
+        Value::Null => out!("mode:       no mode event"),
+        m => out!(
             "mode:       {} since tick {} ({} switches)",
             txt(&m["mode"]),
             m["tick"],
@@ -172,8 +172,8 @@ fn print_text(ns: &str, state: &Value, planner: &Value, mode: &Value, report: &V
         ),
     }
     match report {
-        Value::Null => println!("run report: none"),
-        r => println!(
+        Value::Null => out!("run report: none"),
+        r => out!(
             "run report: {} ticks, finished {}, limit violations {}, missed commands {}, safe stops {}",
             r["ticks"], r["finished"], r["limit_violations"], r["missed_commands"], r["safe_stops"]
         ),

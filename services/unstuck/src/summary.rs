@@ -144,38 +144,52 @@ impl Summary {
                 .collect::<Vec<_>>()
                 .join(" ")
         };
-        println!(
+        out!(
             "scenario        {}  ({} clock, namespace {})",
-            self.scenario, self.clock, self.namespace
+            self.scenario,
+            self.clock,
+            self.namespace
         );
-        println!("status          {}", self.status);
-        println!(
+        out!("status          {}", self.status);
+        out!(
             "time            {:.3} s simulated in {:.2} s wall ({} ticks)",
-            self.simulated_s, self.wall_s, self.ticks
+            self.simulated_s,
+            self.wall_s,
+            self.ticks
         );
-        println!("final q         {} rad", row(&self.final_q, 1.0));
-        println!("goal q          {} rad", row(&self.goal_q, 1.0));
-        println!(
+        out!("final q         {} rad", row(&self.final_q, 1.0));
+        out!("goal q          {} rad", row(&self.goal_q, 1.0));
+        out!(
             "final error     {:.3} mm, {:.3} deg (end effector, eq. 23)",
-            self.final_position_error_mm, self.final_orientation_error_deg
+            self.final_position_error_mm,
+            self.final_orientation_error_deg
         );
-        println!("max |dq|        {} rad/s", row(&self.max_abs_dq, 1.0));
-        println!(
+        out!("max |dq|        {} rad/s", row(&self.max_abs_dq, 1.0));
+        out!(
             "still (%)       {}   (|dq| < {STILL_VELOCITY} rad/s in [0.1, 0.9] T_F)",
             row(&self.stiction_exposure, 100.0)
         );
-        println!(
+        out!(
             "replans         {} ({} failed)   mode switches {}   safe stops {}   reflexes {}",
-            self.replans, self.replan_failures, self.mode_switches, self.safe_stops, self.reflexes
+            self.replans,
+            self.replan_failures,
+            self.mode_switches,
+            self.safe_stops,
+            self.reflexes
         );
-        println!(
+        out!(
             "limits          {} violations   deadline misses {} (commands {}, plans {})",
-            self.limit_violations, self.deadline_misses, self.command_misses, self.plan_misses
+            self.limit_violations,
+            self.deadline_misses,
+            self.command_misses,
+            self.plan_misses
         );
         if self.latency_max_us > 0.0 {
-            println!(
+            out!(
                 "latency         state → command p50 {:.0} µs  p99 {:.0} µs  max {:.0} µs",
-                self.latency_p50_us, self.latency_p99_us, self.latency_max_us
+                self.latency_p50_us,
+                self.latency_p99_us,
+                self.latency_max_us
             );
         }
         if let (Some(a), Some(b)) = (
@@ -184,24 +198,28 @@ impl Summary {
         ) {
             let cell = |x: &Option<f64>| x.map_or("       -".to_string(), |v| format!("{v:>8.3}"));
             let row = |v: &[Option<f64>; NJ]| v.iter().map(cell).collect::<Vec<_>>().join(" ");
-            println!(
+            out!(
                 "σ friction     {} Nm  near zero velocity (eq. 24, Fig. 8)",
                 row(a)
             );
-            println!("               {} Nm  elsewhere", row(b));
+            out!("               {} Nm  elsewhere", row(b));
         }
         for e in &self.events {
-            println!("event           {e}");
+            out!("event           {e}");
         }
         for p in &self.processes {
             if p.restarts > 0 || !(p.exit == "0" || p.exit == "terminated") {
-                println!(
+                out!(
                     "process         {} (pid {}): exit {}, {} restarts, log {}",
-                    p.name, p.pid, p.exit, p.restarts, p.log
+                    p.name,
+                    p.pid,
+                    p.exit,
+                    p.restarts,
+                    p.log
                 );
             }
         }
-        println!("run files       {}", self.run_dir);
+        out!("run files       {}", self.run_dir);
     }
 }
 
