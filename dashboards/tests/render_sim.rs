@@ -1,0 +1,194 @@
+//! A real library-level run: the simulator follows a sine velocity reference for 2 s, the
+//! friction node estimates friction from its states, a `Series` records both exactly as the
+//! launcher feeds it from the topics; then the figures are rendered and checked.
+
+use std::path::{Path, PathBuf};
+
+use unstuck_dashboards::{render, FigureSet, RenderError, Series, FRICTION_FILE, SERIES_FILE};
+use unstuck_friction::{FrictionConfig, FrictionNode};
+use unstuck_model::{JointVec, Panda};
+use unstuck_msgs::{
+    Mode, ModeEvent, ModeReason, RobotModeCode, StateMsg, TrajectoryMsg, NJ, PROTOCOL_VERSION,
+};
+use unstuck_sim::{Command, RobotMode, RobotState, Sim, SimConfig};
+
+const TICKS: u64 = 2000;
+
+/// The state message the bridge publishes for a simulator state (as services/bridge maps it).
+fn state_msg(panda: &Panda, s: &RobotState) -> StateMsg {
+    let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
+    let mut m = StateMsg::zeroed(s.tick);
+    m.protocol = PROTOCOL_VERSION;
+    m.q = a(&s.q);
+    m.dq = a(&s.dq);
+    m.tau_j = a(&s.tau_j);
+    m.tau_ext_hat = a(&s.tau_ext_hat);
+    m.q_d = a(&s.q_d);
+    m.dq_d = a(&s.dq_d);
+    m.tau_d = a(&s.tau_j_d);
+    m.gravity = a(&panda.gravity(&s.q));
+    m.robot_mode = match s.mode {
+        RobotMode::Idle => RobotModeCode::Idle,
+        RobotMode::Move => RobotModeCode::Move,
+        RobotMode::Reflex => RobotModeCode::Reflex,
+    } as u32;
+    m
+}
+
+/// A reference like the shaper's: q̇_MPC a slow sine per joint, q̇_NS a faster one along a
+/// fixed direction, q̇_ref their sum (eq. 19).
+fn reference(tick: u64) -> TrajectoryMsg {
+    let t = tick as f64 * 1e-3;
+    let w = std::f64::consts::TAU;
+    let dq_mpc: [f64; NJ] = std::array::from_fn(|i| 0.15 * (w * 0.5 * t + i as f64).sin());
+    let dq_ns: [f64; NJ] =
+        std::array::from_fn(|i| 0.05 * (w * 2.0 * t).sin() * (i as f64 - 3.0) / 3.0);
+    TrajectoryMsg {
+        tick,
+        goal_id: 1,
+        plan_deploy_tick: 0,
+        plan_misses: 0,
+        q_mpc: [0.0; NJ],
+        dq_mpc,
+        ddq_mpc: [0.0; NJ],
+        dq_ns,
+        dq_ref: std::array::from_fn(|i| dq_mpc[i] + dq_ns[i]),
+        ns_unit: [0.0; NJ],
+        ns_scale: 0.0,
+        jacobian_rank: 6,
+        nullspace_on: 1,
+    }
+}
+
+fn run_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dash-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Drives the simulator for 2 s and saves the series (and friction statistics) into `dir`.
+fn record(dir: &Path) -> Series {
+    let panda = Panda::from_embedded().unwrap();
+    let mut sim = Sim::new(panda.clone(), SimConfig::default()).unwrap();
+    let mut node = FrictionNode::new(panda.clone(), FrictionConfig::default()).unwrap();
+    let mut series = Series::with_panda(panda.clone(), TICKS as usize + 1);
+    let mut state = state_msg(&panda, sim.state());
+    for _ in 0..TICKS {
+        series.on_state(&state);
+        node.on_state(&state).unwrap();
+        if let Some(stats) = node.stats_due() {
+            series.on_friction_stats(&stats);
+        }
+        let traj = reference(state.tick);
+        series.on_trajectory(&traj);
+        if state.tick == 1200 {
+            series.on_mode(&ModeEvent {
+                tick: 1200,
+                mode: Mode::Admittance as u32,
+                previous: Mode::Trajectory as u32,
+                reason: ModeReason::ExternalTorque as u32,
+                reserved: 0,
+                tau_ext_max: 8.0,
+                switches: 1,
+            });
+        }
+        if state.tick == 1500 {
+            series.on_mode(&ModeEvent {
+                tick: 1500,
+                mode: Mode::Trajectory as u32,
+                previous: Mode::Admittance as u32,
+                reason: ModeReason::ExternalTorque as u32,
+                reserved: 0,
+                tau_ext_max: 0.5,
+                switches: 2,
+            });
+        }
+        let s = *sim.step(&Command::Velocity(JointVec::from(traj.dq_ref)));
+        state = state_msg(&panda, &s);
+    }
+    series.on_state(&state);
+    series.on_friction_stats(&node.stats_msg());
+    series.save(dir).unwrap();
+    series
+}
+
+/// Pixels that differ from the white background.
+fn ink(path: &Path) -> (u32, u32, usize) {
+    let img = image::open(path).unwrap().to_rgb8();
+    let n = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    (img.width(), img.height(), n)
+}
+
+#[test]
+fn a_simulated_run_renders_every_shipped_figure() {
+    let dir = run_dir("sim");
+    let series = record(&dir);
+    assert_eq!(series.len(), TICKS as usize + 1);
+    assert_eq!(series.counters(), Default::default());
+    let text = std::fs::read_to_string(dir.join(SERIES_FILE)).unwrap();
+    assert_eq!(text.lines().count(), TICKS as usize + 2);
+    assert!(dir.join(FRICTION_FILE).is_file());
+
+    let out = dir.join("figures");
+    let rendered = render(&dir, &out).unwrap();
+    assert!(rendered.skipped.is_empty(), "{:?}", rendered.skipped);
+    let shipped = FigureSet::shipped();
+    assert_eq!(rendered.written.len(), shipped.figures.len());
+    for (path, fig) in rendered.written.iter().zip(&shipped.figures) {
+        let (w, h, n) = ink(path);
+        assert_eq!((w, h), (fig.width, fig.height), "{}", path.display());
+        // Axes, text and curves: well above a blank page, well below a filled one.
+        let total = (w * h) as usize;
+        assert!(
+            n > total / 50 && n < total * 9 / 10,
+            "{}: {n} of {total}",
+            path.display()
+        );
+    }
+    // UNSTUCK_KEEP_FIGURES=1 keeps the run directory to look at the figures.
+    if std::env::var_os("UNSTUCK_KEEP_FIGURES").is_none() {
+        std::fs::remove_dir_all(&dir).ok();
+    } else {
+        eprintln!("figures kept in {}", out.display());
+    }
+}
+
+#[test]
+fn bad_inputs_name_what_is_missing() {
+    let dir = run_dir("missing");
+    let e = render(&dir, &dir.join("out")).unwrap_err();
+    assert!(matches!(e, RenderError::RunDirMissing(_)), "{e}");
+    assert!(e.to_string().contains(&dir.display().to_string()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let e = render(&dir, &dir.join("out")).unwrap_err();
+    assert!(e.to_string().contains(SERIES_FILE), "{e}");
+    // A series without friction statistics: the friction figure is skipped, the rest drawn.
+    std::fs::write(dir.join(SERIES_FILE), {
+        let mut s = unstuck_dashboards::series_header();
+        s.push('\n');
+        s
+    })
+    .unwrap();
+    let r = render(&dir, &dir.join("out")).unwrap();
+    assert_eq!(r.skipped.len(), 1);
+    assert!(r.skipped[0].1.contains(FRICTION_FILE));
+    // A figure naming a column the series does not have is an error naming it.
+    let set = FigureSet::parse(
+        r##"
+[[figure]]
+file = "typo"
+title = "T"
+source = "series"
+[[figure.panel]]
+y_label = "y"
+[[figure.panel.line]]
+column = "ee_w"
+label = "w"
+color = "#000000"
+"##,
+    )
+    .unwrap();
+    let e = unstuck_dashboards::render_with(&set, &dir, &dir.join("out")).unwrap_err();
+    assert!(e.to_string().contains("column 'ee_w'"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
