@@ -1,0 +1,204 @@
+//! `[recorder]`: the sinks (file, viewer), the reduced rates of the 3D arm and the end-effector
+//! path, and how often the per-tick series are handed to Rerun.
+
+use std::net::IpAddr;
+
+use serde::{Deserialize, Serialize};
+
+/// `[recorder]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderConfig {
+    /// The `.rrd` file written (relative to the working directory); `""` writes no file.
+    pub file: String,
+    /// gRPC URL of a Rerun viewer to stream to, e.g. `rerun+http://127.0.0.1:9876/proxy`; `""`
+    /// streams nowhere. Loopback hosts only (`localhost`, `127.0.0.0/8`, `::1`).
+    pub connect: String,
+    /// Period (s of stack time) of the arm's link transforms, [0.001, 10].
+    pub arm_period: f64,
+    /// Period (s of stack time) at which the growing end-effector path is logged again,
+    /// [0.001, 10]; its points are sampled every `arm_period`.
+    pub path_period: f64,
+    /// Most points kept in the end-effector path (the oldest go first), [2, 1000000].
+    pub path_max_points: usize,
+    /// The per-tick series (1 kHz) are buffered and sent to Rerun as columns every
+    /// `batch_period` seconds of stack time, [0.001, 1]. A SIGKILL loses at most this much
+    /// (plus what Rerun's own batcher holds, ≤ 0.2 s).
+    pub batch_period: f64,
+    /// After the bridge's `Finished` event, how long (s, wall clock) to wait for the friction
+    /// estimator's final statistics before exiting, [0, 60].
+    pub final_wait: f64,
+    /// Longest wait (s) for the sinks to take everything at a flush (end of run, SIGTERM),
+    /// [0.1, 600].
+    pub flush_timeout: f64,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        RecorderConfig {
+            file: "unstuck.rrd".into(),
+            connect: String::new(),
+            arm_period: 0.02,
+            path_period: 0.1,
+            path_max_points: 10_000,
+            batch_period: 0.1,
+            final_wait: 1.0,
+            flush_timeout: 10.0,
+        }
+    }
+}
+
+fn range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), String> {
+    if !(v >= lo && v <= hi) {
+        return Err(format!(
+            "{field} = {v} {unit} is outside [{lo}, {hi}] {unit}"
+        ));
+    }
+    Ok(())
+}
+
+impl RecorderConfig {
+    /// Checks every field; the error names the field and its accepted range.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.file.is_empty() && self.connect.is_empty() {
+            return Err(
+                "file and connect are both empty: nothing to record to (set file = \"run.rrd\" \
+                 or connect = \"rerun+http://127.0.0.1:9876/proxy\")"
+                    .into(),
+            );
+        }
+        if !self.connect.is_empty() {
+            check_loopback_url(&self.connect)
+                .map_err(|e| format!("connect = {:?}: {e}", self.connect))?;
+        }
+        range("arm_period", self.arm_period, 0.001, 10.0, "s")?;
+        range("path_period", self.path_period, 0.001, 10.0, "s")?;
+        if !(2..=1_000_000).contains(&self.path_max_points) {
+            return Err(format!(
+                "path_max_points = {} is outside [2, 1000000]",
+                self.path_max_points
+            ));
+        }
+        range("batch_period", self.batch_period, 0.001, 1.0, "s")?;
+        range("final_wait", self.final_wait, 0.0, 60.0, "s")?;
+        range("flush_timeout", self.flush_timeout, 0.1, 600.0, "s")?;
+        Ok(())
+    }
+
+    /// `arm_period` in ticks (≥ 1).
+    pub fn arm_ticks(&self) -> u64 {
+        ticks(self.arm_period)
+    }
+
+    /// `path_period` in ticks (≥ 1).
+    pub fn path_ticks(&self) -> u64 {
+        ticks(self.path_period)
+    }
+
+    /// `batch_period` in ticks (≥ 1).
+    pub fn batch_ticks(&self) -> usize {
+        ticks(self.batch_period) as usize
+    }
+}
+
+fn ticks(period: f64) -> u64 {
+    ((period / unstuck_msgs::TICK).round() as u64).max(1)
+}
+
+/// Checks that `url` is a Rerun proxy URL (`rerun+http://HOST:PORT/proxy`) whose host is
+/// loopback: the recorder never sends a run anywhere but this machine.
+pub fn check_loopback_url(url: &str) -> Result<(), String> {
+    let uri: rerun::external::re_uri::RedapUri = url.parse().map_err(|e| {
+        format!("not a Rerun URL ({e}); expected rerun+http://127.0.0.1:9876/proxy")
+    })?;
+    let rerun::external::re_uri::RedapUri::Proxy(proxy) = &uri else {
+        return Err("not a viewer (proxy) URL; expected rerun+http://127.0.0.1:9876/proxy".into());
+    };
+    let host = proxy.origin.host.to_string();
+    if is_loopback_host(&host) {
+        Ok(())
+    } else {
+        Err(format!(
+            "host {host} is not loopback: the recorder streams only to a viewer on this machine \
+             (localhost, 127.0.0.1, [::1])"
+        ))
+    }
+}
+
+fn is_loopback_host(host: &str) -> bool {
+    if host.eq_ignore_ascii_case("localhost") {
+        return true;
+    }
+    let bare = host.trim_start_matches('[').trim_end_matches(']');
+    bare.parse::<IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_rates_in_ticks() {
+        let c = RecorderConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.arm_ticks(), 20);
+        assert_eq!(c.path_ticks(), 100);
+        assert_eq!(c.batch_ticks(), 100);
+    }
+
+    #[test]
+    fn ranges_name_the_field() {
+        let mut c = RecorderConfig {
+            arm_period: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(
+            c.validate().unwrap_err(),
+            "arm_period = 0 s is outside [0.001, 10] s"
+        );
+        c.arm_period = f64::NAN;
+        assert!(c.validate().unwrap_err().starts_with("arm_period = NaN"));
+        c = RecorderConfig {
+            path_max_points: 1,
+            ..Default::default()
+        };
+        assert!(c.validate().unwrap_err().starts_with("path_max_points = 1"));
+        c = RecorderConfig {
+            batch_period: 2.0,
+            ..Default::default()
+        };
+        assert!(c.validate().unwrap_err().starts_with("batch_period = 2"));
+        c = RecorderConfig {
+            file: String::new(),
+            ..Default::default()
+        };
+        assert!(c.validate().unwrap_err().contains("nothing to record to"));
+    }
+
+    #[test]
+    fn connect_is_loopback_only() {
+        for ok in [
+            "rerun+http://127.0.0.1:9876/proxy",
+            "rerun+http://localhost:9876/proxy",
+            "rerun+http://127.3.0.1:9000/proxy",
+            "rerun+http://[::1]:9876/proxy",
+        ] {
+            check_loopback_url(ok).unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
+        for bad in [
+            "rerun+http://10.0.0.5:9876/proxy",
+            "rerun+http://0.0.0.0:9876/proxy",
+            "rerun+http://example.invalid:9876/proxy",
+            "rerun+http://192.168.1.2:9876/proxy",
+        ] {
+            let e = check_loopback_url(bad).unwrap_err();
+            assert!(e.contains("not loopback"), "{bad}: {e}");
+        }
+        assert!(check_loopback_url("http//nonsense").is_err());
+        let c = RecorderConfig {
+            connect: "rerun+http://10.1.2.3:9876/proxy".into(),
+            ..Default::default()
+        };
+        assert!(c.validate().unwrap_err().starts_with("connect = "));
+    }
+}

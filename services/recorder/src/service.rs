@@ -1,0 +1,258 @@
+//! The iceoryx2 adapter: woken by `state`, drains every topic at every wake-up and hands each
+//! message to the [`Recorder`]. An observer: nobody waits for it, and the topics' safe-overflow
+//! buffers overwrite what it has not read when it falls behind (counted by tick gaps).
+
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use rerun::sink::{FileSink, GrpcSink, LogSink};
+use rerun::{RecordingStream, RecordingStreamBuilder};
+use tracing::{debug, info, warn};
+use unstuck_model::Panda;
+use unstuck_msgs::{
+    service, BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent,
+    PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
+};
+use unstuck_runtime::{Ipc, RateLimited, Subscriber, Topic, ZeroCopySend};
+
+use crate::recorder::{Outcome, Recorder};
+use crate::{check_loopback_url, RecorderConfig, APPLICATION_ID};
+
+/// How long one wait on `state` lasts before the other topics and the shutdown flag are
+/// looked at again.
+const WAIT: Duration = Duration::from_millis(100);
+/// How often "waiting for …" is logged while nothing arrives.
+const WAITING_LOG: Duration = Duration::from_secs(3);
+
+/// Opens the recording with its sinks: the file, the viewer, or both (one `MultiSink`).
+pub fn open_stream(config: &RecorderConfig) -> anyhow::Result<RecordingStream> {
+    let mut sinks: Vec<Box<dyn LogSink>> = Vec::new();
+    if !config.file.is_empty() {
+        let sink = FileSink::new(&config.file)
+            .map_err(|e| anyhow::anyhow!("recording file {}: {e}", config.file))?;
+        sinks.push(Box::new(sink));
+    }
+    if !config.connect.is_empty() {
+        check_loopback_url(&config.connect)
+            .map_err(|e| anyhow::anyhow!("--connect {}: {e}", config.connect))?;
+        let uri: rerun::external::re_uri::RedapUri = config
+            .connect
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--connect {}: {e}", config.connect))?;
+        let rerun::external::re_uri::RedapUri::Proxy(proxy) = uri else {
+            anyhow::bail!("--connect {}: not a viewer (proxy) URL", config.connect);
+        };
+        sinks.push(Box::new(GrpcSink::new(proxy)));
+    }
+    if sinks.is_empty() {
+        anyhow::bail!("no sink: set [recorder] file or connect");
+    }
+    RecordingStreamBuilder::new(APPLICATION_ID)
+        .batcher_config(rerun::log::ChunkBatcherConfig::DEFAULT)
+        .set_sinks(sinks)
+        .context("open the recording")
+}
+
+/// Warn about a refused message or lost ticks, at most once a second per topic.
+#[derive(Debug, Default)]
+struct Warnings {
+    bad: [RateLimited; 10],
+    gap: [RateLimited; 4],
+}
+
+fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
+    sub: &Subscriber<T>,
+    mut f: impl FnMut(&T) -> anyhow::Result<()>,
+) -> anyhow::Result<usize> {
+    let mut n = 0;
+    while let Some(m) = sub.receive()? {
+        f(&m)?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+fn report(w: &mut Warnings, topic: usize, name: &str, outcome: Outcome, dropped: u64) {
+    match outcome {
+        Outcome::Logged => {}
+        Outcome::Gap(n) => {
+            if let Some(s) = w.gap[topic.min(3)].allow() {
+                warn!(
+                    topic = name,
+                    lost = n,
+                    dropped,
+                    suppressed = s,
+                    "fell behind: {n} ticks of {name} lost (overwritten before they were read)"
+                );
+            }
+        }
+        Outcome::Refused(e) => {
+            if let Some(s) = w.bad[topic].allow() {
+                warn!(topic = name, suppressed = s, "{name} dropped: {e}");
+            }
+        }
+    }
+}
+
+/// Records until the bridge finishes the run (then waits up to `final_wait` for the final
+/// friction statistics) or SIGINT/SIGTERM, flushes and returns. Errors are failures of the
+/// shared-memory layer or of the sinks.
+pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
+    let panda = Panda::from_embedded().context("robot model")?;
+    let rec = open_stream(&config)?;
+    let final_wait = Duration::from_secs_f64(config.final_wait);
+    let flush_timeout = Duration::from_secs_f64(config.flush_timeout);
+    let c = config.clone();
+    let mut r = Recorder::new(rec, panda, config)?;
+
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
+    let commands = ipc.subscriber::<CommandMsg>(Topic::Command)?;
+    let friction = ipc.subscriber::<FrictionMsg>(Topic::Friction)?;
+    let friction_stats = ipc.subscriber::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    let plans = ipc.subscriber::<PlanMsg>(Topic::Plan)?;
+    let planner_status = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
+    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
+    let bridge_events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
+    let run_reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
+    info!(
+        namespace = ipc.namespace(),
+        file = c.file,
+        connect = c.connect,
+        arm_period = c.arm_period,
+        path_period = c.path_period,
+        batch_period = c.batch_period,
+        "recorder ready"
+    );
+
+    let mut w = Warnings::default();
+    let mut last_state = Instant::now();
+    let mut last_waiting_log: Option<Instant> = None;
+    let mut streaming = false;
+    // Set at the bridge's `Finished`: when, and whether the final friction stats came since.
+    let mut finished: Option<Instant> = None;
+    let mut final_stats = false;
+
+    loop {
+        let mut stopping = ipc.shutdown_requested();
+        let woke = if stopping {
+            false
+        } else {
+            match states.wait(WAIT) {
+                Ok(w) => w,
+                Err(_) if ipc.shutdown_requested() => {
+                    stopping = true;
+                    false
+                }
+                Err(e) => return Err(e.into()),
+            }
+        };
+        if !stopping
+            && !woke
+            && finished.is_none()
+            && last_state.elapsed() >= WAITING_LOG
+            && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
+        {
+            info!(
+                topic = service::STATE,
+                "waiting for state on {}",
+                service::STATE
+            );
+            last_waiting_log = Some(Instant::now());
+            streaming = false;
+        }
+
+        // Every subscriber, every wake-up: one that is not read loses what is sent meanwhile.
+        let n = drain(&states, |m| {
+            let o = r.on_state(m)?;
+            report(&mut w, 0, "state", o, r.counters().dropped_total());
+            Ok(())
+        })?;
+        if n > 0 {
+            last_state = Instant::now();
+            if !streaming {
+                info!(tick = r.last_tick(), "state arrived; recording");
+                streaming = true;
+            }
+            debug!(states = n, tick = r.last_tick(), "drained");
+        }
+        drain(&trajectories, |m| {
+            let o = r.on_trajectory(m)?;
+            report(&mut w, 1, "trajectory", o, r.counters().dropped_total());
+            Ok(())
+        })?;
+        drain(&commands, |m| {
+            let o = r.on_command(m)?;
+            report(&mut w, 2, "command", o, r.counters().dropped_total());
+            Ok(())
+        })?;
+        drain(&friction, |m| {
+            let o = r.on_friction(m)?;
+            report(&mut w, 3, "friction", o, r.counters().dropped_total());
+            Ok(())
+        })?;
+        drain(&friction_stats, |m| {
+            let o = r.on_friction_stats(m)?;
+            if finished.is_some() && o == Outcome::Logged {
+                final_stats = true;
+            }
+            report(&mut w, 4, "friction_stats", o, 0);
+            Ok(())
+        })?;
+        drain(&plans, |m| {
+            let o = r.on_plan(m)?;
+            report(&mut w, 5, "plan", o, 0);
+            Ok(())
+        })?;
+        drain(&planner_status, |m| {
+            let o = r.on_planner_status(m)?;
+            report(&mut w, 6, "planner_status", o, 0);
+            Ok(())
+        })?;
+        drain(&modes, |m| {
+            let o = r.on_mode(m)?;
+            report(&mut w, 7, "mode", o, 0);
+            Ok(())
+        })?;
+        drain(&run_reports, |m| {
+            if let Err(e) = r.on_run_report(m)? {
+                report(&mut w, 9, "run_report", Outcome::Refused(e), 0);
+            }
+            Ok(())
+        })?;
+        drain(&bridge_events, |m| {
+            match r.on_bridge_event(m)? {
+                Ok(BridgeEventKind::Finished) if finished.is_none() => {
+                    info!(
+                        tick = m.tick,
+                        "bridge finished the run; waiting up to {:.1} s for the final friction \
+                         statistics",
+                        final_wait.as_secs_f64()
+                    );
+                    finished = Some(Instant::now());
+                    r.send_buffers()?;
+                }
+                Ok(_) => {}
+                Err(e) => report(&mut w, 8, "bridge_event", Outcome::Refused(e), 0),
+            }
+            Ok(())
+        })?;
+
+        let done = finished.is_some_and(|t| final_stats || t.elapsed() >= final_wait);
+        if stopping || done {
+            if stopping {
+                info!("shutdown requested; flushing the recording");
+            }
+            let c = *r.counters();
+            r.finish(flush_timeout)?;
+            info!(
+                dropped = c.dropped_total(),
+                refused = c.bad,
+                "recorder finished: {}",
+                crate::summary(&c)
+            );
+            return Ok(());
+        }
+    }
+}

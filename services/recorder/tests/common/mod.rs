@@ -1,0 +1,161 @@
+//! Shared helpers: start the real binary, read its stderr, decode an `.rrd` again.
+
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use rerun::log::{Chunk, LogMsg};
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_unstuck-recorder");
+/// Whole-test limit for anything that waits on the process.
+pub const LIMIT: Duration = Duration::from_secs(60);
+
+pub fn namespace(tag: &str) -> String {
+    format!("t{}{}", std::process::id(), tag)
+}
+
+pub fn temp_file(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("unstuck-recorder-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(format!("{tag}.rrd"))
+}
+
+/// Starts the binary and forwards its stderr lines to a channel.
+pub fn start(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start unstuck-recorder");
+    let err = child.stderr.take().expect("stderr");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    (child, rx)
+}
+
+/// Waits for a line containing `needle` (or finds it among the lines already seen).
+pub fn wait_for_line(rx: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) -> String {
+    if let Some(l) = seen.iter().find(|l| l.contains(needle)) {
+        return l.clone();
+    }
+    let deadline = Instant::now() + LIMIT;
+    while Instant::now() < deadline {
+        if let Ok(l) = rx.recv_timeout(Duration::from_millis(100)) {
+            let hit = l.contains(needle);
+            seen.push(l.clone());
+            if hit {
+                return l;
+            }
+        }
+    }
+    panic!(
+        "no line with {needle:?} within {LIMIT:?}; saw:\n{}",
+        seen.join("\n")
+    );
+}
+
+/// Collects the remaining lines until the channel closes (the process exited).
+pub fn drain_lines(rx: &mpsc::Receiver<String>, seen: &mut Vec<String>) {
+    let deadline = Instant::now() + LIMIT;
+    while Instant::now() < deadline {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(l) => seen.push(l),
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => return,
+        }
+    }
+}
+
+/// Waits for the process to exit by itself.
+pub fn wait_exit(child: &mut Child) -> std::process::ExitStatus {
+    let deadline = Instant::now() + LIMIT;
+    loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            return s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("unstuck-recorder did not exit");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// What a decoded recording holds.
+#[derive(Debug, Default)]
+pub struct Decoded {
+    /// Temporal rows per entity of the recording store.
+    pub rows: BTreeMap<String, usize>,
+    /// Static rows per entity of the recording store.
+    pub static_rows: BTreeMap<String, usize>,
+    /// Messages of the blueprint store.
+    pub blueprint_msgs: usize,
+    /// Messages decoded.
+    pub messages: usize,
+    /// The decoder's error, if it stopped on one (a truncated last message).
+    pub error: Option<String>,
+    /// Timelines seen on temporal chunks.
+    pub timelines: std::collections::BTreeSet<String>,
+}
+
+impl Decoded {
+    pub fn rows(&self, entity: &str) -> usize {
+        self.rows.get(entity).copied().unwrap_or(0)
+    }
+}
+
+/// Decodes every complete message of an `.rrd` file with Rerun's own decoder.
+pub fn decode(path: &Path) -> Decoded {
+    let file = std::fs::File::open(path).expect("open rrd");
+    let mut out = Decoded::default();
+    let messages = re_log_encoding::Decoder::<LogMsg>::decode_lazy(BufReader::new(file));
+    for msg in messages {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(e) => {
+                out.error = Some(e.to_string());
+                break;
+            }
+        };
+        out.messages += 1;
+        match &msg {
+            LogMsg::ArrowMsg(store, arrow) => {
+                if store.kind() == rerun::StoreKind::Blueprint {
+                    out.blueprint_msgs += 1;
+                    continue;
+                }
+                let chunk = Chunk::from_arrow_msg(arrow).expect("chunk");
+                let entity = chunk.entity_path().to_string();
+                let entity = entity.trim_start_matches('/').to_string();
+                if chunk.is_static() {
+                    *out.static_rows.entry(entity).or_default() += chunk.num_rows();
+                } else {
+                    for t in chunk.timelines().keys() {
+                        out.timelines.insert(t.to_string());
+                    }
+                    *out.rows.entry(entity).or_default() += chunk.num_rows();
+                }
+            }
+            LogMsg::SetStoreInfo(info) => {
+                if info.info.store_id.kind() == rerun::StoreKind::Blueprint {
+                    out.blueprint_msgs += 1;
+                }
+            }
+            LogMsg::BlueprintActivationCommand(_) => out.blueprint_msgs += 1,
+        }
+    }
+    out
+}
