@@ -16,6 +16,7 @@ macro_rules! out {
 }
 
 mod args;
+mod figures_cmd;
 mod goal_cmd;
 mod model_cmd;
 mod plan_cmd;
@@ -44,6 +45,8 @@ enum Command {
     Goal(goal_cmd::GoalArgs),
     /// The running stack's latest state, planner status, mode and run report.
     Status(status_cmd::StatusArgs),
+    /// The paper-style figures of a run directory as PNG (Figs. 3-8).
+    Figures(figures_cmd::FiguresArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +57,7 @@ fn main() -> ExitCode {
         Command::Plan(a) => plan_cmd::run(a),
         Command::Goal(a) => return goal_cmd::run(a),
         Command::Status(a) => return status_cmd::run(a),
+        Command::Figures(a) => return figures_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
