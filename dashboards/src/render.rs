@@ -366,10 +366,17 @@ fn draw_series_panel(
         (Some(&a), _) => (a, a + 1.0),
         _ => (0.0, 1.0),
     };
-    let columns: Vec<&[f64]> = panel
+    let columns: Vec<Vec<f64>> = panel
         .lines
         .iter()
-        .map(|l| table.column(&l.column).unwrap_or(&[]))
+        .map(|l| {
+            let c = table.column(&l.column).unwrap_or(&[]);
+            if l.unwrap {
+                unwrap_angles(c)
+            } else {
+                c.to_vec()
+            }
+        })
         .collect();
     let (y0, y1) = y_range(
         panel
@@ -417,6 +424,25 @@ fn draw_series_panel(
         }
     }
     Ok(())
+}
+
+/// Removes the 2π jumps of wrapped angles (rad): each step is taken to (−π, π].
+fn unwrap_angles(v: &[f64]) -> Vec<f64> {
+    use std::f64::consts::{PI, TAU};
+    let mut out = Vec::with_capacity(v.len());
+    let mut offset = 0.0;
+    let mut prev: Option<f64> = None;
+    for &x in v {
+        if let (Some(p), true) = (prev, x.is_finite()) {
+            let d = x - p;
+            offset -= TAU * ((d + PI) / TAU).floor();
+        }
+        if x.is_finite() {
+            prev = Some(x);
+        }
+        out.push(x + offset);
+    }
+    out
 }
 
 /// Contiguous time spans where `mode` is admittance (1).
@@ -597,6 +623,19 @@ mod tests {
         assert_eq!(s.len(), 1);
         assert!(s[0].len() <= 2 * MAX_BUCKETS);
         assert!(s[0].contains(&(4321.0, 3.0)));
+    }
+
+    #[test]
+    fn unwrapping_removes_the_jumps_at_pi() {
+        let v = [3.1, -3.1, -3.0, f64::NAN, 3.0, 0.1];
+        let u = unwrap_angles(&v);
+        let tau = std::f64::consts::TAU;
+        assert_eq!(u[0], 3.1);
+        assert!((u[1] - (tau - 3.1)).abs() < 1e-12);
+        assert!((u[2] - (tau - 3.0)).abs() < 1e-12);
+        assert!(u[3].is_nan());
+        assert!((u[4] - 3.0).abs() < 1e-12); // from -3.0 + 2π: 6.0 rad away, one turn back
+        assert!((u[5] - 0.1).abs() < 1e-12);
     }
 
     #[test]

@@ -112,6 +112,10 @@ pub struct Line {
     /// Stroke width (px), [1, 8].
     #[serde(default = "default_stroke")]
     pub stroke: u32,
+    /// Angles in rad: remove the ±2π jumps of the wrapped values (before `scale`), so a roll
+    /// near ±180° is drawn as one curve.
+    #[serde(default)]
+    pub unwrap: bool,
 }
 
 fn default_width() -> u32 {

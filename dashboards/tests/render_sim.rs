@@ -36,13 +36,19 @@ fn state_msg(panda: &Panda, s: &RobotState) -> StateMsg {
 }
 
 /// A reference like the shaper's: q̇_MPC a slow sine per joint, q̇_NS a faster one along a
-/// fixed direction, q̇_ref their sum (eq. 19).
+/// fixed direction, q̇_ref their sum (eq. 19); all faded in over 0.3 s from rest, as the robot
+/// refuses a velocity step.
 fn reference(tick: u64) -> TrajectoryMsg {
     let t = tick as f64 * 1e-3;
     let w = std::f64::consts::TAU;
-    let dq_mpc: [f64; NJ] = std::array::from_fn(|i| 0.15 * (w * 0.5 * t + i as f64).sin());
+    let fade = if t < 0.3 {
+        0.5 * (1.0 - (std::f64::consts::PI * t / 0.3).cos())
+    } else {
+        1.0
+    };
+    let dq_mpc: [f64; NJ] = std::array::from_fn(|i| fade * 0.15 * (w * 0.5 * t + i as f64).sin());
     let dq_ns: [f64; NJ] =
-        std::array::from_fn(|i| 0.05 * (w * 2.0 * t).sin() * (i as f64 - 3.0) / 3.0);
+        std::array::from_fn(|i| fade * 0.05 * (w * 2.0 * t).sin() * (i as f64 - 3.0) / 3.0);
     TrajectoryMsg {
         tick,
         goal_id: 1,
@@ -73,6 +79,7 @@ fn record(dir: &Path) -> Series {
     let mut node = FrictionNode::new(panda.clone(), FrictionConfig::default()).unwrap();
     let mut series = Series::with_panda(panda.clone(), TICKS as usize + 1);
     let mut state = state_msg(&panda, sim.state());
+    let mut max_dq3: f64 = 0.0;
     for _ in 0..TICKS {
         series.on_state(&state);
         node.on_state(&state).unwrap();
@@ -104,11 +111,21 @@ fn record(dir: &Path) -> Series {
             });
         }
         let s = *sim.step(&Command::Velocity(JointVec::from(traj.dq_ref)));
+        assert_eq!(s.mode, RobotMode::Move, "tick {}: {:?}", s.tick, s.error);
         state = state_msg(&panda, &s);
+        max_dq3 = max_dq3.max(s.dq[2].abs());
     }
     series.on_state(&state);
-    series.on_friction_stats(&node.stats_msg());
+    let stats = node.stats_msg();
+    series.on_friction_stats(&stats);
     series.save(dir).unwrap();
+    // The arm really moved, and joint 3's friction estimate filled velocity bins.
+    assert!(max_dq3 > 0.1, "max |dq3| = {max_dq3}");
+    assert!(
+        stats.count[2].iter().sum::<u64>() > 1000,
+        "{:?}",
+        stats.count[2]
+    );
     series
 }
 
