@@ -84,9 +84,12 @@ impl Stream {
 pub struct Counters {
     /// Messages accepted per per-tick stream ([`Stream`] order).
     pub received: [u64; 4],
-    /// Ticks missing per per-tick stream: overwritten in the recorder's buffer while it was
-    /// behind, or never published.
+    /// Ticks lost by the recorder per per-tick stream: overwritten in its subscriber buffer
+    /// while it was behind.
     pub dropped: [u64; 4],
+    /// Ticks missing per per-tick stream that were never published (the publisher skipped
+    /// them; e.g. a realtime shaper that answers only the newest state).
+    pub missing: [u64; 4],
     /// Messages refused (invalid, stale or out of order), every topic.
     pub bad: u64,
     /// Plans logged.
@@ -144,7 +147,8 @@ pub struct Recorder {
     missed_total: u64,
     plan_misses: u64,
     last_deadline_log: [Option<u64>; 2],
-    last_gap_log: [Option<u64>; 4],
+    last_gap_log: [Option<u64>; 8],
+    pending: [(u64, u64); 4],
     planner: Option<(u32, u64, u64)>,
     plan_paths: Vec<String>,
     friction_paths: Vec<[String; 4]>,
@@ -222,7 +226,8 @@ impl Recorder {
             missed_total: 0,
             plan_misses: 0,
             last_deadline_log: [None; 2],
-            last_gap_log: [None; 4],
+            last_gap_log: [None; 8],
+            pending: [(0, 0); 4],
             planner: None,
             plan_paths: (1..=NJ).map(|j| format!("plans/j{j}")).collect(),
             friction_paths: (1..=NJ)
@@ -262,34 +267,70 @@ impl Recorder {
         self.last_tick = self.last_tick.max(tick);
     }
 
-    /// Tick order and lost ticks of a per-tick stream.
+    /// Tick order and lost ticks of a per-tick stream. A gap is kept pending until the drain
+    /// ends ([`Recorder::end_drain`]) tells whether the recorder's buffer overflowed.
     fn accept(&mut self, s: Stream, tick: u64) -> Result<u64, MsgError> {
-        let last = self.order[s as usize].last();
-        self.order[s as usize].accept(s.name(), tick)?;
-        self.counters.received[s as usize] += 1;
+        let i = s as usize;
+        let last = self.order[i].last();
+        self.order[i].accept(s.name(), tick)?;
+        self.counters.received[i] += 1;
         let gap = match last {
             Some(l) if tick > l + 1 => tick - l - 1,
             _ => 0,
         };
         if gap > 0 {
-            self.counters.dropped[s as usize] += gap;
-            let i = s as usize;
-            // A text line per gap, at most one per second of stack time per stream.
-            if self.last_gap_log[i].is_none_or(|t| tick >= t + 1000) {
-                self.last_gap_log[i] = Some(tick);
-                self.at(tick);
-                let _ = self.rec.log(
-                    "events/recorder",
-                    &TextLog::new(format!(
-                        "{}: {gap} ticks lost before tick {tick} ({} dropped so far)",
-                        s.name(),
-                        self.counters.dropped[i]
-                    ))
-                    .with_level(rerun::TextLogLevel::WARN),
-                );
-            }
+            self.pending[i].0 += gap;
+            self.pending[i].1 = tick;
         }
         Ok(gap)
+    }
+
+    /// Ends one drain of a per-tick stream: `read` messages were read from a subscriber buffer
+    /// of `buffer` samples. The ticks missing in this drain were lost by the recorder (the
+    /// buffer overflowed, so the oldest samples were overwritten) if it was full (`read ≥
+    /// buffer`); otherwise nothing was overwritten and they were never published (the
+    /// publisher skipped them). Returns the lost count and whether the recorder lost them.
+    pub fn end_drain(&mut self, s: Stream, read: usize, buffer: usize) -> Option<(u64, bool)> {
+        let i = s as usize;
+        let (gap, tick) = std::mem::take(&mut self.pending[i]);
+        if gap == 0 {
+            return None;
+        }
+        let ours = read >= buffer;
+        if ours {
+            self.counters.dropped[i] += gap;
+        } else {
+            self.counters.missing[i] += gap;
+        }
+        // A text line per gap, at most one per second of stack time per stream and kind.
+        let k = i * 2 + usize::from(ours);
+        if self.last_gap_log[k].is_none_or(|t| tick >= t + 1000) {
+            self.last_gap_log[k] = Some(tick);
+            self.at(tick);
+            let text = if ours {
+                format!(
+                    "{}: {gap} ticks lost by the recorder before tick {tick} (it fell behind; \
+                     {} dropped so far)",
+                    s.name(),
+                    self.counters.dropped[i]
+                )
+            } else {
+                format!(
+                    "{}: {gap} ticks never published before tick {tick} ({} so far)",
+                    s.name(),
+                    self.counters.missing[i]
+                )
+            };
+            let level = if ours {
+                rerun::TextLogLevel::WARN
+            } else {
+                rerun::TextLogLevel::INFO
+            };
+            let _ = self
+                .rec
+                .log("events/recorder", &TextLog::new(text).with_level(level));
+        }
+        Some((gap, ours))
     }
 
     fn refuse(&mut self, e: MsgError) -> Outcome {
@@ -563,7 +604,13 @@ impl Recorder {
         }
         let failed = self.planner.is_some_and(|(_, _, f)| s.failures > f);
         self.planner = Some(key);
-        self.at(s.tick);
+        // Before the first state the planner has no tick (NO_TICK): log at the newest tick seen.
+        let tick = if s.tick == unstuck_msgs::NO_TICK {
+            self.last_tick
+        } else {
+            s.tick
+        };
+        self.at(tick);
         let mut text = format!(
             "planner {state:?}: goal {}, {} replans, {} failures",
             s.goal_id, s.replans, s.failures
@@ -723,6 +770,14 @@ impl Recorder {
 
     /// The end of the recording: the last path, a summary text line, then a flush.
     pub fn finish(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        for s in [
+            Stream::State,
+            Stream::Trajectory,
+            Stream::Command,
+            Stream::Friction,
+        ] {
+            self.end_drain(s, 0, usize::MAX);
+        }
         let tick = self.last_tick;
         self.at(tick);
         if !self.path.is_empty() {
@@ -750,7 +805,8 @@ pub fn summary(c: &Counters) -> String {
     format!(
         "recorded {} states, {} trajectories, {} commands, {} friction estimates, {} plans, \
          {} mode events, {} bridge events, {} friction stats, {} arm poses; dropped {} \
-         (state {}, trajectory {}, command {}, friction {}); refused {}",
+         (state {}, trajectory {}, command {}, friction {}); never published {} (state {}, \
+         trajectory {}, command {}, friction {}); refused {}",
         c.received[0],
         c.received[1],
         c.received[2],
@@ -765,6 +821,11 @@ pub fn summary(c: &Counters) -> String {
         c.dropped[1],
         c.dropped[2],
         c.dropped[3],
+        c.missing.iter().sum::<u64>(),
+        c.missing[0],
+        c.missing[1],
+        c.missing[2],
+        c.missing[3],
         c.bad
     )
 }
@@ -870,7 +931,13 @@ mod tests {
             assert_eq!(r.on_state(&state(k)).unwrap(), Outcome::Logged);
         }
         assert_eq!(r.on_state(&state(150)).unwrap(), Outcome::Gap(50));
-        for k in 151..200 {
+        // Read a full buffer: the recorder lost them.
+        assert_eq!(r.end_drain(Stream::State, 256, 256), Some((50, true)));
+        assert_eq!(r.end_drain(Stream::State, 256, 256), None);
+        assert_eq!(r.on_state(&state(153)).unwrap(), Outcome::Gap(2));
+        // Fewer than a buffer: nothing was overwritten, the publisher skipped them.
+        assert_eq!(r.end_drain(Stream::State, 3, 256), Some((2, false)));
+        for k in 154..200 {
             r.on_state(&state(k)).unwrap();
         }
         // Stale, out of order, NaN: refused.
@@ -884,13 +951,14 @@ mod tests {
         // …and the NaN state did not take tick 200.
         assert_eq!(r.on_state(&state(200)).unwrap(), Outcome::Logged);
         let c = *r.counters();
-        assert_eq!(c.received[0], 151);
+        assert_eq!(c.received[0], 149);
         assert_eq!(c.dropped, [50, 0, 0, 0]);
+        assert_eq!(c.missing, [2, 0, 0, 0]);
         assert_eq!(c.bad, 2);
         r.finish(Duration::from_secs(5)).unwrap();
         let rows = rows(&storage);
-        assert_eq!(rows["joints/j1/q/measured"], 151);
-        assert_eq!(rows["ee/orientation/roll_x"], 151);
+        assert_eq!(rows["joints/j1/q/measured"], 149);
+        assert_eq!(rows["ee/orientation/roll_x"], 149);
         // Arm every 20 ticks of the accepted ones: 0, 20, …, 80, 150, 170, 190.
         assert_eq!(rows["arm/link3"], 8);
         assert!(rows["events/recorder"] >= 2, "gap line and summary");

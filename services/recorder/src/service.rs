@@ -16,7 +16,7 @@ use unstuck_msgs::{
 };
 use unstuck_runtime::{Ipc, RateLimited, Subscriber, Topic, ZeroCopySend};
 
-use crate::recorder::{Outcome, Recorder};
+use crate::recorder::{Outcome, Recorder, Stream};
 use crate::{check_loopback_url, RecorderConfig, APPLICATION_ID};
 
 /// How long one wait on `state` lasts before the other topics and the shutdown flag are
@@ -61,6 +61,33 @@ struct Warnings {
     gap: [RateLimited; 4],
 }
 
+/// After a drain of a per-tick stream: a warning when the recorder lost ticks (its buffer
+/// overflowed), a debug line when the publisher skipped some.
+fn gaps(w: &mut Warnings, r: &mut Recorder, s: Stream, topic: Topic, read: usize) {
+    let Some((n, ours)) = r.end_drain(s, read, topic.qos().buffer) else {
+        return;
+    };
+    let name = s.name();
+    let i = s as usize;
+    if ours {
+        if let Some(sup) = w.gap[i].allow() {
+            warn!(
+                topic = name,
+                lost = n,
+                dropped = r.counters().dropped_total(),
+                suppressed = sup,
+                "fell behind: {n} ticks of {name} lost (overwritten before they were read)"
+            );
+        }
+    } else {
+        debug!(
+            topic = name,
+            missing = n,
+            "{n} ticks of {name} never published"
+        );
+    }
+}
+
 fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
     sub: &Subscriber<T>,
     mut f: impl FnMut(&T) -> anyhow::Result<()>,
@@ -73,20 +100,10 @@ fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
     Ok(n)
 }
 
-fn report(w: &mut Warnings, topic: usize, name: &str, outcome: Outcome, dropped: u64) {
+fn report(w: &mut Warnings, topic: usize, name: &str, outcome: Outcome) {
     match outcome {
-        Outcome::Logged => {}
-        Outcome::Gap(n) => {
-            if let Some(s) = w.gap[topic.min(3)].allow() {
-                warn!(
-                    topic = name,
-                    lost = n,
-                    dropped,
-                    suppressed = s,
-                    "fell behind: {n} ticks of {name} lost (overwritten before they were read)"
-                );
-            }
-        }
+        // Gaps are reported at the end of the drain (`gaps`), when it is known whose they are.
+        Outcome::Logged | Outcome::Gap(_) => {}
         Outcome::Refused(e) => {
             if let Some(s) = w.bad[topic].allow() {
                 warn!(topic = name, suppressed = s, "{name} dropped: {e}");
@@ -145,6 +162,12 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
                     stopping = true;
                     false
                 }
+                // Another signal (SIGCONT after a SIGSTOP, SIGWINCH, …) interrupted the wait:
+                // nothing is wrong, wait again.
+                Err(e) if e.detail.contains("Interrupt") => {
+                    debug!("wait interrupted by a signal: {e}");
+                    false
+                }
                 Err(e) => return Err(e.into()),
             }
         };
@@ -166,9 +189,10 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
         // Every subscriber, every wake-up: one that is not read loses what is sent meanwhile.
         let n = drain(&states, |m| {
             let o = r.on_state(m)?;
-            report(&mut w, 0, "state", o, r.counters().dropped_total());
+            report(&mut w, 0, "state", o);
             Ok(())
         })?;
+        gaps(&mut w, &mut r, Stream::State, Topic::State, n);
         if n > 0 {
             last_state = Instant::now();
             if !streaming {
@@ -177,47 +201,50 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
             }
             debug!(states = n, tick = r.last_tick(), "drained");
         }
-        drain(&trajectories, |m| {
+        let nt = drain(&trajectories, |m| {
             let o = r.on_trajectory(m)?;
-            report(&mut w, 1, "trajectory", o, r.counters().dropped_total());
+            report(&mut w, 1, "trajectory", o);
             Ok(())
         })?;
-        drain(&commands, |m| {
+        gaps(&mut w, &mut r, Stream::Trajectory, Topic::Trajectory, nt);
+        let nc = drain(&commands, |m| {
             let o = r.on_command(m)?;
-            report(&mut w, 2, "command", o, r.counters().dropped_total());
+            report(&mut w, 2, "command", o);
             Ok(())
         })?;
-        drain(&friction, |m| {
+        gaps(&mut w, &mut r, Stream::Command, Topic::Command, nc);
+        let nf = drain(&friction, |m| {
             let o = r.on_friction(m)?;
-            report(&mut w, 3, "friction", o, r.counters().dropped_total());
+            report(&mut w, 3, "friction", o);
             Ok(())
         })?;
+        gaps(&mut w, &mut r, Stream::Friction, Topic::Friction, nf);
         drain(&friction_stats, |m| {
             let o = r.on_friction_stats(m)?;
             if finished.is_some() && o == Outcome::Logged {
                 final_stats = true;
             }
-            report(&mut w, 4, "friction_stats", o, 0);
+            report(&mut w, 4, "friction_stats", o);
             Ok(())
         })?;
         drain(&plans, |m| {
             let o = r.on_plan(m)?;
-            report(&mut w, 5, "plan", o, 0);
+            report(&mut w, 5, "plan", o);
             Ok(())
         })?;
         drain(&planner_status, |m| {
             let o = r.on_planner_status(m)?;
-            report(&mut w, 6, "planner_status", o, 0);
+            report(&mut w, 6, "planner_status", o);
             Ok(())
         })?;
         drain(&modes, |m| {
             let o = r.on_mode(m)?;
-            report(&mut w, 7, "mode", o, 0);
+            report(&mut w, 7, "mode", o);
             Ok(())
         })?;
         drain(&run_reports, |m| {
             if let Err(e) = r.on_run_report(m)? {
-                report(&mut w, 9, "run_report", Outcome::Refused(e), 0);
+                report(&mut w, 9, "run_report", Outcome::Refused(e));
             }
             Ok(())
         })?;
@@ -234,7 +261,7 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
                     r.send_buffers()?;
                 }
                 Ok(_) => {}
-                Err(e) => report(&mut w, 8, "bridge_event", Outcome::Refused(e), 0),
+                Err(e) => report(&mut w, 8, "bridge_event", Outcome::Refused(e)),
             }
             Ok(())
         })?;

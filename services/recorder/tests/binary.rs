@@ -280,6 +280,31 @@ fn a_recorder_killed_mid_run_leaves_a_readable_file() {
     let q = d.rows("joints/j1/q/measured");
     assert!(q >= 500, "most of 1.5 s was on disk: {q} rows");
     assert!(q <= 1500);
+    // A message cut short anywhere (as a kill during a write leaves it): every message before
+    // it still decodes, and the decoder neither panics nor returns garbage.
+    let bytes = std::fs::read(&file).unwrap();
+    let cut_file = temp_file("cut");
+    for cut in [bytes.len() - 3, bytes.len() * 2 / 3, bytes.len() / 3] {
+        std::fs::write(&cut_file, &bytes[..cut]).unwrap();
+        let c = decode(&cut_file);
+        assert!(
+            c.messages <= d.messages && c.messages > 0,
+            "cut at {cut}: {c:?}"
+        );
+        assert!(c.rows("joints/j1/q/measured") <= q);
+        eprintln!(
+            "cut at {cut} of {}: {} of {} messages, error {:?}",
+            bytes.len(),
+            c.messages,
+            d.messages,
+            c.error
+        );
+    }
+    // (Rerun 0.36's decoder ends quietly at the last complete message; an error would be fine
+    // too, as long as everything before it is there.)
+    let c = decode(&cut_file);
+    assert!(c.messages < d.messages, "{} of {}", c.messages, d.messages);
+    let _ = std::fs::remove_file(&cut_file);
     let _ = std::fs::remove_file(&file);
 }
 
