@@ -24,6 +24,8 @@ use unstuck_msgs::{
 };
 use unstuck_runtime::{ConfigFile, Ipc, Topic};
 
+use unstuck_dashboards::Series;
+
 use crate::scenario::{Fault, LoopMode, Scenario, DEFAULT_SCENARIO};
 use crate::summary::{ProcessReport, RunContext, Summary};
 
@@ -430,6 +432,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         run_dir.display()
     );
 
+    let mut series = Series::new((scenario.duration() / 1e-3) as usize + 16)?;
     let outcome = drive(
         &scenario,
         args.restart,
@@ -445,6 +448,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             trajectories: &trajectories,
             friction: &friction,
         },
+        &mut series,
     );
     for p in procs.iter_mut() {
         p.stop(Duration::from_secs(3));
@@ -486,6 +490,22 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let summary = Summary::new(&panda, &report, ctx);
     summary.print_human();
+    // The time series of the run and the paper-style figures drawn from it.
+    if let Some(f) = outcome.friction {
+        series.on_friction_stats(&f);
+    }
+    match series.save(&run_dir) {
+        Ok(files) => match unstuck_dashboards::render(&run_dir, &run_dir.join("figures")) {
+            Ok(r) => out!(
+                "figures         {} PNGs in {} (data: {})",
+                r.written.len(),
+                run_dir.join("figures").display(),
+                files.series.display()
+            ),
+            Err(e) => eprintln!("warning: figures not drawn: {e}"),
+        },
+        Err(e) => eprintln!("warning: time series not saved: {e}"),
+    }
     let summary_path = args
         .summary
         .clone()
@@ -540,6 +560,7 @@ fn drive(
     ipc: &Ipc,
     goals: &unstuck_runtime::GoalClient,
     obs: Observers<'_>,
+    series: &mut Series,
 ) -> Result<Outcome> {
     let mut out = Outcome::default();
     let (bridge, others) = procs.split_last_mut().expect("the bridge is last");
@@ -592,6 +613,7 @@ fn drive(
             }
         })?;
         drain(obs.modes, |m| {
+            series.on_mode(&m);
             out.mode_switches = out.mode_switches.max(m.switches);
             if let Ok((mode, prev, reason)) = m.validate() {
                 out.events.push(format!(
@@ -604,13 +626,18 @@ fn drive(
             }
         })?;
         drain(obs.statuses, |s| out.planner = Some(s))?;
-        drain(obs.states, |s| now = now.max(s.time))?;
+        drain(obs.states, |s| {
+            now = now.max(s.time);
+            series.on_state(&s);
+        })?;
         drain(obs.trajectories, |t| {
+            series.on_trajectory(&t);
             out.plan_misses = out.plan_misses.max(t.plan_misses)
         })?;
         // Read every topic all along: an iceoryx2 subscriber that never reads has no open
         // connection, and what is sent to it meanwhile is lost.
         drain(obs.friction, |f| {
+            series.on_friction_stats(&f);
             if unstuck_friction::validate_stats(&f).is_ok() {
                 out.friction = Some(f);
             }
