@@ -749,13 +749,15 @@ impl Recorder {
         Ok(Ok(r.finished == 1))
     }
 
-    /// Sends every buffered row and the path, logs the recorder's summary line, and waits up
-    /// to `timeout` for the sinks to take it all.
+    /// Sends every buffered row and waits up to `timeout` for the sinks to take it all (a sink
+    /// that does not is a warning, not an error).
     pub fn flush(&mut self, timeout: Duration) -> anyhow::Result<()> {
         self.send_buffers()?;
-        self.rec
-            .flush_with_timeout(timeout)
-            .map_err(|e| anyhow::anyhow!("flush: {e}"))?;
+        // A sink that cannot take everything in time (a viewer that is not there) is not a
+        // failure of the recording: the file sink is local and has what was sent.
+        if let Err(e) = self.rec.flush_with_timeout(timeout) {
+            tracing::warn!("flush: {e} (a viewer may be missing part of the run)");
+        }
         Ok(())
     }
 

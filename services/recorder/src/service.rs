@@ -25,6 +25,99 @@ const WAIT: Duration = Duration::from_millis(100);
 /// How often "waiting for …" is logged while nothing arrives.
 const WAITING_LOG: Duration = Duration::from_secs(3);
 
+/// Messages queued for the viewer before the newest are dropped (a viewer that is not there or
+/// too slow never holds up the file).
+const VIEWER_QUEUE: usize = 4096;
+
+enum Cmd {
+    Msg(Box<rerun::log::LogMsg>),
+    Flush(Duration, std::sync::mpsc::SyncSender<Result<(), String>>),
+}
+
+/// A sink run on its own thread behind a bounded queue that never blocks: Rerun's gRPC sink
+/// blocks its caller while no viewer is connected, and the `MultiSink` feeds its sinks in turn,
+/// so without this a missing viewer would stop the file too. When the queue is full the message
+/// is dropped for this sink only (counted, logged at the end).
+pub struct Detached {
+    tx: std::sync::mpsc::SyncSender<Cmd>,
+    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl Detached {
+    /// Runs `inner` on a thread of its own with a queue of `capacity` messages.
+    pub fn new(inner: impl LogSink, capacity: usize) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Cmd>(capacity);
+        std::thread::Builder::new()
+            .name("viewer_sink".into())
+            .spawn(move || {
+                while let Ok(cmd) = rx.recv() {
+                    match cmd {
+                        Cmd::Msg(m) => inner.send(*m),
+                        Cmd::Flush(timeout, done) => {
+                            let _ =
+                                done.send(inner.flush_blocking(timeout).map_err(|e| e.to_string()));
+                        }
+                    }
+                }
+            })
+            .expect("spawn the viewer sink thread");
+        Detached {
+            tx,
+            dropped: Default::default(),
+        }
+    }
+
+    /// Messages dropped because the queue was full.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+impl Debug for Detached {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Detached")
+            .field("dropped", &self.dropped())
+            .finish()
+    }
+}
+
+impl Drop for Detached {
+    fn drop(&mut self) {
+        let n = self.dropped();
+        if n > 0 {
+            warn!(
+                messages = n,
+                "viewer: {n} messages not delivered (queue full: no viewer, or too slow)"
+            );
+        }
+    }
+}
+
+impl LogSink for Detached {
+    fn send(&self, msg: rerun::log::LogMsg) {
+        if self.tx.try_send(Cmd::Msg(Box::new(msg))).is_err() {
+            self.dropped
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    fn flush_blocking(&self, timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
+        let (done_tx, done_rx) = std::sync::mpsc::sync_channel(1);
+        if self.tx.try_send(Cmd::Flush(timeout, done_tx)).is_err() {
+            return Err(rerun::sink::SinkFlushError::Timeout);
+        }
+        match done_rx.recv_timeout(timeout + Duration::from_millis(100)) {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(rerun::sink::SinkFlushError::failed(e)),
+            Err(_) => Err(rerun::sink::SinkFlushError::Timeout),
+        }
+    }
+
+    fn default_batcher_config(&self) -> rerun::log::ChunkBatcherConfig {
+        rerun::log::ChunkBatcherConfig::LOW_LATENCY
+    }
+}
+
 /// Opens the recording with its sinks: the file, the viewer, or both (one `MultiSink`).
 pub fn open_stream(config: &RecorderConfig) -> anyhow::Result<RecordingStream> {
     let mut sinks: Vec<Box<dyn LogSink>> = Vec::new();
@@ -43,7 +136,7 @@ pub fn open_stream(config: &RecorderConfig) -> anyhow::Result<RecordingStream> {
         let rerun::external::re_uri::RedapUri::Proxy(proxy) = uri else {
             anyhow::bail!("--connect {}: not a viewer (proxy) URL", config.connect);
         };
-        sinks.push(Box::new(GrpcSink::new(proxy)));
+        sinks.push(Box::new(Detached::new(GrpcSink::new(proxy), VIEWER_QUEUE)));
     }
     if sinks.is_empty() {
         anyhow::bail!("no sink: set [recorder] file or connect");

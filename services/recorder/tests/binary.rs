@@ -395,3 +395,36 @@ fn default_config_and_bad_config() {
         "{err}"
     );
 }
+
+#[test]
+fn a_missing_viewer_does_not_hold_up_the_file() {
+    let ns = namespace("noviewer");
+    let file = temp_file("noviewer");
+    let bridge = FakeBridge::new(&ns);
+    // Nothing listens on port 1 of loopback: the viewer sink never connects.
+    let (mut child, rx) = start(&[
+        "--namespace",
+        &ns,
+        "--record",
+        file.to_str().unwrap(),
+        "--connect",
+        "rerun+http://127.0.0.1:1/proxy",
+    ]);
+    let mut seen = Vec::new();
+    wait_for_line(&rx, "recorder ready", &mut seen);
+    let t0 = Instant::now();
+    for k in 0..300 {
+        bridge.tick(k);
+        pace(t0, k + 1);
+    }
+    bridge.event(299, BridgeEventKind::Finished);
+    std::thread::sleep(Duration::from_millis(200));
+    bridge.stats(299);
+    let status = wait_exit(&mut child);
+    drain_lines(&rx, &mut seen);
+    assert!(status.success(), "{}", seen.join("\n"));
+    let d = decode(&file);
+    assert!(d.error.is_none(), "{:?}", d.error);
+    assert_eq!(d.rows("joints/j7/dq/ref"), 300);
+    let _ = std::fs::remove_file(&file);
+}
