@@ -228,6 +228,37 @@ fn wait_for_state(ns: &str) -> Value {
     panic!("the stack in namespace {ns} never published state");
 }
 
+/// The pid of the running `unstuck-<name>` whose config is in run directory `dir` (from /proc).
+fn pid_of(name: &str, dir: &Path) -> Option<u32> {
+    let exe = format!("unstuck-{name}");
+    let dir = dir.to_str()?.as_bytes();
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+        let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        let is_it =
+            args.first()?.ends_with(exe.as_bytes()) && args.iter().any(|a| a.starts_with(dir));
+        is_it.then_some(pid)
+    })
+}
+
+/// Stops and continues a process: on Linux a blocked wait then returns EINTR even without a
+/// signal handler (signal(7)), which iceoryx2 reports as an interrupt.
+fn stop_and_continue(pid: u32) {
+    let kill = |sig: &str| {
+        let ok = std::process::Command::new("kill")
+            .args([sig, &pid.to_string()])
+            .status()
+            .expect("kill runs")
+            .success();
+        assert!(ok, "kill {sig} {pid}");
+    };
+    kill("-STOP");
+    // Longer than one wait slice: the wait's timeout passes while the process is stopped.
+    std::thread::sleep(Duration::from_millis(150));
+    kill("-CONT");
+}
+
 #[test]
 fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -251,6 +282,11 @@ fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
         .spawn()
         .expect("unstuck run starts");
     let before = wait_for_state(&ns);
+    // A stray signal is not a stop: the observer and the planner go on (they used to exit 1).
+    for name in ["friction", "planner"] {
+        let pid = pid_of(name, &dir).unwrap_or_else(|| panic!("unstuck-{name} is running"));
+        stop_and_continue(pid);
+    }
     let goal = |qf: &str, tf: &str| {
         unstuck_e2e::bin("unstuck")
             .args(["goal", "--namespace", &ns, "--qf", qf, "--tf", tf])
@@ -299,4 +335,9 @@ fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
         serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
     let max = f64s(&s["max_abs_dq"]).into_iter().fold(0.0, f64::max);
     assert!(max < 0.02, "the arm stayed still: max |dq| {max} rad/s");
+    for p in s["processes"].as_array().expect("processes") {
+        // The bridge ends the run (0); the launcher then stops the others with SIGTERM.
+        assert_eq!(p["restarts"], 0, "{p}");
+        assert!(p["exit"] == "0" || p["exit"] == "terminated", "{p}");
+    }
 }

@@ -16,6 +16,11 @@ use crate::safe_stop::{rate_limit, SafeStop};
 /// Events waiting to be published (more than a tick ever produces).
 const EVENT_QUEUE: usize = 8;
 
+/// Commands in a row that must pass the rate limiter unchanged to end a hand-over: one makes
+/// the robot's velocity the command's, the second its acceleration too, so that from then on
+/// the robot sees the commands' own jerk.
+const HANDOVER_CLEAN: u32 = 2;
+
 /// The bridge: a backend, its clock's tick, and everything decided per tick.
 #[derive(Debug)]
 pub struct Bridge<B: Backend> {
@@ -23,6 +28,8 @@ pub struct Bridge<B: Backend> {
     clock: ClockMode,
     limits: Limits,
     safe_stop_after: u32,
+    resume_after: u32,
+    limit_rate: bool,
     max_ticks: u64,
     auto_recover: bool,
     recover_delay_ticks: u64,
@@ -37,9 +44,12 @@ pub struct Bridge<B: Backend> {
     first_seen: bool,
     missed_in_a_row: u32,
     missed_total: u64,
+    /// Valid commands in a row during a safe stop (it ends at `resume_after`).
+    good_in_a_row: u32,
     safe_stop: Option<SafeStop>,
-    /// After a safe stop: velocity commands are rate-limited until one passes unchanged.
-    handover: bool,
+    /// After a safe stop: velocity commands that must still pass the rate limiter unchanged
+    /// before they are applied as they are (with `limit_rate = false`).
+    handover: u32,
     reflex_at: Option<u64>,
     planner_announced: bool,
     wait_for_planner: bool,
@@ -57,6 +67,8 @@ impl<B: Backend> Bridge<B> {
             clock,
             limits,
             safe_stop_after: config.safe_stop_after,
+            resume_after: config.resume_after,
+            limit_rate: config.limit_rate,
             max_ticks: config.max_ticks,
             auto_recover: config.auto_recover,
             recover_delay_ticks: config.recover_delay_ticks(),
@@ -68,8 +80,9 @@ impl<B: Backend> Bridge<B> {
             first_seen: false,
             missed_in_a_row: 0,
             missed_total: 0,
+            good_in_a_row: 0,
             safe_stop: None,
-            handover: false,
+            handover: 0,
             reflex_at: None,
             planner_announced: false,
             wait_for_planner: config.wait_for_planner,
@@ -280,39 +293,59 @@ impl<B: Backend> Bridge<B> {
         let mut cmd = BackendCommand::Idle;
         if let Some(c) = fresh {
             self.first_seen = true;
-            if self.safe_stop.take().is_some() {
-                self.handover = true;
-                let missed = self.missed_in_a_row;
-                self.push_event(
-                    BridgeEventKind::Resumed,
-                    &format!(
-                        "commands are back at tick {k} after {missed} missing in a row: applying them again"
-                    ),
-                );
+            if self.safe_stop.is_some() {
+                self.good_in_a_row = self.good_in_a_row.saturating_add(1);
+                if self.good_in_a_row >= self.resume_after {
+                    self.safe_stop = None;
+                    self.handover = HANDOVER_CLEAN;
+                    let (missed, good) = (self.missed_in_a_row, self.good_in_a_row);
+                    self.push_event(
+                        BridgeEventKind::Resumed,
+                        &format!(
+                            "commands are back at tick {k} ({good} in a row after {missed} missing in a row): applying them again, rate-limited from the stop's velocity"
+                        ),
+                    );
+                }
             }
-            self.missed_in_a_row = 0;
+            if self.safe_stop.is_none() {
+                self.missed_in_a_row = 0;
+                self.good_in_a_row = 0;
+            }
             self.last = Some(c);
             applied_tick = c.tick;
             let values = JointVec::from(c.values);
             cmd = match c.command_kind() {
-                Ok(CommandKind::Velocity) => {
-                    if self.handover && self.last_applied == Applied::Velocity {
-                        let (v, changed) = rate_limit(&bs.dq_d, &bs.ddq_d, &values, &self.limits);
-                        self.handover = changed;
-                        BackendCommand::Velocity(v)
+                // After a safe stop the stop's velocity profile may still be decelerating:
+                // the hand-over is rate-limited until the robot's velocity *and* acceleration
+                // are the commands' own, whatever `limit_rate` says.
+                Ok(CommandKind::Velocity)
+                    if self.last_applied == Applied::Velocity
+                        && (self.limit_rate || self.handover > 0) =>
+                {
+                    let (v, changed) = rate_limit(&bs.dq_d, &bs.ddq_d, &values, &self.limits);
+                    if changed {
+                        if self.safe_stop.is_none() {
+                            self.stats.on_rate_limited();
+                        }
+                        self.handover = HANDOVER_CLEAN;
                     } else {
-                        self.handover = false;
-                        BackendCommand::Velocity(values)
+                        self.handover = self.handover.saturating_sub(1);
                     }
+                    BackendCommand::Velocity(v)
+                }
+                Ok(CommandKind::Velocity) => {
+                    self.handover = 0;
+                    BackendCommand::Velocity(values)
                 }
                 Ok(CommandKind::Torque) => {
-                    self.handover = false;
+                    self.handover = 0;
                     BackendCommand::Torque(values)
                 }
                 // Unreachable: offer_command validated the kind. Hold.
                 Err(_) => BackendCommand::Idle,
             };
         } else {
+            self.good_in_a_row = 0;
             if self.first_seen && self.clock == ClockMode::Realtime {
                 self.missed_in_a_row = self.missed_in_a_row.saturating_add(1);
                 self.missed_total += 1;
@@ -597,7 +630,8 @@ mod tests {
             kinds,
             vec![
                 (BridgeEventKind::SafeStop, 219),
-                (BridgeEventKind::Resumed, 600)
+                // The 10th command in a row (`resume_after`).
+                (BridgeEventKind::Resumed, 609)
             ]
         );
         // Until the stop, the last command is repeated: constant velocity.
@@ -608,10 +642,14 @@ mod tests {
         assert_eq!(states[220].applied_command_tick, NO_TICK);
         // At rest well before commands come back, holding with zero velocity.
         assert_eq!(states[400].dq_d, [0.0; NJ]);
-        assert_eq!(states[599].robot_mode, RobotModeCode::SafeStop as u32);
-        assert_eq!(states[601].robot_mode, RobotModeCode::Move as u32);
-        assert_eq!(states[601].missed_in_a_row, 0);
-        assert_eq!(states[601].applied_command_tick, 600);
+        assert_eq!(states[609].robot_mode, RobotModeCode::SafeStop as u32);
+        assert_eq!(
+            states[609].dq_d, [0.0; NJ],
+            "the stop holds until the resume"
+        );
+        assert_eq!(states[610].robot_mode, RobotModeCode::Move as u32);
+        assert_eq!(states[610].missed_in_a_row, 0);
+        assert_eq!(states[610].applied_command_tick, 609);
         assert!(states
             .iter()
             .all(|s| s.robot_mode != RobotModeCode::Reflex as u32));
@@ -685,9 +723,83 @@ mod tests {
         assert_eq!(ra.missed_commands, 0);
     }
 
+    /// Realtime, commands that follow a fast sine of their own (they never look at what the
+    /// robot applied) and come in bursts between gaps: `(gap, burst)` ticks, repeated.
+    fn run_bursts(config: BridgeConfig, pattern: &[(u64, u64)]) -> (RunReport, Vec<BridgeEvent>) {
+        let mut b = bridge(ClockMode::Realtime, config);
+        let mut events = Vec::new();
+        let mut k_on = 0;
+        // The motion starts at rest at tick 0 (sin 0 = 0): the pattern starts after one burst.
+        let start = [(0, 50)];
+        for &(gap, burst) in start.iter().chain(pattern.iter().cycle().take(40)) {
+            for _ in 0..gap {
+                b.step().expect("step");
+            }
+            k_on += gap;
+            for _ in 0..burst {
+                let k = b.tick();
+                let t = k as f64 * 1e-3;
+                // 0.6 sin³(ωt) rad/s at 1.5 Hz: starts at rest with zero acceleration, 6.5 rad/s²
+                // peak (within q̈_max on every joint), jerk ≤ 130 rad/s³.
+                let v = 0.6 * (std::f64::consts::TAU * 1.5 * t).sin().powi(3);
+                b.offer_command(&velocity(k, v)).expect("valid");
+                b.step().expect("step");
+            }
+            k_on += burst;
+            while let Some(e) = b.pop_event() {
+                events.push(e);
+            }
+        }
+        assert_eq!(b.tick(), k_on);
+        (b.report(false), events)
+    }
+
+    #[test]
+    fn flapping_commands_never_make_the_robot_refuse_one() {
+        // An overloaded stack: gaps long enough for a safe stop, bursts shorter and longer
+        // than `resume_after`. Each resume starts from wherever the stop's profile is (often
+        // still decelerating), and the commands are far from it.
+        let long_gaps = [(25, 3), (21, 12), (30, 40), (20, 9), (22, 11), (40, 200)];
+        for limit_rate in [true, false] {
+            let config = BridgeConfig {
+                limit_rate,
+                ..BridgeConfig::default()
+            };
+            let (r, events) = run_bursts(config, &long_gaps);
+            assert_eq!(r.reflexes, 0, "limit_rate = {limit_rate}: {events:?}");
+            let resumed = events
+                .iter()
+                .filter(|e| e.event_kind() == Ok(BridgeEventKind::Resumed))
+                .count() as u64;
+            // Bursts of 3 and 9 do not resume; the others do, once per cycle.
+            assert!(
+                resumed > 0 && resumed < r.safe_stops,
+                "{resumed} of {}",
+                r.safe_stops
+            );
+        }
+        // Short gaps too (no safe stop, the last command repeated): only the rate limiter
+        // saves these, as on the real robot with libfranka's `limit_rate`.
+        let short_gaps = [(5, 7), (1, 1), (19, 30), (3, 2)];
+        let (r, events) = run_bursts(BridgeConfig::default(), &short_gaps);
+        assert_eq!(r.reflexes, 0, "{events:?}");
+        assert_eq!(r.safe_stops, 0);
+        assert!(r.rate_limited_commands > 0);
+        let off = BridgeConfig {
+            limit_rate: false,
+            ..BridgeConfig::default()
+        };
+        let (r, _) = run_bursts(off, &short_gaps);
+        assert!(
+            r.reflexes > 0,
+            "without the limiter the robot refuses the jump"
+        );
+    }
+
     #[test]
     fn a_reflex_is_reported_held_and_optionally_recovered() {
         let config = BridgeConfig {
+            limit_rate: false,
             auto_recover: true,
             recover_delay: 0.05,
             ..BridgeConfig::default()

@@ -25,6 +25,16 @@ pub struct BridgeConfig {
     /// Realtime: commands missing in a row before the bridge stops the arm safely (DESIGN §2:
     /// 20, the Panda's `communication_constraints_violation`). 1..=10000.
     pub safe_stop_after: u32,
+    /// Realtime: valid commands in a row, after a safe stop, before the bridge applies them
+    /// again (until then the stop goes on). Keeps an overloaded stack from flapping between
+    /// stopping and moving. 1..=10000.
+    pub resume_after: u32,
+    /// Pass every velocity command that continues a velocity motion through the rate limiter
+    /// (next acceleration within q̈_max and within jerk_max·1 ms of the applied one), as
+    /// libfranka's `limit_rate` (default on there too) does. A command already within the
+    /// limits is applied bit for bit; changed ones are counted (`rate_limited_commands`).
+    /// `false`: commands go to the robot as they are, and a jump is the robot's reflex.
+    pub limit_rate: bool,
     /// Realtime: the bridge waits for command k until this long before deadline k+1 (µs), then
     /// steps (with the last command if k is missing). 0..=900.
     pub command_margin_us: u32,
@@ -50,6 +60,8 @@ impl Default for BridgeConfig {
             backend: BackendKind::Sim,
             max_ticks: 0,
             safe_stop_after: 20,
+            resume_after: 10,
+            limit_rate: true,
             command_margin_us: 100,
             exposure_window: [0.0, 0.0],
             auto_recover: false,
@@ -67,6 +79,12 @@ impl BridgeConfig {
             return Err(format!(
                 "safe_stop_after = {} is outside [1, 10000] ticks",
                 self.safe_stop_after
+            ));
+        }
+        if !(1..=10_000).contains(&self.resume_after) {
+            return Err(format!(
+                "resume_after = {} is outside [1, 10000] ticks",
+                self.resume_after
             ));
         }
         if self.command_margin_us > 900 {
@@ -143,6 +161,14 @@ mod tests {
             ..BridgeConfig::default()
         };
         assert!(c.validate().unwrap_err().contains("safe_stop_after"));
+        let c = BridgeConfig {
+            resume_after: 0,
+            ..BridgeConfig::default()
+        };
+        assert_eq!(
+            c.validate().unwrap_err(),
+            "resume_after = 0 is outside [1, 10000] ticks"
+        );
         let c = BridgeConfig {
             command_margin_us: 1000,
             ..BridgeConfig::default()

@@ -116,6 +116,7 @@ impl RunStats {
                 safe_stops: 0,
                 reflexes: 0,
                 bad_commands: 0,
+                rate_limited_commands: 0,
                 velocity_ticks: 0,
                 torque_ticks: 0,
                 latency_p50_us: 0.0,
@@ -174,6 +175,11 @@ impl RunStats {
     /// A command refused by validation.
     pub fn on_bad_command(&mut self) {
         self.r.bad_commands += 1;
+    }
+
+    /// A velocity command changed by the rate limiter.
+    pub fn on_rate_limited(&mut self) {
+        self.r.rate_limited_commands += 1;
     }
 
     /// A safe stop started.

@@ -2,23 +2,16 @@
 //! for each estimate and `friction_stats` every `stats_period` of state time, when the bridge
 //! reports the end of the run, and before exiting. An observer: nobody waits for it.
 
-use std::time::{Duration, Instant};
-
 use anyhow::Context;
 use tracing::{debug, info, warn};
 use unstuck_model::Panda;
 use unstuck_msgs::{
     service, BridgeEvent, BridgeEventKind, FrictionMsg, FrictionStatsMsg, StateMsg,
 };
-use unstuck_runtime::{Ipc, Publisher, Topic};
+use unstuck_runtime::{InputWatch, Ipc, Publisher, Topic, WAIT_SLICE};
 
 use crate::stats::dispersion;
 use crate::{FrictionConfig, FrictionNode, RateLimited};
-
-/// How long one wait on `state` lasts before the shutdown flag is checked again.
-const WAIT: Duration = Duration::from_millis(100);
-/// How often "waiting for …" is logged while nothing arrives.
-const WAITING_LOG: Duration = Duration::from_secs(3);
 
 /// Runs the estimator until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
 pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
@@ -43,63 +36,36 @@ pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
     let mut bad_state = RateLimited::default();
     let mut bad_event = RateLimited::default();
     let mut gap_log = RateLimited::default();
-    let mut last_state = Instant::now();
-    let mut last_waiting_log: Option<Instant> = None;
-    let mut streaming = false;
+    let mut watch = InputWatch::new();
     let mut gaps_logged = 0;
     let mut restarts_logged = 0;
 
     loop {
-        let mut stopping = ipc.shutdown_requested();
-        let woke = if stopping {
-            false
-        } else {
-            match states.wait(WAIT) {
-                Ok(w) => w,
-                // A signal interrupts the wait itself: stop the same way as when it is seen
-                // between waits.
-                Err(_) if ipc.shutdown_requested() => {
-                    stopping = true;
-                    false
-                }
-                Err(e) => return Err(e.into()),
-            }
-        };
-        if !stopping
-            && !woke
-            && last_state.elapsed() >= WAITING_LOG
-            && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
-        {
+        let woke = !ipc.shutdown_requested() && states.wait(WAIT_SLICE)?;
+        // A signal may have ended the wait: this pass drains what is in, then stops.
+        let stopping = ipc.shutdown_requested();
+        if !stopping && !woke && watch.idle() {
             info!(
                 topic = service::STATE,
                 "waiting for state on {}",
                 service::STATE
             );
-            last_waiting_log = Some(Instant::now());
-            streaming = false;
         }
         // Every state, in order: the filter needs consecutive ticks.
         while let Some(s) = states.receive()? {
-            last_state = Instant::now();
+            if watch.arrived() {
+                info!(
+                    tick = s.tick,
+                    "state arrived; publishing estimates on {} once the filter window is full",
+                    service::FRICTION
+                );
+            }
             match node.on_state(&s) {
                 Ok(Some(est)) => {
                     estimates.send(&est)?;
-                    if !streaming {
-                        info!(
-                            tick = s.tick,
-                            estimate_tick = est.tick,
-                            "state arrived; publishing estimates on {}",
-                            service::FRICTION
-                        );
-                        streaming = true;
-                    }
                     debug!(tick = est.tick, tau_fric = ?est.tau_fric, "friction");
                 }
-                Ok(None) => {
-                    if !streaming && node.gaps() == 0 {
-                        debug!(tick = s.tick, "filling the filter window");
-                    }
-                }
+                Ok(None) => debug!(tick = s.tick, "filling the filter window"),
                 Err(e) => {
                     if let Some(n) = bad_state.allow() {
                         warn!(

@@ -51,15 +51,8 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
             tracing::info!(dropped = ?node.dropped(), "planner stopping");
             return Ok(());
         }
-        if let Err(e) = states.wait(POLL) {
-            // SIGINT/SIGTERM interrupts the wait. (`shutdown_requested` is true only once:
-            // iceoryx2 consumes the signal when it reports it.)
-            if ipc.shutdown_requested() || e.detail.contains("Interrupt") {
-                tracing::info!(dropped = ?node.dropped(), "planner stopping");
-                return Ok(());
-            }
-            return Err(e.into());
-        }
+        // A signal ends the wait early; the check above sees SIGINT/SIGTERM next pass.
+        states.wait(POLL)?;
 
         goals.serve(|req| node.on_goal(req))?;
         if let Some(s) = node.take_status_change() {

@@ -14,16 +14,10 @@ use unstuck_msgs::{
     service, BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent,
     PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
 };
-use unstuck_runtime::{Ipc, RateLimited, Subscriber, Topic, ZeroCopySend};
+use unstuck_runtime::{InputWatch, Ipc, RateLimited, Subscriber, Topic, ZeroCopySend, WAIT_SLICE};
 
 use crate::recorder::{Outcome, Recorder, Stream};
 use crate::{check_loopback_url, RecorderConfig, APPLICATION_ID};
-
-/// How long one wait on `state` lasts before the other topics and the shutdown flag are
-/// looked at again.
-const WAIT: Duration = Duration::from_millis(100);
-/// How often "waiting for …" is logged while nothing arrives.
-const WAITING_LOG: Duration = Duration::from_secs(3);
 
 /// Messages queued for the viewer before the newest are dropped (a viewer that is not there or
 /// too slow never holds up the file).
@@ -237,46 +231,22 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
     );
 
     let mut w = Warnings::default();
-    let mut last_state = Instant::now();
-    let mut last_waiting_log: Option<Instant> = None;
-    let mut streaming = false;
+    let mut watch = InputWatch::new();
     // Set at the bridge's `Finished`: when, and whether the final friction stats came since.
     let mut finished: Option<Instant> = None;
     let mut final_stats = false;
 
     loop {
-        let mut stopping = ipc.shutdown_requested();
-        let woke = if stopping {
-            false
-        } else {
-            match states.wait(WAIT) {
-                Ok(w) => w,
-                Err(_) if ipc.shutdown_requested() => {
-                    stopping = true;
-                    false
-                }
-                // Another signal (SIGCONT after a SIGSTOP, SIGWINCH, …) interrupted the wait:
-                // nothing is wrong, wait again.
-                Err(e) if e.detail.contains("Interrupt") => {
-                    debug!("wait interrupted by a signal: {e}");
-                    false
-                }
-                Err(e) => return Err(e.into()),
-            }
-        };
-        if !stopping
-            && !woke
-            && finished.is_none()
-            && last_state.elapsed() >= WAITING_LOG
-            && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
-        {
+        // A signal ends the wait early: SIGINT/SIGTERM stop after this pass's drain; any other
+        // (SIGCONT after a SIGSTOP, SIGWINCH, …) just starts the next wait.
+        let woke = !ipc.shutdown_requested() && states.wait(WAIT_SLICE)?;
+        let stopping = ipc.shutdown_requested();
+        if !stopping && !woke && finished.is_none() && watch.idle() {
             info!(
                 topic = service::STATE,
                 "waiting for state on {}",
                 service::STATE
             );
-            last_waiting_log = Some(Instant::now());
-            streaming = false;
         }
 
         // Every subscriber, every wake-up: one that is not read loses what is sent meanwhile.
@@ -287,10 +257,8 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
         })?;
         gaps(&mut w, &mut r, Stream::State, Topic::State, n);
         if n > 0 {
-            last_state = Instant::now();
-            if !streaming {
+            if watch.arrived() {
                 info!(tick = r.last_tick(), "state arrived; recording");
-                streaming = true;
             }
             debug!(states = n, tick = r.last_tick(), "drained");
         }

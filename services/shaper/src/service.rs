@@ -1,20 +1,13 @@
 //! The iceoryx2 adapter: woken by `state`, drains `mode` and `plan`, answers the newest state
 //! with `trajectory` (protocol step 2).
 
-use std::time::{Duration, Instant};
-
 use anyhow::Context;
 use tracing::{debug, info, warn};
 use unstuck_model::Panda;
 use unstuck_msgs::{service, ModeEvent, PlanMsg, StateMsg, TickOrder, TrajectoryMsg};
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::{InputWatch, Ipc, Topic, WAIT_SLICE};
 
 use crate::{RateLimited, Shaper, ShaperConfig};
-
-/// How long one wait on `state` lasts before the shutdown flag is checked again.
-const WAIT: Duration = Duration::from_millis(100);
-/// How often "waiting for …" is logged while nothing arrives.
-const WAITING_LOG: Duration = Duration::from_secs(3);
 
 /// Runs the shaper until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
 pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
@@ -42,29 +35,17 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
     let mut mode_order = TickOrder::new();
     let (mut dropped_states, mut dropped_plans, mut dropped_modes, mut skipped) =
         (0u64, 0u64, 0u64, 0u64);
-    let mut last_state: Option<Instant> = None;
-    let mut last_waiting_log: Option<Instant> = None;
-    let mut streaming = false;
+    let mut watch = InputWatch::new();
     let mut misses_logged = 0;
 
     while !ipc.shutdown_requested() {
-        let woke = match states.wait(WAIT) {
-            Ok(w) => w,
-            // SIGINT/SIGTERM interrupts the wait: a clean stop.
-            Err(_) if ipc.shutdown_requested() => break,
-            Err(e) => return Err(e.into()),
-        };
-        if !woke {
-            if last_state.is_none_or(|t| t.elapsed() >= WAITING_LOG)
-                && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
-            {
+        if !states.wait(WAIT_SLICE)? {
+            if watch.idle() {
                 info!(
                     topic = service::STATE,
                     "waiting for state on {}",
                     service::STATE
                 );
-                last_waiting_log = Some(Instant::now());
-                streaming = false;
             }
             continue;
         }
@@ -121,17 +102,16 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
             }
         }
         let Some(s) = newest else { continue };
-        last_state = Some(Instant::now());
+        let first = watch.arrived();
         match shaper.step(&s) {
             Ok(t) => {
                 trajectory.send(&t)?;
-                if !streaming {
+                if first {
                     info!(
                         tick = s.tick,
                         "state arrived; answering with trajectory on {}",
                         service::TRAJECTORY
                     );
-                    streaming = true;
                 }
                 if let Some(g) = shaper.take_goal_start() {
                     info!(

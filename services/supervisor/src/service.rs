@@ -7,14 +7,9 @@ use anyhow::Context;
 use tracing::{debug, info, warn};
 use unstuck_model::Panda;
 use unstuck_msgs::{service, CommandMsg, ModeEvent, ModeRequest, StateMsg, TrajectoryMsg};
-use unstuck_runtime::{Ipc, Subscriber, Topic};
+use unstuck_runtime::{InputWatch, Ipc, Subscriber, Topic, WAIT_SLICE};
 
 use crate::{RateLimited, StepError, Supervisor, SupervisorConfig};
-
-/// How long one wait on `trajectory` lasts before the shutdown flag is checked again.
-const WAIT: Duration = Duration::from_millis(100);
-/// How often "waiting for …" is logged while nothing arrives.
-const WAITING_LOG: Duration = Duration::from_secs(3);
 
 #[derive(Debug, Default)]
 struct Counters {
@@ -84,30 +79,18 @@ pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
         bad_request: RateLimited::default(),
         no_state: RateLimited::default(),
     };
-    let mut last_traj: Option<Instant> = None;
-    let mut last_waiting_log: Option<Instant> = None;
-    let mut streaming = false;
+    let mut watch = InputWatch::new();
 
     while !ipc.shutdown_requested() {
-        let woke = match trajectories.wait(WAIT) {
-            Ok(w) => w,
-            // SIGINT/SIGTERM interrupts the wait: a clean stop.
-            Err(_) if ipc.shutdown_requested() => break,
-            Err(e) => return Err(e.into()),
-        };
-        if !woke {
+        if !trajectories.wait(WAIT_SLICE)? {
             // Keep the state buffer short while nothing else happens.
             drain_states(&states, &mut sup, &mut n, &mut logs)?;
-            if last_traj.is_none_or(|t| t.elapsed() >= WAITING_LOG)
-                && last_waiting_log.is_none_or(|t| t.elapsed() >= WAITING_LOG)
-            {
+            if watch.idle() {
                 info!(
                     topic = service::TRAJECTORY,
                     "waiting for trajectory on {}",
                     service::TRAJECTORY
                 );
-                last_waiting_log = Some(Instant::now());
-                streaming = false;
             }
             continue;
         }
@@ -152,7 +135,7 @@ pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
             }
         }
         let Some(t) = newest else { continue };
-        last_traj = Some(Instant::now());
+        let first = watch.arrived();
         // State k normally arrived before trajectory k; if not, wait for it briefly.
         let deadline = Instant::now() + state_wait;
         while sup.latest_state_tick().is_none_or(|s| s < t.tick) {
@@ -160,12 +143,10 @@ pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
             if now >= deadline {
                 break;
             }
-            let got = match states.wait(deadline - now) {
-                Ok(g) => g,
-                Err(_) if ipc.shutdown_requested() => break,
-                Err(e) => return Err(e.into()),
-            };
-            if got {
+            if ipc.shutdown_requested() {
+                break;
+            }
+            if states.wait(deadline - now)? {
                 drain_states(&states, &mut sup, &mut n, &mut logs)?;
             }
         }
@@ -200,13 +181,12 @@ pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
                         "command gated"
                     );
                 }
-                if !streaming {
+                if first {
                     info!(
                         tick = t.tick,
                         "trajectory arrived; answering with command on {}",
                         service::COMMAND
                     );
-                    streaming = true;
                 }
             }
             Err(StepError::NoState { tick, latest }) if latest.is_some_and(|l| l > tick) => {

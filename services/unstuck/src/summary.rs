@@ -47,6 +47,8 @@ pub struct Summary {
     pub safe_stops: u64,
     pub reflexes: u64,
     pub bad_commands: u64,
+    /// Velocity commands the bridge had to rate-limit (0 when the gate's view was current).
+    pub rate_limited_commands: u64,
     pub replans: u64,
     pub replan_failures: u64,
     pub latency_p50_us: f64,
@@ -121,6 +123,7 @@ impl Summary {
             safe_stops: report.safe_stops,
             reflexes: report.reflexes,
             bad_commands: report.bad_commands,
+            rate_limited_commands: report.rate_limited_commands,
             replans: ctx.replans,
             replan_failures: ctx.replan_failures,
             latency_p50_us: report.latency_p50_us,
@@ -178,11 +181,12 @@ impl Summary {
             self.reflexes
         );
         out!(
-            "limits          {} violations   deadline misses {} (commands {}, plans {})",
+            "limits          {} violations   deadline misses {} (commands {}, plans {})   rate-limited {}",
             self.limit_violations,
             self.deadline_misses,
             self.command_misses,
-            self.plan_misses
+            self.plan_misses,
+            self.rate_limited_commands
         );
         if self.latency_max_us > 0.0 {
             out!(
@@ -240,6 +244,7 @@ mod tests {
             safe_stops: 0,
             reflexes: 0,
             bad_commands: 0,
+            rate_limited_commands: 0,
             velocity_ticks: 1000,
             torque_ticks: 0,
             latency_p50_us: 0.0,

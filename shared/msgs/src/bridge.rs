@@ -101,6 +101,9 @@ pub struct RunReport {
     pub reflexes: u64,
     /// Commands refused by validation (NaN, stale tick, bad code).
     pub bad_commands: u64,
+    /// Velocity commands the bridge changed to keep them within the q̈ and jerk limits
+    /// relative to what the robot last applied (`limit_rate`, libfranka's rate limiter).
+    pub rate_limited_commands: u64,
     /// Velocity-interface ticks and torque-interface ticks applied.
     pub velocity_ticks: u64,
     /// Torque-interface ticks applied.

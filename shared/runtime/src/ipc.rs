@@ -2,12 +2,13 @@
 //! the goal request/response ports.
 
 use std::fmt::Debug;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::config::Config;
-use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::node::{Node, NodeBuilder, NodeWaitFailure};
 use iceoryx2::port::client::Client;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::server::Server;
@@ -145,6 +146,8 @@ const MAX_NODES: usize = 32;
 pub struct Ipc {
     node: Node<ipc::Service>,
     namespace: String,
+    /// Latched once SIGINT/SIGTERM is seen (iceoryx2 reports a signal once).
+    stop: AtomicBool,
 }
 
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
@@ -168,6 +171,7 @@ impl Ipc {
         Ok(Ipc {
             node,
             namespace: namespace.to_string(),
+            stop: AtomicBool::new(false),
         })
     }
 
@@ -176,9 +180,21 @@ impl Ipc {
         &self.namespace
     }
 
-    /// Whether SIGINT or SIGTERM asked this process to stop.
+    /// Whether SIGINT or SIGTERM asked this process to stop. Once true it stays true
+    /// (iceoryx2 reports a signal once; this latches it). Other signals (SIGCONT after a
+    /// SIGSTOP, SIGWINCH, …) are not a stop.
     pub fn shutdown_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        if self.stop.load(Ordering::Relaxed) {
+            return true;
+        }
+        let stop = matches!(
+            self.node.wait(Duration::ZERO),
+            Err(NodeWaitFailure::TerminationRequest)
+        );
+        if stop {
+            self.stop.store(true, Ordering::Relaxed);
+        }
+        stop
     }
 
     fn event_ports(
@@ -362,15 +378,20 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
         self.subscriber.has_samples().unwrap_or(false)
     }
 
-    /// Blocks until a sample is waiting or `timeout` passes; returns whether one is waiting.
+    /// Blocks until a sample is waiting, `timeout` passes or a signal arrives; returns whether
+    /// a sample is waiting. A signal ends the wait early without an error: check
+    /// [`Ipc::shutdown_requested`] after it (any other signal just ends this wait).
     /// Notifications coalesce: after it returns, drain with [`Subscriber::receive`] until `None`.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
         let deadline = Instant::now() + timeout;
+        let failed = |e| err(format!("wait {}", self.topic.name()), e);
         loop {
             // Consume pending notifications first so that a stale one does not end the next wait.
-            self.listener
-                .try_wait(|_| {})
-                .map_err(|e| err(format!("wait {}", self.topic.name()), e))?;
+            match self.listener.try_wait(|_| {}) {
+                Ok(_) => {}
+                Err(ListenerWaitError::InterruptSignal) => return Ok(self.has_samples()),
+                Err(e) => return Err(failed(e)),
+            }
             if self.has_samples() {
                 return Ok(true);
             }
@@ -378,9 +399,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
             if now >= deadline {
                 return Ok(false);
             }
-            self.listener
-                .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| err(format!("wait {}", self.topic.name()), e))?;
+            match self.listener.timed_wait(|_| {}, deadline - now) {
+                Ok(_) => {}
+                Err(ListenerWaitError::InterruptSignal) => return Ok(self.has_samples()),
+                Err(e) => return Err(failed(e)),
+            }
             if self.has_samples() {
                 return Ok(true);
             }

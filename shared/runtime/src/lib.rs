@@ -12,4 +12,4 @@ pub use clock::TickClock;
 pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
 pub use iceoryx2::prelude::ZeroCopySend;
 pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic};
-pub use ratelimit::RateLimited;
+pub use ratelimit::{InputWatch, RateLimited, WAITING_LOG, WAIT_SLICE};
