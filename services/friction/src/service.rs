@@ -17,10 +17,11 @@ use crate::{FrictionConfig, FrictionNode, RateLimited};
 pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
     let panda = Panda::from_embedded().context("robot model")?;
     let mut node = Box::new(FrictionNode::new(panda, config).map_err(anyhow::Error::msg)?);
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     let events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
     let estimates = ipc.publisher::<FrictionMsg>(Topic::Friction)?;
     let stats = ipc.publisher::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    // Last: a launcher counts `state` subscribers to see that the observers are connected.
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     let c = node.config();
     info!(
         namespace = ipc.namespace(),

@@ -210,7 +210,6 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
     let c = config.clone();
     let mut r = Recorder::new(rec, panda, config)?;
 
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
     let commands = ipc.subscriber::<CommandMsg>(Topic::Command)?;
     let friction = ipc.subscriber::<FrictionMsg>(Topic::Friction)?;
@@ -220,6 +219,8 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
     let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
     let bridge_events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
     let run_reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
+    // Last: a launcher counts `state` subscribers to see that the recorder is connected.
+    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     info!(
         namespace = ipc.namespace(),
         file = c.file,

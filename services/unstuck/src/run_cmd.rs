@@ -29,8 +29,28 @@ use unstuck_dashboards::Series;
 use crate::scenario::{Fault, LoopMode, Scenario, DEFAULT_SCENARIO};
 use crate::summary::{ProcessReport, RunContext, Summary};
 
-/// The processes, in start order (the bridge last: it starts the clock).
-pub const PROCESSES: [&str; 5] = ["planner", "shaper", "supervisor", "friction", "bridge"];
+/// The processes, in start order (the bridge last: it starts the clock). The recorder runs
+/// unless `--no-record` (and no `--connect`).
+pub const PROCESSES: [&str; 6] = [
+    "planner",
+    "shaper",
+    "supervisor",
+    "friction",
+    "recorder",
+    "bridge",
+];
+
+/// Niceness of the recorder: an observer, it yields the CPU to the control loop's processes
+/// (in realtime on two cores they compete for it).
+const RECORDER_NICE: i32 = 10;
+
+/// How long the launcher waits for every process to connect to `state` before it starts the
+/// bridge (the recorder loads the arm's meshes first).
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// How long the recorder may take to end after the bridge's `Finished`: its wait for the final
+/// friction statistics (`final_wait`, 1 s) and its flush (`flush_timeout`, 10 s).
+const RECORDER_END: Duration = Duration::from_secs(15);
 
 /// Velocity (rad/s) below which friction statistics count as "near zero velocity" in the
 /// summary (the friction estimator's default `near_zero`).
@@ -78,6 +98,16 @@ pub struct RunArgs {
     /// What to do when a process exits on its own.
     #[arg(long, value_enum, default_value = "never")]
     restart: Restart,
+    /// Record the run with Rerun to this file (default: recording.rrd in the run directory).
+    #[arg(long, value_name = "FILE.rrd", conflicts_with = "no_record")]
+    record: Option<PathBuf>,
+    /// Do not write a recording (the recorder still runs with --connect).
+    #[arg(long)]
+    no_record: bool,
+    /// Also stream the run to a Rerun viewer on this machine (loopback only), e.g.
+    /// rerun+http://127.0.0.1:9876/proxy (start the viewer first: `rerun`).
+    #[arg(long, value_name = "URL")]
+    connect: Option<String>,
     /// Print the default config of every process (one file, a section each) and exit.
     #[arg(long)]
     print_default_config: bool,
@@ -231,6 +261,8 @@ struct Proc {
     exit: Option<String>,
     /// Killed on purpose (a scenario fault): its exit is expected.
     killed_by_fault: bool,
+    /// Niceness the process runs at (0: the launcher's).
+    nice: i32,
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -261,7 +293,26 @@ impl Proc {
         self.child = Some(child);
         self.exit = None;
         self.killed_by_fault = false;
+        if self.nice != 0 {
+            let pid = rustix::process::Pid::from_raw(self.pid as i32);
+            if let Err(e) = rustix::process::setpriority_process(pid, self.nice) {
+                eprintln!(
+                    "warning: could not lower the priority of {} (nice {}): {e}",
+                    self.name, self.nice
+                );
+            }
+        }
         Ok(())
+    }
+
+    /// Waits up to `timeout` for the process to exit by itself.
+    fn wait_exit(&mut self, timeout: Duration) {
+        let deadline = Instant::now() + timeout;
+        while self.child.is_some() && Instant::now() < deadline {
+            if self.poll().is_none() {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
     }
 
     /// The exit status if it has exited since the last call.
@@ -327,6 +378,52 @@ fn tail(path: &Path, lines: usize) -> String {
     all[all.len().saturating_sub(lines)..].join("\n")
 }
 
+/// Runs `unstuck-<name> --config FILE --check-config`: the process's own checks of its section.
+fn check_config(name: &str, binary: &Path, config: &Path) -> Result<()> {
+    let out = Command::new(binary)
+        .arg("--config")
+        .arg(config)
+        .arg("--check-config")
+        .output()
+        .with_context(|| format!("starting {}", binary.display()))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let err = err.trim().trim_start_matches("error: ");
+        bail!("unstuck-{name} refuses the run's config: {err}");
+    }
+    Ok(())
+}
+
+/// Waits until every started process (and the launcher) subscribes to `state`, so that none
+/// misses the first states; fails with the log of a process that exits meanwhile.
+fn wait_connected(ipc: &Ipc, procs: &mut [Proc]) -> Result<()> {
+    let want = procs.len() + 1;
+    let deadline = Instant::now() + CONNECT_TIMEOUT;
+    loop {
+        if ipc.subscriber_count::<StateMsg>(Topic::State)? >= want {
+            return Ok(());
+        }
+        for p in procs.iter_mut() {
+            if let Some(status) = p.poll() {
+                bail!(
+                    "unstuck-{} exited with status {} before the run started; its log ({}):\n{}",
+                    p.name,
+                    describe(status),
+                    p.log.display(),
+                    tail(&p.log, 10)
+                );
+            }
+        }
+        if Instant::now() >= deadline {
+            bail!(
+                "the stack's processes did not all connect to state within {} s",
+                CONNECT_TIMEOUT.as_secs()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Prints the default config of every process as one file.
 fn print_default_config(dir: &Path) -> Result<()> {
     let mut merged = toml::Table::new();
@@ -376,7 +473,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
         .clock
         .or(scenario.clock.map(from_setting))
         .unwrap_or(from_setting(stack.clock));
-    let binaries: Vec<PathBuf> = PROCESSES
+    let recorder = !args.no_record || args.connect.is_some();
+    let names: Vec<&'static str> = PROCESSES
+        .into_iter()
+        .filter(|p| *p != "recorder" || recorder)
+        .collect();
+    let binaries: Vec<PathBuf> = names
         .iter()
         .map(|p| binary(&dir, p))
         .collect::<Result<_>>()?;
@@ -391,12 +493,41 @@ pub fn run(args: &RunArgs) -> Result<()> {
             PathBuf::from("runs").join(format!("{}-{secs}", scenario.name))
         }
     };
+    let new_dir = !run_dir.exists();
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("run directory {}", run_dir.display()))?;
     let config_path = run_dir.join("config.toml");
-    let table = run_config(&user_table, &scenario, &panda, &namespace, clock)?;
+    let mut table = run_config(&user_table, &scenario, &panda, &namespace, clock)?;
+    let record = match (&args.record, args.no_record) {
+        (_, true) => None,
+        (Some(f), false) => Some(f.clone()),
+        (None, false) => Some(run_dir.join("recording.rrd")),
+    };
+    if recorder {
+        let file = record.as_ref().map(|f| f.display().to_string());
+        set(
+            &mut table,
+            &["recorder", "file"],
+            toml::Value::String(file.unwrap_or_default()),
+        );
+        set(
+            &mut table,
+            &["recorder", "connect"],
+            toml::Value::String(args.connect.clone().unwrap_or_default()),
+        );
+    }
     std::fs::write(&config_path, toml::to_string(&table)?)
         .with_context(|| format!("writing {}", config_path.display()))?;
+    // Every process checks its section before any starts: a bad value stops the run here,
+    // with the process's own message, and nothing has moved.
+    for (name, bin) in names.iter().zip(&binaries) {
+        if let Err(e) = check_config(name, bin, &config_path) {
+            if new_dir {
+                let _ = std::fs::remove_dir_all(&run_dir);
+            }
+            return Err(e);
+        }
+    }
 
     let ipc = Ipc::new("launcher", &namespace)?;
     let reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
@@ -408,7 +539,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let friction = ipc.subscriber::<FrictionStatsMsg>(Topic::FrictionStats)?;
     let goals = ipc.goal_client()?;
 
-    let mut procs: Vec<Proc> = PROCESSES
+    let mut procs: Vec<Proc> = names
         .iter()
         .zip(binaries)
         .map(|(name, binary)| Proc {
@@ -421,6 +552,11 @@ pub fn run(args: &RunArgs) -> Result<()> {
             restarts: 0,
             exit: None,
             killed_by_fault: false,
+            nice: if *name == "recorder" {
+                RECORDER_NICE
+            } else {
+                0
+            },
         })
         .collect();
     let wall = Instant::now();
@@ -450,8 +586,18 @@ pub fn run(args: &RunArgs) -> Result<()> {
         },
         &mut series,
     );
+    // The recorder ends by itself after the bridge's `Finished` (once the final friction
+    // statistics are in, and its file is flushed); the others are stopped.
+    if let Some(r) = procs.iter_mut().find(|p| p.name == "recorder") {
+        r.wait_exit(RECORDER_END);
+    }
     for p in procs.iter_mut() {
-        p.stop(Duration::from_secs(3));
+        let grace = if p.name == "recorder" {
+            RECORDER_END
+        } else {
+            Duration::from_secs(3)
+        };
+        p.stop(grace);
     }
     let mut outcome = outcome?;
     // The friction estimator publishes its final statistics on the bridge's `Finished` and on
@@ -478,6 +624,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         events: outcome.events.clone(),
         processes: procs.iter().map(Proc::report).collect(),
         run_dir: run_dir.display().to_string(),
+        recording: record.as_ref().map(|f| f.display().to_string()),
+        viewer: args.connect.clone(),
         friction_near_zero: dispersion.map(|d| d.map(|x| x.near_zero)),
         friction_elsewhere: dispersion.map(|d| d.map(|x| x.elsewhere)),
     };
@@ -567,6 +715,7 @@ fn drive(
     for p in others.iter_mut() {
         p.start()?;
     }
+    wait_connected(ipc, others)?;
     // The goal, before the clock starts.
     let request = GoalRequest {
         id: 1,

@@ -59,6 +59,10 @@ pub struct Summary {
     pub events: Vec<String>,
     pub processes: Vec<ProcessReport>,
     pub run_dir: String,
+    /// The Rerun recording of the run (`rerun FILE` opens it); null with `--no-record`.
+    pub recording: Option<String>,
+    /// The viewer the run was streamed to (`--connect`).
+    pub viewer: Option<String>,
     /// σ of the friction estimate (eq. 24) per joint near zero velocity (|q̇| < 0.02 rad/s) and
     /// elsewhere (Nm; the paper's Fig. 8); null where a joint had too few samples.
     pub friction_sigma_near_zero_nm: Option<[Option<f64>; NJ]>,
@@ -81,6 +85,8 @@ pub struct RunContext {
     pub events: Vec<String>,
     pub processes: Vec<ProcessReport>,
     pub run_dir: String,
+    pub recording: Option<String>,
+    pub viewer: Option<String>,
     pub friction_near_zero: Option<[Option<f64>; NJ]>,
     pub friction_elsewhere: Option<[Option<f64>; NJ]>,
 }
@@ -134,6 +140,8 @@ impl Summary {
             events: ctx.events,
             processes: ctx.processes,
             run_dir: ctx.run_dir,
+            recording: ctx.recording,
+            viewer: ctx.viewer,
             friction_sigma_near_zero_nm: ctx.friction_near_zero,
             friction_sigma_elsewhere_nm: ctx.friction_elsewhere,
         }
@@ -224,6 +232,12 @@ impl Summary {
             }
         }
         out!("run files       {}", self.run_dir);
+        if let Some(r) = &self.recording {
+            out!("recording       {r}   (open it: rerun {r})");
+        }
+        if let Some(v) = &self.viewer {
+            out!("viewer          streamed to {v}");
+        }
     }
 }
 

@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::config::{default_section_toml, load_config, StackSection};
 use crate::Ipc;
 
-/// `--config FILE`, `--print-default-config`, `--namespace NAME`.
+/// `--config FILE`, `--print-default-config`, `--check-config`, `--namespace NAME`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ProcessArgs {
     /// The stack's TOML config file (a section per process; every field has a default).
@@ -18,6 +18,10 @@ pub struct ProcessArgs {
     /// Print this process's default config sections and exit.
     #[arg(long)]
     pub print_default_config: bool,
+    /// Load and check the config (and the other flags) as a start would, print `config ok`
+    /// and exit 0 (2 with the error), without joining the stack.
+    #[arg(long)]
+    pub check_config: bool,
     /// Override `[stack] namespace` (which stack's shared memory to join).
     #[arg(long, value_name = "NAME")]
     pub namespace: Option<String>,
@@ -26,8 +30,8 @@ pub struct ProcessArgs {
 /// What every process's `main` does before its own loop (DESIGN §4): with
 /// `--print-default-config` print `[stack]` and `section`'s defaults and stop (exit 0);
 /// otherwise load `[stack]` and `section` from `--config` (bad config: one line, exit 2), apply
-/// `--namespace`, set up logging and join the stack as `process` (failure: exit 1). `Err` holds
-/// the exit code `main` returns.
+/// `--namespace`, stop there with `--check-config` (exit 0), else set up logging and join the
+/// stack as `process` (failure: exit 1). `Err` holds the exit code `main` returns.
 pub fn start<T: Serialize + DeserializeOwned + Default>(
     process: &'static str,
     section: &'static str,
@@ -53,6 +57,10 @@ pub fn start<T: Serialize + DeserializeOwned + Default>(
             eprintln!("error: --namespace: {e}");
             ExitCode::from(2)
         })?;
+    }
+    if args.check_config {
+        println!("config ok");
+        return Err(ExitCode::SUCCESS);
     }
     crate::logging::init(process);
     let ipc = Ipc::new(process, &stack.namespace).map_err(|e| {

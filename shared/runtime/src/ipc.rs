@@ -256,6 +256,19 @@ impl Ipc {
         })
     }
 
+    /// How many subscribers `topic` has now (every process's, this one's included): lets a
+    /// launcher see that the observers are connected before it starts the clock.
+    pub fn subscriber_count<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<usize, IpcError> {
+        use iceoryx2::service::port_factory::PortFactory;
+        Ok(self
+            .pubsub::<T>(topic)?
+            .dynamic_config()
+            .number_of_subscribers())
+    }
+
     /// A subscriber of `topic`.
     pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
