@@ -412,7 +412,10 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
             if now >= deadline {
                 return Ok(false);
             }
-            match self.listener.timed_wait(|_| {}, deadline - now) {
+            // iceoryx2 waits with SO_RCVTIMEO, in whole microseconds, where 0 means forever: a
+            // remaining time below 1 µs must not become 0.
+            let left = (deadline - now).max(Duration::from_micros(1));
+            match self.listener.timed_wait(|_| {}, left) {
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => return Ok(self.has_samples()),
                 Err(e) => return Err(failed(e)),

@@ -131,3 +131,25 @@ fn a_publisher_that_starts_after_its_subscriber_reaches_it() {
     );
     assert_eq!(s.receive().expect("receive").map(|m| m.tick), Some(9));
 }
+
+#[test]
+fn a_wait_shorter_than_a_microsecond_still_times_out() {
+    // iceoryx2 waits on a socket with SO_RCVTIMEO, whose resolution is 1 µs; a remaining time
+    // below that used to become 0 — "wait forever" — and a realtime bridge whose commands had
+    // stopped hung there. Waits with every timeout from 0 to 3 µs, in a thread, must all end.
+    let ns = namespace("w");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let ipc = Ipc::new("sub", &ns).expect("node");
+        let s = ipc.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+        for i in 0..20_000u64 {
+            let woke = s.wait(Duration::from_nanos(i % 3000)).expect("wait");
+            assert!(!woke, "nothing is sent");
+        }
+        tx.send(()).expect("report");
+    });
+    assert!(
+        rx.recv_timeout(Duration::from_secs(30)).is_ok(),
+        "a short wait blocked"
+    );
+}
