@@ -141,7 +141,9 @@ fn a_wait_shorter_than_a_microsecond_still_times_out() {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let ipc = Ipc::new("sub", &ns).expect("node");
-        let s = ipc.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+        let s = ipc
+            .subscriber::<StateMsg>(Topic::State)
+            .expect("subscriber");
         for i in 0..20_000u64 {
             let woke = s.wait(Duration::from_nanos(i % 3000)).expect("wait");
             assert!(!woke, "nothing is sent");
