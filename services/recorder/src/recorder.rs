@@ -740,6 +740,7 @@ impl Recorder {
             ("run/safe_stops", r.safe_stops as f64),
             ("run/reflexes", r.reflexes as f64),
             ("run/bad_commands", r.bad_commands as f64),
+            ("run/rate_limited_commands", r.rate_limited_commands as f64),
             ("run/limit_violations", r.limit_violations as f64),
             ("run/latency_p99_us", r.latency_p99_us),
         ] {

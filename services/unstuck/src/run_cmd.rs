@@ -586,9 +586,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
         },
         &mut series,
     );
-    // The recorder ends by itself after the bridge's `Finished` (once the final friction
-    // statistics are in, and its file is flushed); the others are stopped.
-    if let Some(r) = procs.iter_mut().find(|p| p.name == "recorder") {
+    // After the bridge's `Finished` the recorder ends by itself (once the final friction
+    // statistics are in and its file is flushed); otherwise, and for the others, SIGTERM (the
+    // recorder then flushes what it has).
+    let finished = outcome
+        .as_ref()
+        .is_ok_and(|o| o.report.is_some_and(|r| r.finished == 1));
+    if let (true, Some(r)) = (finished, procs.iter_mut().find(|p| p.name == "recorder")) {
         r.wait_exit(RECORDER_END);
     }
     for p in procs.iter_mut() {
