@@ -7,33 +7,11 @@ use std::path::{Path, PathBuf};
 use unstuck_dashboards::{render, FigureSet, RenderError, Series, FRICTION_FILE, SERIES_FILE};
 use unstuck_friction::{FrictionConfig, FrictionNode};
 use unstuck_model::{JointVec, Panda};
-use unstuck_msgs::{
-    Mode, ModeEvent, ModeReason, RobotModeCode, StateMsg, TrajectoryMsg, NJ, PROTOCOL_VERSION,
-};
-use unstuck_sim::{Command, RobotMode, RobotState, Sim, SimConfig};
+use unstuck_msgs::{Mode, ModeEvent, ModeReason, TrajectoryMsg, NJ};
+use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
+use unstuck_testkit::state_msg;
 
 const TICKS: u64 = 2000;
-
-/// The state message the bridge publishes for a simulator state (as services/bridge maps it).
-fn state_msg(panda: &Panda, s: &RobotState) -> StateMsg {
-    let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
-    let mut m = StateMsg::zeroed(s.tick);
-    m.protocol = PROTOCOL_VERSION;
-    m.q = a(&s.q);
-    m.dq = a(&s.dq);
-    m.tau_j = a(&s.tau_j);
-    m.tau_ext_hat = a(&s.tau_ext_hat);
-    m.q_d = a(&s.q_d);
-    m.dq_d = a(&s.dq_d);
-    m.tau_d = a(&s.tau_j_d);
-    m.gravity = a(&panda.gravity(&s.q));
-    m.robot_mode = match s.mode {
-        RobotMode::Idle => RobotModeCode::Idle,
-        RobotMode::Move => RobotModeCode::Move,
-        RobotMode::Reflex => RobotModeCode::Reflex,
-    } as u32;
-    m
-}
 
 /// A reference like the shaper's: q̇_MPC a slow sine per joint, q̇_NS a faster one along a
 /// fixed direction, q̇_ref their sum (eq. 19); all faded in over 0.3 s from rest, as the robot

@@ -2,82 +2,23 @@
 //! line, waits for state saying so, answers states with estimates, and publishes its final
 //! statistics on SIGTERM.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use unstuck_friction::validate_stats;
 use unstuck_msgs::{FrictionMsg, FrictionStatsMsg, RobotModeCode, StateMsg};
 use unstuck_runtime::{Ipc, Topic};
+use unstuck_testkit::{terminate, wait_for_line, LIMIT};
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-friction");
-/// Whole-test limit for anything that waits on the process.
-const LIMIT: Duration = Duration::from_secs(60);
-
 fn namespace(tag: &str) -> String {
     format!("t{}{}", std::process::id(), tag)
 }
 
-/// Starts the binary and forwards its stderr lines to a channel.
+/// Starts the binary in namespace `ns` and forwards its stderr lines to a channel.
 fn start(ns: &str) -> (Child, mpsc::Receiver<String>) {
-    let mut child = Command::new(BIN)
-        .args(["--namespace", ns])
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start unstuck-friction");
-    let err = child.stderr.take().expect("stderr");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(err).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    (child, rx)
-}
-
-/// Waits for a line containing `needle` (or finds it among the lines already seen).
-fn wait_for_line(rx: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) {
-    if seen.iter().any(|l| l.contains(needle)) {
-        return;
-    }
-    let deadline = Instant::now() + LIMIT;
-    while Instant::now() < deadline {
-        if let Ok(l) = rx.recv_timeout(Duration::from_millis(100)) {
-            let hit = l.contains(needle);
-            seen.push(l);
-            if hit {
-                return;
-            }
-        }
-    }
-    panic!(
-        "no line with {needle:?} within {LIMIT:?}; saw:\n{}",
-        seen.join("\n")
-    );
-}
-
-fn terminate(child: &mut Child) -> std::process::ExitStatus {
-    let ok = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
-    let deadline = Instant::now() + LIMIT;
-    loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            return s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("unstuck-friction did not stop on SIGTERM");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    unstuck_testkit::start(BIN, &["--namespace", ns])
 }
 
 #[test]

@@ -3,31 +3,11 @@
 #![allow(dead_code)]
 
 use unstuck_friction::{FrictionConfig, FrictionNode};
-use unstuck_model::{JointVec, Panda};
-use unstuck_msgs::{FrictionMsg, RobotModeCode, StateMsg, NJ, PROTOCOL_VERSION};
-use unstuck_sim::{Command, RobotMode, RobotState, Sim, SimConfig, Truth};
+use unstuck_model::Panda;
+use unstuck_msgs::FrictionMsg;
+use unstuck_sim::{Command, Sim, SimConfig, Truth};
 
-/// The state message the bridge publishes for a simulator state (as `services/bridge` maps
-/// it: `tau_d` = the sim's `tau_j_d`, `gravity` = g(q) of the measured q).
-pub fn state_msg(panda: &Panda, s: &RobotState) -> StateMsg {
-    let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
-    let mut m = StateMsg::zeroed(s.tick);
-    m.protocol = PROTOCOL_VERSION;
-    m.q = a(&s.q);
-    m.dq = a(&s.dq);
-    m.tau_j = a(&s.tau_j);
-    m.tau_ext_hat = a(&s.tau_ext_hat);
-    m.q_d = a(&s.q_d);
-    m.dq_d = a(&s.dq_d);
-    m.tau_d = a(&s.tau_j_d);
-    m.gravity = a(&panda.gravity(&s.q));
-    m.robot_mode = match s.mode {
-        RobotMode::Idle => RobotModeCode::Idle,
-        RobotMode::Move => RobotModeCode::Move,
-        RobotMode::Reflex => RobotModeCode::Reflex,
-    } as u32;
-    m
-}
+pub use unstuck_testkit::state_msg;
 
 /// One estimate with the simulator's truth at the estimate's tick.
 #[derive(Debug, Clone, Copy)]

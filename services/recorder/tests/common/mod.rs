@@ -3,17 +3,17 @@
 #![allow(dead_code)]
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
 
 use rerun::log::{Chunk, LogMsg};
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_unstuck-recorder");
-/// Whole-test limit for anything that waits on the process.
-pub const LIMIT: Duration = Duration::from_secs(60);
+// Not every test file uses all of them.
+#[allow(unused_imports)]
+pub use unstuck_testkit::{drain_lines, wait_exit, wait_for_line};
 
 pub fn namespace(tag: &str) -> String {
     format!("t{}{}", std::process::id(), tag)
@@ -25,73 +25,9 @@ pub fn temp_file(tag: &str) -> PathBuf {
     dir.join(format!("{tag}.rrd"))
 }
 
-/// Starts the binary and forwards its stderr lines to a channel.
+/// Starts the recorder binary and forwards its stderr lines to a channel.
 pub fn start(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
-    let mut child = Command::new(BIN)
-        .args(args)
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start unstuck-recorder");
-    let err = child.stderr.take().expect("stderr");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(err).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    (child, rx)
-}
-
-/// Waits for a line containing `needle` (or finds it among the lines already seen).
-pub fn wait_for_line(rx: &mpsc::Receiver<String>, needle: &str, seen: &mut Vec<String>) -> String {
-    if let Some(l) = seen.iter().find(|l| l.contains(needle)) {
-        return l.clone();
-    }
-    let deadline = Instant::now() + LIMIT;
-    while Instant::now() < deadline {
-        if let Ok(l) = rx.recv_timeout(Duration::from_millis(100)) {
-            let hit = l.contains(needle);
-            seen.push(l.clone());
-            if hit {
-                return l;
-            }
-        }
-    }
-    panic!(
-        "no line with {needle:?} within {LIMIT:?}; saw:\n{}",
-        seen.join("\n")
-    );
-}
-
-/// Collects the remaining lines until the channel closes (the process exited).
-pub fn drain_lines(rx: &mpsc::Receiver<String>, seen: &mut Vec<String>) {
-    let deadline = Instant::now() + LIMIT;
-    while Instant::now() < deadline {
-        match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(l) => seen.push(l),
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
-            Err(mpsc::RecvTimeoutError::Disconnected) => return,
-        }
-    }
-}
-
-/// Waits for the process to exit by itself.
-pub fn wait_exit(child: &mut Child) -> std::process::ExitStatus {
-    let deadline = Instant::now() + LIMIT;
-    loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            return s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("unstuck-recorder did not exit");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    unstuck_testkit::start(BIN, args)
 }
 
 /// What a decoded recording holds.
