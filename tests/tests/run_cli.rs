@@ -21,7 +21,7 @@ fn print_default_config_has_every_section() {
     let text = String::from_utf8_lossy(&out.stdout);
     let t: toml::Table = toml::from_str(&text).expect("TOML");
     // Every section a config file may have.
-    for section in unstuck_runtime::config::SECTIONS {
+    for &section in unstuck_runtime::config::SECTIONS {
         assert!(t.contains_key(section), "no [{section}] in\n{text}");
     }
 }
