@@ -19,6 +19,15 @@ use unstuck_runtime::{InputWatch, Ipc, RateLimited, Subscriber, Topic, ZeroCopyS
 use crate::recorder::{Outcome, Recorder, Stream};
 use crate::{check_loopback_url, RecorderConfig, APPLICATION_ID};
 
+/// How long the recorder lets messages gather after the first one wakes it. Its subscribers
+/// have no listeners, so the publishers never notify or wake it: the control loop pays nothing
+/// for being recorded but the copies into shared memory it makes anyway. 10 ms is 10 ticks,
+/// well inside the topics' 256-sample buffers.
+const DRAIN_PERIOD: Duration = Duration::from_millis(10);
+
+/// States in one drain above which the recorder drains again at once.
+const BUSY_DRAIN: usize = 64;
+
 /// Messages queued for the viewer before the newest are dropped (a viewer that is not there or
 /// too slow never holds up the file).
 const VIEWER_QUEUE: usize = 4096;
@@ -210,17 +219,17 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
     let c = config.clone();
     let mut r = Recorder::new(rec, panda, config)?;
 
-    let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
-    let commands = ipc.subscriber::<CommandMsg>(Topic::Command)?;
-    let friction = ipc.subscriber::<FrictionMsg>(Topic::Friction)?;
-    let friction_stats = ipc.subscriber::<FrictionStatsMsg>(Topic::FrictionStats)?;
-    let plans = ipc.subscriber::<PlanMsg>(Topic::Plan)?;
-    let planner_status = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
-    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
-    let bridge_events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
-    let run_reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
+    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>(Topic::Trajectory)?;
+    let commands = ipc.subscriber_polled::<CommandMsg>(Topic::Command)?;
+    let friction = ipc.subscriber_polled::<FrictionMsg>(Topic::Friction)?;
+    let friction_stats = ipc.subscriber_polled::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    let plans = ipc.subscriber_polled::<PlanMsg>(Topic::Plan)?;
+    let planner_status = ipc.subscriber_polled::<PlannerStatus>(Topic::PlannerStatus)?;
+    let modes = ipc.subscriber_polled::<ModeEvent>(Topic::Mode)?;
+    let bridge_events = ipc.subscriber_polled::<BridgeEvent>(Topic::BridgeEvent)?;
+    let run_reports = ipc.subscriber_polled::<RunReport>(Topic::RunReport)?;
     // Last: a launcher counts `state` subscribers to see that the recorder is connected.
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let states = ipc.subscriber_polled::<StateMsg>(Topic::State)?;
     info!(
         namespace = ipc.namespace(),
         file = c.file,
@@ -342,6 +351,11 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
                 crate::summary(&c)
             );
             return Ok(());
+        }
+        // Let a batch gather: the recorder wakes DRAIN_PERIOD apart, not per tick; a fast
+        // lockstep run that fills a quarter of a buffer per drain is drained without a pause.
+        if n < BUSY_DRAIN {
+            std::thread::sleep(DRAIN_PERIOD);
         }
     }
 }

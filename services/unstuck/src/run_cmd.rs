@@ -530,13 +530,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
 
     let ipc = Ipc::new("launcher", &namespace)?;
-    let reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
-    let events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
-    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
-    let statuses = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
-    let trajectories = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
-    let friction = ipc.subscriber::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    // Polled subscribers (no listeners): the launcher watches without costing the control loop
+    // a notification per message.
+    let reports = ipc.subscriber_polled::<RunReport>(Topic::RunReport)?;
+    let events = ipc.subscriber_polled::<BridgeEvent>(Topic::BridgeEvent)?;
+    let modes = ipc.subscriber_polled::<ModeEvent>(Topic::Mode)?;
+    let statuses = ipc.subscriber_polled::<PlannerStatus>(Topic::PlannerStatus)?;
+    let states = ipc.subscriber_polled::<StateMsg>(Topic::State)?;
+    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>(Topic::Trajectory)?;
+    let friction = ipc.subscriber_polled::<FrictionStatsMsg>(Topic::FrictionStats)?;
     let goals = ipc.goal_client()?;
 
     let mut procs: Vec<Proc> = names

@@ -269,8 +269,27 @@ impl Ipc {
             .number_of_subscribers())
     }
 
-    /// A subscriber of `topic`.
+    /// A subscriber of `topic` with a wake-up listener: [`Subscriber::wait`] blocks until a
+    /// publisher notifies. Every listener costs each publisher of the topic a syscall per
+    /// message (and a wake-up of this process): use it for the topic a loop waits on.
     pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Subscriber<T>, IpcError> {
+        let mut s = self.subscriber_polled::<T>(topic)?;
+        s.listener = Some(
+            self.event_ports(topic.name())?
+                .listener_builder()
+                .create()
+                .map_err(|e| err(format!("create listener {}", topic.name()), e))?,
+        );
+        Ok(s)
+    }
+
+    /// A subscriber of `topic` without a listener: publishers never notify it, so reading it
+    /// costs them nothing. [`Subscriber::wait`] then polls (every [`POLL_PERIOD`]). For
+    /// observers (the recorder, the launcher) that drain on their own schedule.
+    pub fn subscriber_polled<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         topic: Topic,
     ) -> Result<Subscriber<T>, IpcError> {
@@ -281,15 +300,10 @@ impl Ipc {
             .buffer_size(qos.buffer)
             .create()
             .map_err(|e| err(format!("create subscriber {}", topic.name()), e))?;
-        let listener = self
-            .event_ports(topic.name())?
-            .listener_builder()
-            .create()
-            .map_err(|e| err(format!("create listener {}", topic.name()), e))?;
         Ok(Subscriber {
             topic,
             subscriber,
-            listener,
+            listener: None,
         })
     }
 
@@ -368,12 +382,16 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Publisher<T> {
     }
 }
 
-/// A typed subscriber with the topic's wake-up listener.
+/// How often [`Subscriber::wait`] looks for samples on a subscriber without a listener.
+pub const POLL_PERIOD: Duration = Duration::from_millis(1);
+
+/// A typed subscriber, with the topic's wake-up listener or polled
+/// ([`Ipc::subscriber_polled`]).
 #[derive(Debug)]
 pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
     topic: Topic,
     subscriber: IoxSubscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    listener: Option<Listener<ipc::Service>>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
@@ -398,9 +416,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
         let deadline = Instant::now() + timeout;
         let failed = |e| err(format!("wait {}", self.topic.name()), e);
+        let Some(listener) = &self.listener else {
+            return Ok(self.poll_until(deadline));
+        };
         loop {
             // Consume pending notifications first so that a stale one does not end the next wait.
-            match self.listener.try_wait(|_| {}) {
+            match listener.try_wait(|_| {}) {
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => return Ok(self.has_samples()),
                 Err(e) => return Err(failed(e)),
@@ -415,7 +436,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
             // iceoryx2 waits with SO_RCVTIMEO, in whole microseconds, where 0 means forever: a
             // remaining time below 1 µs must not become 0.
             let left = (deadline - now).max(Duration::from_micros(1));
-            match self.listener.timed_wait(|_| {}, left) {
+            match listener.timed_wait(|_| {}, left) {
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => return Ok(self.has_samples()),
                 Err(e) => return Err(failed(e)),
@@ -423,6 +444,20 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
             if self.has_samples() {
                 return Ok(true);
             }
+        }
+    }
+
+    /// Without a listener: looks every [`POLL_PERIOD`] until a sample waits or `deadline`.
+    fn poll_until(&self, deadline: Instant) -> bool {
+        loop {
+            if self.has_samples() {
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            std::thread::sleep(POLL_PERIOD.min(deadline - now));
         }
     }
 

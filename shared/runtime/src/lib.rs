@@ -11,5 +11,5 @@ pub use cli::{exit_code, start, ProcessArgs};
 pub use clock::TickClock;
 pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
 pub use iceoryx2::prelude::ZeroCopySend;
-pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic};
+pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic, POLL_PERIOD};
 pub use ratelimit::{InputWatch, RateLimited, WAITING_LOG, WAIT_SLICE};

@@ -155,3 +155,34 @@ fn a_wait_shorter_than_a_microsecond_still_times_out() {
         "a short wait blocked"
     );
 }
+
+#[test]
+fn a_polled_subscriber_counts_waits_and_reads_in_order() {
+    let ns = namespace("p");
+    let a = Ipc::new("pub", &ns).expect("node");
+    let b = Ipc::new("obs", &ns).expect("node");
+    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
+    let s = b
+        .subscriber_polled::<StateMsg>(Topic::State)
+        .expect("subscriber");
+    assert_eq!(
+        a.subscriber_count::<StateMsg>(Topic::State).expect("count"),
+        1,
+        "it counts as a subscriber"
+    );
+    let t = Instant::now();
+    assert!(!s.wait(Duration::from_millis(20)).expect("wait"));
+    assert!(
+        t.elapsed() >= Duration::from_millis(20),
+        "a wait polls until its timeout"
+    );
+    for k in 0..3 {
+        p.send(&StateMsg::zeroed(k)).expect("send");
+    }
+    assert!(s.wait(Duration::from_secs(1)).expect("wait"));
+    let mut ticks = Vec::new();
+    while let Some(m) = s.receive().expect("receive") {
+        ticks.push(m.tick);
+    }
+    assert_eq!(ticks, vec![0, 1, 2]);
+}
