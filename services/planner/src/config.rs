@@ -18,6 +18,44 @@ pub enum InitialStateMode {
     Open,
 }
 
+/// Which QP solver plans (the same problem, the same optimum; see the crate README, "Solvers").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SolverKind {
+    /// The structure-exploiting dual active-set solver (condensed, warm-started). The default.
+    #[default]
+    ActiveSet,
+    /// Clarabel's interior-point method on the sparse form: the reference.
+    Clarabel,
+}
+
+impl SolverKind {
+    /// Every solver, default first.
+    pub const ALL: [SolverKind; 2] = [SolverKind::ActiveSet, SolverKind::Clarabel];
+
+    /// The name in config files, on the command line and in JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SolverKind::ActiveSet => "active-set",
+            SolverKind::Clarabel => "clarabel",
+        }
+    }
+
+    /// Parses a name given by [`SolverKind::as_str`]; the error names the accepted ones.
+    pub fn parse(name: &str) -> Result<SolverKind, String> {
+        SolverKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == name)
+            .ok_or_else(|| format!("solver = {name:?} must be \"active-set\" or \"clarabel\""))
+    }
+}
+
+impl std::fmt::Display for SolverKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// Planner settings. Every field has a default; see the crate README for each choice.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -38,7 +76,10 @@ pub struct PlannerConfig {
     pub jerk_scale: f64,
     /// How the initial state of each replan is estimated.
     pub initial_state: InitialStateMode,
-    /// Clarabel iteration limit per joint QP.
+    /// The QP solver.
+    pub solver: SolverKind,
+    /// Iteration limit per joint QP: Clarabel's interior-point iterations, or the active-set
+    /// solver's constraint additions and removals. Past it the solve is a `Solver` failure.
     pub max_iter: u32,
 }
 
@@ -52,6 +93,7 @@ impl Default for PlannerConfig {
             ddq_scale: 1.0,
             jerk_scale: 1.0,
             initial_state: InitialStateMode::Closed,
+            solver: SolverKind::ActiveSet,
             max_iter: 100,
         }
     }

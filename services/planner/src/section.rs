@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
 use unstuck_msgs::TICK;
 
-use crate::config::{InitialStateMode, PlannerConfig};
+use crate::config::{InitialStateMode, PlannerConfig, SolverKind};
 
 /// Largest velocity margin, as a fraction of the joint's `q̇_max`: the planning bound
 /// `q̇_max − dq_margin` must keep at least a quarter of the datasheet limit.
@@ -33,7 +33,10 @@ pub struct PlannerSection {
     pub jerk_scale: f64,
     /// `"closed"` (measured q carried over δ, default) or `"open"` (the plan in force).
     pub initial_state: InitialStateMode,
-    /// Clarabel iteration limit per joint QP, ≥ 1.
+    /// `"active-set"` (default) or `"clarabel"` (the reference).
+    pub solver: SolverKind,
+    /// Iteration limit per joint QP (Clarabel: interior-point iterations; active set: constraint
+    /// additions and removals), ≥ 1.
     pub max_iter: u32,
     /// A measured state is "at rest" when every `|q̇ᵢ|` is below this (rad/s); the first plan
     /// after a goal or an intervention then starts from `q̇ = 0` instead of the sensor noise.
@@ -52,6 +55,7 @@ impl Default for PlannerSection {
             ddq_scale: lib.ddq_scale,
             jerk_scale: lib.jerk_scale,
             initial_state: lib.initial_state,
+            solver: lib.solver,
             max_iter: lib.max_iter,
             rest_speed: 0.005,
         }
@@ -75,6 +79,7 @@ impl PlannerSection {
             ddq_scale: self.ddq_scale,
             jerk_scale: self.jerk_scale,
             initial_state: self.initial_state,
+            solver: self.solver,
             max_iter: self.max_iter,
         }
     }
