@@ -3,6 +3,7 @@
 
 use anyhow::{bail, Result};
 use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_planner::SolverKind;
 
 /// Parses `Q`: exactly 7 comma-separated finite numbers.
 pub fn parse_vec<const N: usize>(flag: &str, text: &str, unit: &str) -> Result<[f64; N]> {
@@ -41,6 +42,18 @@ pub fn parse_joints(flag: &str, text: &str, limits: &Limits, kind: LimitKind) ->
     Ok(v)
 }
 
+/// Parses a QP solver's name (`active-set`, `clarabel`, [`SolverKind::as_str`]).
+pub fn parse_solver(flag: &str, text: &str) -> Result<SolverKind> {
+    SolverKind::parse(text.trim()).map_err(|_| {
+        let names: Vec<String> = SolverKind::ALL.iter().map(|k| format!("\"{k}\"")).collect();
+        anyhow::anyhow!(
+            "{flag}: {text:?} is not a solver; accepted: {} (default \"{}\")",
+            names.join(", "),
+            SolverKind::default()
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -67,5 +80,23 @@ mod tests {
             "{e}"
         );
         assert!(parse_joints("--q", " 0, 0,0,-1,0,1,0 ", &l, LimitKind::Position).is_ok());
+    }
+
+    #[test]
+    fn solver_names() {
+        assert_eq!(
+            parse_solver("--solver", "clarabel").unwrap(),
+            SolverKind::Clarabel
+        );
+        assert_eq!(
+            parse_solver("--solver", "active-set").unwrap(),
+            SolverKind::ActiveSet
+        );
+        let e = parse_solver("--solver", "osqp").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--solver: \"osqp\" is not a solver; accepted: \"active-set\", \"clarabel\" \
+             (default \"active-set\")"
+        );
     }
 }

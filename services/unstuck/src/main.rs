@@ -16,6 +16,7 @@ macro_rules! out {
 }
 
 mod args;
+mod bench_cmd;
 mod figures_cmd;
 mod goal_cmd;
 mod model_cmd;
@@ -47,6 +48,8 @@ enum Command {
     Status(status_cmd::StatusArgs),
     /// The paper-style figures of a run directory as PNG (Figs. 3-8).
     Figures(figures_cmd::FiguresArgs),
+    /// Benchmarks: `bench plan` times both QP solvers on the same shrinking-horizon replans.
+    Bench(bench_cmd::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
         Command::Model(a) => model_cmd::run(a),
         Command::Run(a) => run_cmd::run(a),
         Command::Plan(a) => plan_cmd::run(a),
+        Command::Bench(a) => bench_cmd::run(a),
         Command::Goal(a) => return goal_cmd::run(a),
         Command::Status(a) => return status_cmd::run(a),
         Command::Figures(a) => return figures_cmd::run(a),

@@ -1,13 +1,13 @@
-//! `unstuck plan --q0 Q --qf Q --tf S [--dq0 Q --ddq0 Q] [--json]`: one MPC solve, no processes
-//! (DESIGN §4).
+//! `unstuck plan --q0 Q --qf Q --tf S [--dq0 Q --ddq0 Q] [--solver NAME] [--json]`: one MPC
+//! solve, no processes (DESIGN §4).
 
 use anyhow::{bail, Result};
 use serde::Serialize;
 use unstuck_model::{LimitKind, Limits, NJ};
-use unstuck_planner::{JointState, PlanError, Planner, PlannerConfig, MIN_STEP};
+use unstuck_planner::{JointState, PlanError, Planner, PlannerConfig, SolverKind, MIN_STEP};
 use unstuck_trajectory::{Plan, HORIZON, KNOTS};
 
-use crate::args::parse_joints;
+use crate::args::{parse_joints, parse_solver};
 
 /// Arguments of `unstuck plan`.
 #[derive(Debug, clap::Args)]
@@ -35,6 +35,10 @@ pub struct PlanArgs {
         default_value_t = 0.0
     )]
     alpha: f64,
+    /// QP solver: "active-set" (the default) or "clarabel" (the reference). Same problem, same
+    /// optimum.
+    #[arg(long, value_name = "NAME", default_value_t = SolverKind::default().to_string())]
+    solver: String,
     /// Print JSON instead of a human-readable report.
     #[arg(long)]
     json: bool,
@@ -44,6 +48,7 @@ pub struct PlanArgs {
 #[derive(Debug, Serialize)]
 struct PlanReport {
     status: &'static str,
+    solver: &'static str,
     h: f64,
     horizon: usize,
     t_f: f64,
@@ -62,6 +67,7 @@ struct PlanReport {
 #[derive(Debug, Serialize)]
 struct FailureReport {
     status: &'static str,
+    solver: &'static str,
     message: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     joint: Option<usize>,
@@ -103,7 +109,11 @@ fn rows(a: &[[f64; KNOTS]; NJ]) -> Vec<[f64; KNOTS]> {
 /// Runs `unstuck plan`.
 pub fn run(args: &PlanArgs) -> Result<()> {
     let limits = Limits::panda();
-    let cfg = PlannerConfig::with_nullspace_alpha(args.alpha);
+    let solver = parse_solver("--solver", &args.solver)?;
+    let cfg = PlannerConfig {
+        solver,
+        ..PlannerConfig::with_nullspace_alpha(args.alpha)
+    };
     if cfg.validate(&limits).is_err() {
         let smallest = limits.dq_max.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         bail!(
@@ -119,6 +129,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             if args.json {
                 let report = PlanReport {
                     status: "solved",
+                    solver: solver.as_str(),
                     h: plan.h,
                     horizon: HORIZON,
                     t_f: plan.t_f,
@@ -133,7 +144,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 };
                 out!("{}", serde_json::to_string_pretty(&report)?);
             } else {
-                print_human(&plan, planner.limits(), &info);
+                print_human(&plan, planner.limits(), &info, solver);
             }
             Ok(())
         }
@@ -155,6 +166,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 };
                 let report = FailureReport {
                     status: e.status(),
+                    solver: solver.as_str(),
                     message: e.to_string(),
                     joint,
                     limit,
@@ -162,15 +174,26 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 };
                 out!("{}", serde_json::to_string_pretty(&report)?);
             }
-            bail!("{e}")
+            match e {
+                // Invalid input is refused before any solver runs.
+                PlanError::Infeasible { .. } | PlanError::Solver { .. } | PlanError::Check(_) => {
+                    bail!("{e} (solver {solver})")
+                }
+                _ => bail!("{e}"),
+            }
         }
     }
 }
 
-fn print_human(p: &Plan, lim: &unstuck_planner::PlanningLimits, info: &unstuck_planner::SolveInfo) {
+fn print_human(
+    p: &Plan,
+    lim: &unstuck_planner::PlanningLimits,
+    info: &unstuck_planner::SolveInfo,
+    solver: SolverKind,
+) {
     out!(
-        "status: solved   T_F = {:.3} s   H = {HORIZON}   h = {:.4} s   cost = {:.6}   \
-         solve {:.0} µs ({} iterations max)   terminal error {:.1e}",
+        "status: solved   solver {solver}   T_F = {:.3} s   H = {HORIZON}   h = {:.4} s   \
+         cost = {:.6}   solve {:.0} µs ({} iterations max)   terminal error {:.1e}",
         p.t_f,
         p.h,
         info.cost,

@@ -1284,4 +1284,26 @@ mod tests {
         );
         assert_eq!(panda(&t, "gap_tolerant"), Some(toml::Value::Boolean(false)));
     }
+
+    #[test]
+    fn the_users_planner_solver_goes_through() {
+        let sim = Robot::resolve(BackendArg::Sim, None, None).expect("sim");
+        let t = config("", &sim, ClockArg::Lockstep);
+        assert!(get(&t, &["planner", "solver"]).is_none());
+        for name in ["clarabel", "active-set"] {
+            let t = config(
+                &format!("[planner]\nsolver = \"{name}\"\n"),
+                &sim,
+                ClockArg::Lockstep,
+            );
+            assert_eq!(
+                get(&t, &["planner", "solver"]).and_then(|v| v.as_str()),
+                Some(name)
+            );
+            // What the planner process reads from the run's config.
+            let section: unstuck_planner::PlannerSection =
+                t["planner"].clone().try_into().expect("[planner] section");
+            assert_eq!(section.planner_config().solver.as_str(), name);
+        }
+    }
 }
