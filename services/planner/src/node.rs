@@ -98,6 +98,7 @@ pub struct PlannerNode {
     status_dirty: bool,
     last_signature: Option<(u32, u64, u64, u64)>,
     dropped: Dropped,
+    skipped: u64,
     warn_state: Throttle,
     warn_mode: Throttle,
     trial: Plan,
@@ -126,9 +127,9 @@ impl PlannerNode {
                 range,
             });
         }
-        let planner = Planner::new(limits, cfg.planner_config())?;
+        let planner = Planner::new(limits, cfg.solver_config())?;
         Ok(PlannerNode {
-            mpc: Mpc::new(planner),
+            mpc: Mpc::with_timing(planner, cfg.timing())?,
             cfg,
             lockstep,
             goal: None,
@@ -148,6 +149,7 @@ impl PlannerNode {
             status_dirty: false,
             last_signature: None,
             dropped: Dropped::default(),
+            skipped: 0,
             warn_state: Throttle::default(),
             warn_mode: Throttle::default(),
             trial: Plan::hold([0.0; NJ], 0.0),
@@ -162,6 +164,11 @@ impl PlannerNode {
     /// Messages refused so far.
     pub fn dropped(&self) -> Dropped {
         self.dropped
+    }
+
+    /// States taken with [`PlannerNode::skip_state`] (realtime: a newer one was already queued).
+    pub fn skipped(&self) -> u64 {
+        self.skipped
     }
 
     /// The latest accepted state sample.
@@ -459,6 +466,29 @@ impl PlannerNode {
             out.status = Some(status);
         }
         Ok(out)
+    }
+
+    /// Takes a state that a newer one already follows in the queue (realtime, the planner fell
+    /// behind): checked, its tick accepted (a bridge restart at tick 0 is seen), due mode events
+    /// applied, but no replan and no status. The newest state then replans: the [`Mpc`] skips
+    /// the slots whose deployment has passed and runs the next one from that state, so a
+    /// planner that once fell behind replans from the newest state instead of working through
+    /// a backlog of stale ones (with a replan on every tick it would never catch up). Lockstep
+    /// never has a backlog (the bridge waits for the acknowledgement of every state): there
+    /// every state goes to [`PlannerNode::on_state`].
+    pub fn skip_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
+        if let Err(e) = self.accept_state(s) {
+            self.dropped.states += 1;
+            if let Some(n) = self.warn_state.ready() {
+                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.states, "state dropped");
+            }
+            return Err(e);
+        }
+        self.latest = Some(*s);
+        self.last_tick = s.tick;
+        self.apply_modes(s.tick);
+        self.skipped += 1;
+        Ok(())
     }
 
     fn accept_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
@@ -761,6 +791,97 @@ mod tests {
             st.last_error
         );
         assert_eq!(n.state(), PlannerState::Finishing);
+    }
+
+    fn every_tick() -> PlannerSection {
+        PlannerSection {
+            metaperiod: 0.001,
+            delay: 0.001,
+            ..PlannerSection::default()
+        }
+    }
+
+    /// The state at tick `k` on the plan: q and q̇ of `p` at `k` ms.
+    fn on_plan(k: u64, p: &Plan) -> StateMsg {
+        let x = p.sample(k as f64 * TICK);
+        let mut s = StateMsg::zeroed(k);
+        s.q = x.q;
+        s.dq = x.dq;
+        s
+    }
+
+    #[test]
+    fn one_tick_metaperiod_replans_on_every_state_and_hands_over_without_a_gap() {
+        let mut n = PlannerNode::new(every_tick(), true).unwrap();
+        let t_f = 0.4;
+        assert_eq!(
+            n.on_goal(&goal(1, QF, t_f)).goal_status().unwrap(),
+            GoalStatus::Accepted
+        );
+        let mut plan = Plan::hold(Q0, 0.0);
+        let mut last_deploy = None;
+        let mut replans = 0;
+        for k in 0..500 {
+            let out = n.on_state(&on_plan(k, &plan)).expect("state accepted");
+            let status = out.status.expect("lockstep: every state acknowledged");
+            assert_eq!(status.tick, k);
+            assert_eq!((status.metaperiod_ticks, status.delay_ticks), (1, 1));
+            if let Some(p) = out.plan {
+                // Each replan answers the state it read and deploys one tick later, the next
+                // one tick after that: the plan in force changes every tick, no tick without.
+                assert_eq!(p.status().unwrap(), PlanStatus::Solved, "tick {k}");
+                assert_eq!(p.deploy_tick, k + 1);
+                assert_eq!(p.plan.state_tick, k);
+                assert_eq!(p.closed_loop, 1);
+                if let Some(d) = last_deploy {
+                    assert_eq!(p.deploy_tick, d + 1, "tick {k}: no gap");
+                }
+                assert!(p.next_deploy_tick == k + 2 || p.next_deploy_tick == NO_TICK);
+                last_deploy = Some(p.deploy_tick);
+                plan = p.plan;
+                replans += 1;
+                assert_eq!(status.replans, replans);
+            }
+        }
+        let st = n.status();
+        assert_eq!(st.failures, 0, "{}", st.last_error);
+        // A replan on every state from tick 0 while T_F − t_k ≥ min_remaining: t_k from
+        // 1 ms to 350 ms.
+        assert_eq!(replans, 350);
+        assert_eq!(last_deploy, Some(350));
+        assert_eq!(n.state(), PlannerState::Idle, "T_F reached");
+        let end = plan.sample(t_f);
+        for i in 0..NJ {
+            assert!((end.q[i] - QF[i]).abs() < 1e-9, "joint {}", i + 1);
+        }
+    }
+
+    #[test]
+    fn a_realtime_backlog_replans_from_the_newest_state_only() {
+        let mut n = PlannerNode::new(every_tick(), false).unwrap();
+        n.on_goal(&goal(1, QF, 1.0));
+        let first = n.on_state(&at(0, Q0)).unwrap().plan.expect("first plan");
+        assert_eq!(first.deploy_tick, 1);
+        // The planner fell behind: states 1..=4 are queued; 1..=3 are skipped.
+        for k in 1..=3 {
+            n.skip_state(&on_plan(k, &first.plan)).unwrap();
+        }
+        assert_eq!(n.skipped(), 3);
+        let out = n.on_state(&on_plan(4, &first.plan)).unwrap();
+        let p = out.plan.expect("one replan, from the newest state");
+        assert_eq!((p.deploy_tick, p.plan.state_tick), (5, 4));
+        assert_eq!(n.status().replans, 2);
+        // A skipped state is checked like any other.
+        assert!(
+            n.skip_state(&on_plan(4, &first.plan)).is_err(),
+            "repeated tick"
+        );
+        assert_eq!(n.dropped().states, 1);
+        // A bridge restart (tick 0) seen in a skipped state restarts the goal.
+        n.skip_state(&at(0, Q0)).unwrap();
+        assert_eq!(n.state(), PlannerState::Pending);
+        let p = n.on_state(&at(1, Q0)).unwrap().plan.expect("restart plan");
+        assert_eq!((p.deploy_tick, p.plan.state_tick), (2, 1));
     }
 
     #[test]

@@ -7,6 +7,7 @@ use unstuck_model::{Limits, NJ};
 use unstuck_msgs::TICK;
 
 use crate::config::{InitialStateMode, PlannerConfig, SolverKind};
+use crate::schedule::Timing;
 
 /// Largest velocity margin, as a fraction of the joint's `q̇_max`: the planning bound
 /// `q̇_max − dq_margin` must keep at least a quarter of the datasheet limit.
@@ -18,9 +19,11 @@ pub const MAX_MARGIN_FRACTION: f64 = 0.75;
 pub struct PlannerSection {
     /// Replanning period (s), a whole number of 1 ms ticks. Default 0.1 (DESIGN §2).
     pub metaperiod: f64,
-    /// Planning delay δ (s), a whole number of 1 ms ticks in [0.001, metaperiod): the state is
+    /// Planning delay δ (s), a whole number of 1 ms ticks in [0.001, metaperiod]: the state is
     /// read at `t_s = t_k − δ`. Default 0.02 (one 7-joint replan measured p99 11.5 ms on the
     /// loaded 2-core machine; the library's 0.01 would miss deadlines in realtime).
+    /// `metaperiod = delay = 0.001` replans on every state: the plan answering state `k` deploys
+    /// at tick `k + 1`.
     pub delay: f64,
     /// No replan starts when `T_F − t_k` is below this (s). Default 0.05.
     pub min_remaining: f64,
@@ -84,6 +87,30 @@ impl PlannerSection {
         }
     }
 
+    /// The schedule's timing (metaperiod and δ), which the [`crate::Mpc`] is given on its own.
+    pub fn timing(&self) -> Timing {
+        Timing {
+            metaperiod: self.metaperiod,
+            delay: self.delay,
+        }
+    }
+
+    /// The config handed to [`crate::Planner::new`]: [`PlannerSection::planner_config`] with
+    /// `delay = 0`. The QP does not use δ (the [`crate::Mpc`] gets it from
+    /// [`PlannerSection::timing`]), and [`PlannerConfig::validate`] accepts only
+    /// `delay < metaperiod`, which would refuse `delay = metaperiod` (a replan on every tick).
+    pub fn solver_config(&self) -> PlannerConfig {
+        PlannerConfig {
+            delay: 0.0,
+            ..self.planner_config()
+        }
+    }
+
+    /// Whether the planner replans on every state (`metaperiod` of one tick).
+    pub fn every_tick(&self) -> bool {
+        self.metaperiod_ticks() == 1
+    }
+
     /// Metaperiod in ticks.
     pub fn metaperiod_ticks(&self) -> u32 {
         (self.metaperiod / TICK).round() as u32
@@ -107,9 +134,11 @@ impl PlannerSection {
                 self.metaperiod
             ));
         }
-        if !(whole_ticks(self.delay) && self.delay < self.metaperiod) {
+        // δ = metaperiod is fine (each replan reads the state its predecessor deploys at);
+        // compared in ticks, so that 0.003 vs 0.003 is not decided by rounding.
+        if !(whole_ticks(self.delay) && self.delay_ticks() <= self.metaperiod_ticks()) {
             return Err(format!(
-                "delay = {} s must be a whole number of 1 ms ticks in [0.001, metaperiod = {}) s",
+                "delay = {} s must be a whole number of 1 ms ticks in [0.001, metaperiod = {}] s",
                 self.delay, self.metaperiod
             ));
         }
@@ -130,7 +159,7 @@ impl PlannerSection {
                 self.rest_speed
             ));
         }
-        self.planner_config()
+        self.solver_config()
             .validate(limits)
             .map_err(|e| format!("{} = {} is outside {}", e.field, e.value, e.range))
     }
@@ -168,7 +197,14 @@ mod tests {
         bad(&|s| s.metaperiod = f64::NAN, "metaperiod");
         bad(&|s| s.delay = 0.0, "delay");
         bad(&|s| s.delay = 0.0105, "delay");
-        bad(&|s| s.delay = 0.1, "delay");
+        bad(&|s| s.delay = 0.101, "delay");
+        bad(
+            &|s| {
+                s.metaperiod = 0.001;
+                s.delay = 0.002;
+            },
+            "delay",
+        );
         bad(&|s| s.min_remaining = 0.001, "min_remaining");
         bad(&|s| s.dq_margin[2] = -0.1, "dq_margin[2]");
         bad(&|s| s.dq_margin[6] = f64::INFINITY, "dq_margin[6]");
@@ -176,6 +212,45 @@ mod tests {
         bad(&|s| s.jerk_scale = 0.0, "jerk_scale");
         bad(&|s| s.max_iter = 0, "max_iter");
         bad(&|s| s.rest_speed = 1.0, "rest_speed");
+    }
+
+    #[test]
+    fn one_tick_metaperiod_with_one_tick_delay_is_accepted() {
+        let s = PlannerSection {
+            metaperiod: 0.001,
+            delay: 0.001,
+            ..PlannerSection::default()
+        };
+        s.validate().expect("a replan on every state");
+        assert!(s.every_tick());
+        assert_eq!((s.metaperiod_ticks(), s.delay_ticks()), (1, 1));
+        assert_eq!(
+            s.timing(),
+            Timing {
+                metaperiod: 0.001,
+                delay: 0.001
+            }
+        );
+        // δ = metaperiod at any metaperiod; the library config keeps the real δ.
+        let s = PlannerSection {
+            delay: 0.1,
+            ..PlannerSection::default()
+        };
+        s.validate().expect("delay = metaperiod");
+        assert_eq!(s.planner_config().delay, 0.1);
+        assert_eq!(s.solver_config().delay, 0.0);
+        assert!(!s.every_tick());
+        let e = PlannerSection {
+            metaperiod: 0.001,
+            delay: 0.002,
+            ..PlannerSection::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            e,
+            "delay = 0.002 s must be a whole number of 1 ms ticks in [0.001, metaperiod = 0.001] s"
+        );
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The `unstuck-planner` process: the iceoryx2 adapter around [`PlannerNode`]. It waits on
 //! `state` with a short timeout, and at every wake-up (or timeout) answers goal requests, drains
-//! `mode`, then drains `state`, publishing each plan before the status that acknowledges it.
+//! `mode`, then drains `state`, publishing each plan before the status that acknowledges it. In
+//! realtime, of several queued states only the newest replans.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -48,7 +49,7 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
     let mut seen_state = false;
     loop {
         if stop.load(Ordering::Relaxed) || ipc.shutdown_requested() {
-            tracing::info!(dropped = ?node.dropped(), "planner stopping");
+            tracing::info!(dropped = ?node.dropped(), skipped = node.skipped(), "planner stopping");
             return Ok(());
         }
         // A signal ends the wait early; the check above sees SIGINT/SIGTERM next pass.
@@ -62,8 +63,16 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
             let _ = node.on_mode(&ev);
         }
         let mut got = false;
-        while let Some(s) = states.receive()? {
+        let mut next = states.receive()?;
+        while let Some(s) = next {
             got = true;
+            next = states.receive()?;
+            if !lockstep && next.is_some() {
+                // Realtime and a newer state is queued: this one gets no replan (see
+                // `PlannerNode::skip_state`); the newest one does.
+                let _ = node.skip_state(&s);
+                continue;
+            }
             if let Ok(out) = node.on_state(&s) {
                 if let Some(p) = &out.plan {
                     plans.send(p)?;
