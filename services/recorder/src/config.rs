@@ -21,6 +21,12 @@ pub struct RecorderConfig {
     pub path_period: f64,
     /// Most points kept in the end-effector path (the oldest go first), [2, 1000000].
     pub path_max_points: usize,
+    /// Least time (s of stack time) between two plans drawn as `plans/j*` strips, [0.001, 10]:
+    /// with a replan on every tick (`[planner] metaperiod = 0.001`) drawing each plan's 26 knots
+    /// on 7 joints would cost the recorder more than the rest of a tick's data; the solve time
+    /// and cost of every plan are still logged. Default 0.01 (every plan at the default 0.1 s
+    /// metaperiod).
+    pub plan_period: f64,
     /// The per-tick series (1 kHz) are buffered and sent to Rerun as columns every
     /// `batch_period` seconds of stack time, [0.001, 1]. A SIGKILL loses at most this much
     /// (plus what Rerun's own batcher holds, ≤ 0.2 s).
@@ -41,6 +47,7 @@ impl Default for RecorderConfig {
             arm_period: 0.02,
             path_period: 0.1,
             path_max_points: 10_000,
+            plan_period: 0.01,
             batch_period: 0.1,
             final_wait: 1.0,
             flush_timeout: 10.0,
@@ -79,6 +86,7 @@ impl RecorderConfig {
                 self.path_max_points
             ));
         }
+        range("plan_period", self.plan_period, 0.001, 10.0, "s")?;
         range("batch_period", self.batch_period, 0.001, 1.0, "s")?;
         range("final_wait", self.final_wait, 0.0, 60.0, "s")?;
         range("flush_timeout", self.flush_timeout, 0.1, 600.0, "s")?;
@@ -93,6 +101,11 @@ impl RecorderConfig {
     /// `path_period` in ticks (≥ 1).
     pub fn path_ticks(&self) -> u64 {
         ticks(self.path_period)
+    }
+
+    /// `plan_period` in ticks (≥ 1).
+    pub fn plan_ticks(&self) -> u64 {
+        ticks(self.plan_period)
     }
 
     /// `batch_period` in ticks (≥ 1).
@@ -168,6 +181,15 @@ mod tests {
             ..Default::default()
         };
         assert!(c.validate().unwrap_err().starts_with("batch_period = 2"));
+        c = RecorderConfig {
+            plan_period: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(
+            c.validate().unwrap_err(),
+            "plan_period = 0 s is outside [0.001, 10] s"
+        );
+        assert_eq!(RecorderConfig::default().plan_ticks(), 10);
         c = RecorderConfig {
             file: String::new(),
             ..Default::default()

@@ -92,8 +92,10 @@ pub struct Counters {
     pub missing: [u64; 4],
     /// Messages refused (invalid, stale or out of order), every topic.
     pub bad: u64,
-    /// Plans logged.
+    /// Plans logged (solve time and cost).
     pub plans: u64,
+    /// Plans drawn as `plans/j*` strips (at most one per `plan_period`).
+    pub plans_drawn: u64,
     /// Mode events logged.
     pub mode_events: u64,
     /// Bridge events logged.
@@ -137,6 +139,9 @@ pub struct Recorder {
     trajectory: Columns,
     command: Columns,
     friction: Columns,
+    /// Solve time and cost of every plan, at its deploy tick (a plan per tick at
+    /// `[planner] metaperiod = 0.001`: buffered like the per-tick series).
+    plan: Columns,
     order: [TickOrder; 4],
     mode_order: TickOrder,
     counters: Counters,
@@ -151,6 +156,8 @@ pub struct Recorder {
     pending: [(u64, u64); 4],
     planner: Option<(u32, u64, u64)>,
     plan_paths: Vec<String>,
+    /// Deploy tick of the last plan drawn (`plan_period`).
+    last_plan_strip: Option<u64>,
     friction_paths: Vec<[String; 4]>,
 }
 
@@ -216,6 +223,10 @@ impl Recorder {
             trajectory: Columns::new(trajectory_paths, batch),
             command: Columns::new(command_paths, batch),
             friction: Columns::new(friction_paths, batch),
+            plan: Columns::new(
+                vec!["planner/solve_time_ms".into(), "planner/cost".into()],
+                batch,
+            ),
             order: [TickOrder::new(); 4],
             mode_order: TickOrder::new(),
             counters: Counters::default(),
@@ -230,6 +241,7 @@ impl Recorder {
             pending: [(0, 0); 4],
             planner: None,
             plan_paths: (1..=NJ).map(|j| format!("plans/j{j}")).collect(),
+            last_plan_strip: None,
             friction_paths: (1..=NJ)
                 .map(|j| {
                     [
@@ -565,7 +577,17 @@ impl Recorder {
         }
         self.at(p.deploy_tick);
         let plan = &p.plan;
-        for (j, path) in self.plan_paths.iter().enumerate() {
+        // Drawn at most every `plan_period` (a replan on every tick would cost more than the
+        // rest of the tick's data); a plan for an earlier tick (a new goal, a restarted
+        // planner) is drawn at once.
+        let draw = self
+            .last_plan_strip
+            .is_none_or(|l| p.deploy_tick >= l + self.config.plan_ticks() || p.deploy_tick < l);
+        if draw {
+            self.last_plan_strip = Some(p.deploy_tick);
+            self.counters.plans_drawn += 1;
+        }
+        for (j, path) in self.plan_paths.iter().enumerate().filter(|_| draw) {
             let strip: Vec<[f32; 2]> = plan.q[j]
                 .iter()
                 .enumerate()
@@ -573,11 +595,12 @@ impl Recorder {
                 .collect();
             self.rec.log(path.as_str(), &LineStrips2D::new([strip]))?;
         }
-        self.rec.log(
-            "planner/solve_time_ms",
-            &Scalars::single(p.solve_time_us * 1e-3),
-        )?;
-        self.rec.log("planner/cost", &Scalars::single(p.cost))?;
+        if self
+            .plan
+            .push(p.deploy_tick, &[p.solve_time_us * 1e-3, p.cost])
+        {
+            self.plan.send(&self.rec)?;
+        }
         if p.status() == Ok(PlanStatus::KeptPrevious) {
             self.rec.log(
                 "events/planner",
@@ -768,6 +791,7 @@ impl Recorder {
         self.trajectory.send(&self.rec)?;
         self.command.send(&self.rec)?;
         self.friction.send(&self.rec)?;
+        self.plan.send(&self.rec)?;
         Ok(())
     }
 
@@ -806,8 +830,8 @@ impl Recorder {
 /// One line: what was recorded and what was lost.
 pub fn summary(c: &Counters) -> String {
     format!(
-        "recorded {} states, {} trajectories, {} commands, {} friction estimates, {} plans, \
-         {} mode events, {} bridge events, {} friction stats, {} arm poses; dropped {} \
+        "recorded {} states, {} trajectories, {} commands, {} friction estimates, {} plans \
+         ({} drawn), {} mode events, {} bridge events, {} friction stats, {} arm poses; dropped {} \
          (state {}, trajectory {}, command {}, friction {}); never published {} (state {}, \
          trajectory {}, command {}, friction {}); refused {}",
         c.received[0],
@@ -815,6 +839,7 @@ pub fn summary(c: &Counters) -> String {
         c.received[2],
         c.received[3],
         c.plans,
+        c.plans_drawn,
         c.mode_events,
         c.bridge_events,
         c.friction_stats,
@@ -965,6 +990,38 @@ mod tests {
         // Arm every 20 ticks of the accepted ones: 0, 20, …, 80, 150, 170, 190.
         assert_eq!(rows["arm/link3"], 8);
         assert!(rows["events/recorder"] >= 2, "gap line and summary");
+    }
+
+    #[test]
+    fn a_plan_every_tick_is_logged_and_drawn_once_per_plan_period() {
+        let (mut r, storage) = recorder();
+        let plan = |k: u64| {
+            let mut p = unstuck_msgs::Plan::hold(state(k).q, k as f64 * 1e-3);
+            p.seq = k + 1;
+            PlanMsg {
+                goal_id: 1,
+                deploy_tick: k,
+                next_deploy_tick: k + 1,
+                status: unstuck_msgs::PlanStatus::Solved as u32,
+                closed_loop: 1,
+                solve_time_us: 20.0,
+                cost: 1.0,
+                plan: p,
+            }
+        };
+        // `[planner] metaperiod = 0.001`: a plan deployed at every tick, 100 ticks.
+        for k in 1..=100 {
+            assert_eq!(r.on_plan(&plan(k)).unwrap(), Outcome::Logged);
+        }
+        let c = *r.counters();
+        assert_eq!(c.plans, 100, "every plan's solve time and cost");
+        // plan_period 0.01 s: ticks 1, 11, …, 91.
+        assert_eq!(c.plans_drawn, 10);
+        r.finish(Duration::from_secs(5)).unwrap();
+        let rows = rows(&storage);
+        assert_eq!(rows["planner/solve_time_ms"], 100);
+        assert_eq!(rows["planner/cost"], 100);
+        assert_eq!(rows["plans/j7"], 10);
     }
 
     #[test]

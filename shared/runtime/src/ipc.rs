@@ -97,9 +97,12 @@ impl Topic {
                 history: 1,
                 buffer: 256,
             },
+            // With a replan on every tick (`[planner] metaperiod = 0.001`) a plan comes with
+            // every state: an observer draining every 10 ms (the recorder) must not lose any
+            // between two drains. 128 plans of ~6 KB per subscriber.
             Topic::Plan => Qos {
                 history: 1,
-                buffer: 16,
+                buffer: 128,
             },
             Topic::PlannerStatus => Qos {
                 history: 1,
