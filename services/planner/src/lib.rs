@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+mod active_set;
 pub mod config;
 pub mod node;
 pub mod planner;

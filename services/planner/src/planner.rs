@@ -5,7 +5,8 @@ use std::time::Instant;
 use unstuck_model::{LimitKind, LimitViolation, Limits, NJ};
 use unstuck_trajectory::{Plan, HORIZON as H, KNOTS};
 
-use crate::config::{ConfigError, PlannerConfig, R_WEIGHT};
+use crate::active_set::ActiveSet;
+use crate::config::{ConfigError, PlannerConfig, SolverKind, R_WEIGHT};
 use crate::qp::{Enforced, JointBounds, JointOutcome, JointQp, SolverFailure, Structure};
 
 /// Smallest MPC step `h` the planner accepts (s).
@@ -254,14 +255,44 @@ impl PlanError {
     }
 }
 
-/// The MPC planner: 7 per-joint QPs built once; every [`Planner::plan`] updates them in place.
-/// No transport, no clock: the caller gives `t_k` and `T_F`.
+/// The QP solver behind a [`Planner`] ([`SolverKind`]).
+#[derive(Debug)]
+enum Backend {
+    ActiveSet(Box<ActiveSet>),
+    Clarabel(Vec<JointQp>),
+}
+
+impl Backend {
+    /// Solves joint `i`; `warm`: a replan (the active-set solver starts from and keeps its
+    /// active set), not a diagnosis solve.
+    #[allow(clippy::too_many_arguments)]
+    fn solve(
+        &mut self,
+        st: &Structure,
+        i: usize,
+        x: [f64; 3],
+        q_f: f64,
+        h: f64,
+        bd: &JointBounds,
+        en: Enforced,
+        warm: bool,
+        jerk: &mut [f64],
+    ) -> JointOutcome {
+        match self {
+            Backend::ActiveSet(s) => s.solve(st, i, x, q_f, h, R_WEIGHT, bd, en, warm, jerk),
+            Backend::Clarabel(qps) => qps[i].solve(st, x, q_f, h, R_WEIGHT, bd, en, jerk),
+        }
+    }
+}
+
+/// The MPC planner: the 7 per-joint QPs, built once; every [`Planner::plan`] updates them in
+/// place. No transport, no clock: the caller gives `t_k` and `T_F`.
 #[derive(Debug)]
 pub struct Planner {
     cfg: PlannerConfig,
     limits: PlanningLimits,
     st: Structure,
-    qps: Vec<JointQp>,
+    backend: Backend,
     scratch: Plan,
 }
 
@@ -270,19 +301,26 @@ impl Planner {
     pub fn new(limits: &Limits, cfg: PlannerConfig) -> Result<Planner, ConfigError> {
         cfg.validate(limits)?;
         let st = Structure::new();
-        let qps = (0..NJ)
-            .map(|_| JointQp::new(&st, cfg.max_iter))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| ConfigError {
-                field: "solver".into(),
-                value: f64::NAN,
-                range: e,
-            })?;
+        let backend = match cfg.solver {
+            SolverKind::ActiveSet => {
+                Backend::ActiveSet(Box::new(ActiveSet::new(&st, cfg.max_iter)))
+            }
+            SolverKind::Clarabel => Backend::Clarabel(
+                (0..NJ)
+                    .map(|_| JointQp::new(&st, cfg.max_iter))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(|e| ConfigError {
+                        field: "solver".into(),
+                        value: f64::NAN,
+                        range: e,
+                    })?,
+            ),
+        };
         Ok(Planner {
             cfg,
             limits: PlanningLimits::new(limits, &cfg),
             st,
-            qps,
+            backend,
             scratch: Plan::hold([0.0; NJ], 0.0),
         })
     }
@@ -297,9 +335,17 @@ impl Planner {
         &self.limits
     }
 
-    /// Clarabel `solve()` calls made so far, over all joints (diagnosis re-solves included).
+    /// Joint QP solves made so far, over all joints (diagnosis re-solves included).
     pub fn solver_calls(&self) -> u64 {
-        self.qps.iter().map(|q| q.calls).sum()
+        match &self.backend {
+            Backend::ActiveSet(s) => s.calls,
+            Backend::Clarabel(qps) => qps.iter().map(|q| q.calls).sum(),
+        }
+    }
+
+    /// The solver in use.
+    pub fn solver(&self) -> SolverKind {
+        self.cfg.solver
     }
 
     /// Size of each joint QP: (variables, equality rows, inequality rows).
@@ -354,14 +400,15 @@ impl Planner {
         for i in 0..NJ {
             let xi = [x0.q[i], x0.dq[i], x0.ddq[i]];
             let bd = self.limits.joint(i);
-            match self.qps[i].solve(
+            match self.backend.solve(
                 &self.st,
+                i,
                 xi,
                 q_f[i],
                 h,
-                R_WEIGHT,
                 &bd,
                 Enforced::ALL,
+                true,
                 &mut jerk[i][..H],
             ) {
                 JointOutcome::Solved { iterations: it } => iterations = iterations.max(it),
@@ -415,14 +462,15 @@ impl Planner {
         let bd = self.limits.joint(i);
         let mut jerk = [0.0; H];
         matches!(
-            self.qps[i].solve(
+            self.backend.solve(
                 &self.st,
+                i,
                 x,
                 q_f,
                 duration / H as f64,
-                R_WEIGHT,
                 &bd,
                 en,
+                false,
                 &mut jerk
             ),
             JointOutcome::Solved { .. }

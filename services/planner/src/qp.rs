@@ -37,7 +37,7 @@ const TIGHTEN: f64 = 1e-6;
 /// Clarabel's presolve would drop infinite rows and forbid in-place updates.
 const RELAX: f64 = 1e4;
 
-type RowU = SVector<f64, NU>;
+pub(crate) type RowU = SVector<f64, NU>;
 
 /// Which limit kinds are enforced (the others are relaxed, for the infeasibility diagnosis).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,27 +86,86 @@ pub(crate) struct JointBounds {
     pub jerk: f64,
 }
 
+/// One joint's problem in the time-scaled units: `σ`, the scaled initial state `x̃_0` and the
+/// scaled bounds of each limit kind (tightened by [`TIGHTEN`], or relaxed by [`RELAX`] when not
+/// enforced). Both solvers build their problem from it, so they solve the same QP.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Scaled {
+    pub sigma: f64,
+    pub xt: Vector3<f64>,
+    /// `(lo, hi)` of a constraint point's value, by [`CpRow::kind_index`]: q, q̇, q̈, jerk.
+    pub bounds: [(f64, f64); 4],
+}
+
+impl Scaled {
+    pub fn new(x0: [f64; 3], q_f: f64, h: f64, bd: &JointBounds, enforced: Enforced) -> Scaled {
+        // σ: the magnitude of the motion still to do, so that the scaled problem is O(1) from
+        // the first replan (Δq ~ 1 rad) down to the last ones (Δq ~ 1e-5 rad). Floor: 1e-6 of
+        // what one step at the velocity limit covers.
+        let sigma = (x0[0] - q_f)
+            .abs()
+            .max(h * x0[1].abs())
+            .max(h * h * x0[2].abs())
+            .max(1e-6 * h * bd.dq)
+            .max(f64::MIN_POSITIVE);
+        let xt = Vector3::new(
+            (x0[0] - q_f) / sigma,
+            h * x0[1] / sigma,
+            h * h * x0[2] / sigma,
+        );
+        let sym = |lim: f64, on: bool| {
+            let v = lim / sigma * if on { 1.0 - TIGHTEN } else { RELAX };
+            (-v, v)
+        };
+        let dq_lim = if enforced.dq { bd.dq } else { bd.dq * RELAX };
+        let width = bd.q_max - bd.q_min;
+        let (lo, hi) = if enforced.q {
+            (bd.q_min + TIGHTEN * width, bd.q_max - TIGHTEN * width)
+        } else {
+            (bd.q_min - RELAX * width, bd.q_max + RELAX * width)
+        };
+        // Clip to what the velocity bound lets the control points reach (|Δb| ≤ h q̇/4 per
+        // control point, so ≤ H h q̇ over the horizon): the same feasible set, but no huge
+        // entries in the bounds when σ is small.
+        let reach = 1.5 * H as f64 * h * dq_lim / sigma;
+        let position = (
+            ((lo - q_f) / sigma).max(xt[0] - reach),
+            ((hi - q_f) / sigma).min(xt[0] + reach),
+        );
+        Scaled {
+            sigma,
+            xt,
+            bounds: [
+                position,
+                sym(h * bd.dq, enforced.dq),
+                sym(h * h * bd.ddq, enforced.ddq),
+                sym(h * h * h * bd.jerk, enforced.jerk),
+            ],
+        }
+    }
+}
+
 /// One constraint "point": a Bernstein control point of a segment polynomial, or a jerk knot.
 /// Its value is `c · (x̃_j, ũ_j, ũ_{j+1})` for segment `j`.
 #[derive(Debug, Clone)]
-struct CpRow {
-    kind: LimitKind,
-    seg: usize,
-    c: [f64; 5],
-    /// Row scale (1/max|c|), applied to the row and its bounds.
-    scale: f64,
+pub(crate) struct CpRow {
+    pub kind: LimitKind,
+    pub seg: usize,
+    pub c: [f64; 5],
+    /// Row scale (1/max|c|), applied to the row and its bounds (Clarabel's rows).
+    pub scale: f64,
 }
 
 /// The constant part of the problem, shared by the 7 joints.
 #[derive(Debug)]
 pub(crate) struct Structure {
     /// `T_j = Φ̃ʲ`, `j = 0..=H`.
-    t: Vec<Matrix3<f64>>,
+    pub t: Vec<Matrix3<f64>>,
     /// `S_j`, `j = 0..=H`: `x̃_j = T_j x̃_0 + S_j ũ`.
-    s: Vec<SMatrix<f64, 3, NU>>,
-    rows: Vec<CpRow>,
+    pub s: Vec<SMatrix<f64, 3, NU>>,
+    pub rows: Vec<CpRow>,
     /// Minimum-norm right inverse of the terminal map `E = S_H`: `Eᵀ(EEᵀ)⁻¹`.
-    e_pinv: SMatrix<f64, NU, 3>,
+    pub e_pinv: SMatrix<f64, NU, 3>,
     a: CscMatrix<f64>,
 }
 
@@ -129,6 +188,18 @@ fn bernstein(a: &[[f64; 5]]) -> Vec<[f64; 5]> {
             b
         })
         .collect()
+}
+
+impl CpRow {
+    /// Index into [`Scaled::bounds`].
+    pub fn kind_index(&self) -> usize {
+        match self.kind {
+            LimitKind::Position => 0,
+            LimitKind::Velocity => 1,
+            LimitKind::Acceleration => 2,
+            _ => 3,
+        }
+    }
 }
 
 impl Structure {
@@ -257,6 +328,23 @@ impl Structure {
         }
     }
 
+    /// Writes the solution `ũ` as jerk knots (rad/s³) into `jerk[..H]`, after the exact
+    /// minimum-norm projection onto the terminal equality (eq. 11):
+    /// `ũ += Eᵀ(EEᵀ)⁻¹(x̃_goal − T_H x̃_0 − E ũ)`, so that it is met to rounding, not to the
+    /// solver's tolerance. False (nothing written) if `ũ` is not finite.
+    pub fn write_jerk(&self, sc: &Scaled, h: f64, mut u: RowU, jerk: &mut [f64]) -> bool {
+        if u.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        let res = -(self.t[H] * sc.xt) - self.s[H] * u;
+        u += self.e_pinv * res;
+        let back = sc.sigma / (h * h * h);
+        for (dst, v) in jerk.iter_mut().zip(u.iter()) {
+            *dst = v * back;
+        }
+        true
+    }
+
     /// (variables, equality rows, inequality rows) of each joint QP.
     pub fn size(&self) -> (usize, usize, usize) {
         (NV, NEQ, 2 * self.rows.len())
@@ -365,6 +453,14 @@ impl JointQp {
             // Measured: halves the solve time; accuracy is restored by the exact terminal
             // projection and guarded by the post-solve control-point check.
             .iterative_refinement_enable(false)
+            // The reference of the active-set solver: tighter than Clarabel's defaults (gap
+            // 1e-8, which left the cost up to 4e-6 above the exact optimum on bound-active
+            // replans). 1e-12 ends in `InsufficientProgress` on a tenth of them; this costs no
+            // measurable time (p50 5.0 ms either way).
+            .tol_gap_abs(1e-11)
+            .tol_gap_rel(1e-11)
+            .tol_feas(1e-9)
+            .tol_ktratio(1e-8)
             .build()
             .map_err(|e| e.to_string())?;
         let solver = DefaultSolver::new(&p, &q_vec, &st.a, &b, &cones, settings)
@@ -400,59 +496,17 @@ impl JointQp {
         enforced: Enforced,
         jerk: &mut [f64],
     ) -> JointOutcome {
-        // σ: the magnitude of the motion still to do, so that the scaled problem is O(1) from
-        // the first replan (Δq ~ 1 rad) down to the last ones (Δq ~ 1e-5 rad). Floor: 1e-6 of
-        // what one step at the velocity limit covers.
-        let sigma = (x0[0] - q_f)
-            .abs()
-            .max(h * x0[1].abs())
-            .max(h * h * x0[2].abs())
-            .max(1e-6 * h * bd.dq)
-            .max(f64::MIN_POSITIVE);
-        let xt = Vector3::new(
-            (x0[0] - q_f) / sigma,
-            h * x0[1] / sigma,
-            h * h * x0[2] / sigma,
-        );
+        let sc = Scaled::new(x0, q_f, h, bd, enforced);
+        let xt = sc.xt;
 
         // Cost: diagonal, no linear term (x̃_0 enters through the constraints only).
         diag_values(h.powi(4) / r, h * h / r, &mut self.p_vals);
 
-        // Bounds (scaled), tightened by TIGHTEN, or relaxed by RELAX.
-        let sym = |lim: f64, on: bool| {
-            let v = lim / sigma * if on { 1.0 - TIGHTEN } else { RELAX };
-            (-v, v)
-        };
-        let dq_lim = if enforced.dq { bd.dq } else { bd.dq * RELAX };
-        let (vlo, vhi) = sym(h * bd.dq, enforced.dq);
-        let (alo, ahi) = sym(h * h * bd.ddq, enforced.ddq);
-        let (jlo, jhi) = sym(h * h * h * bd.jerk, enforced.jerk);
-        let (plo, phi) = {
-            let width = bd.q_max - bd.q_min;
-            let (lo, hi) = if enforced.q {
-                (bd.q_min + TIGHTEN * width, bd.q_max - TIGHTEN * width)
-            } else {
-                (bd.q_min - RELAX * width, bd.q_max + RELAX * width)
-            };
-            // Clip to what the velocity bound lets the control points reach (|Δb| ≤ h q̇/4 per
-            // control point, so ≤ H h q̇ over the horizon): the same feasible set, but no huge
-            // entries in b when σ is small.
-            let reach = 1.5 * H as f64 * h * dq_lim / sigma;
-            (
-                ((lo - q_f) / sigma).max(xt[0] - reach),
-                ((hi - q_f) / sigma).min(xt[0] + reach),
-            )
-        };
         let phi_x0 = st.t[1] * xt;
         self.b[..NEQ].fill(0.0);
         self.b[..3].copy_from_slice(phi_x0.as_slice());
         for (k, row) in st.rows.iter().enumerate() {
-            let (lo, hi) = match row.kind {
-                LimitKind::Position => (plo, phi),
-                LimitKind::Velocity => (vlo, vhi),
-                LimitKind::Acceleration => (alo, ahi),
-                _ => (jlo, jhi),
-            };
+            let (lo, hi) = sc.bounds[row.kind_index()];
             let o = if row.seg == 0 {
                 row.scale * (row.c[0] * xt[0] + row.c[1] * xt[1] + row.c[2] * xt[2])
             } else {
@@ -489,16 +543,9 @@ impl JointQp {
             }
             _ => return JointOutcome::Failed(SolverFailure::Other),
         }
-        let mut u = RowU::from_column_slice(&sol.x[..NU]);
-        if u.iter().any(|v| !v.is_finite()) {
+        let u = RowU::from_column_slice(&sol.x[..NU]);
+        if !st.write_jerk(&sc, h, u, jerk) {
             return JointOutcome::Failed(SolverFailure::NumericalError);
-        }
-        // Terminal projection (eq. 11 met to rounding, not to the solver tolerance).
-        let res = -(st.t[H] * xt) - st.s[H] * u;
-        u += st.e_pinv * res;
-        let back = sigma / (h * h * h);
-        for (dst, v) in jerk.iter_mut().zip(u.iter()) {
-            *dst = v * back;
         }
         JointOutcome::Solved {
             iterations: sol.iterations,
