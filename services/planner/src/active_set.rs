@@ -625,6 +625,135 @@ mod tests {
             .collect()
     }
 
+    /// Random joint problems (scaled-free inputs in physical units) of every kind: far goals,
+    /// moving initial states, short horizons.
+    fn cases(n: usize) -> Vec<([f64; 3], f64, f64)> {
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|_| {
+                let q0 = -2.5 + 5.0 * rnd();
+                let dq0 = (rnd() - 0.5) * 3.0 * rnd();
+                let ddq0 = (rnd() - 0.5) * 10.0 * rnd();
+                let qf = -2.5 + 5.0 * rnd();
+                let h = 0.002 + 0.25 * rnd() * rnd();
+                ([q0, dq0, ddq0], qf, h)
+            })
+            .collect()
+    }
+
+    const BD: JointBounds = JointBounds {
+        q_min: -2.8973,
+        q_max: 2.8973,
+        dq: 2.175,
+        ddq: 15.0,
+        jerk: 7500.0,
+    };
+
+    /// The KKT conditions of a solution, checked in the jerk knots `ũ` (25) with the rows and
+    /// the cost gradient built from the `Structure` maps, not from `Condensed`: every point
+    /// within its bound, the terminal state met, and the cost gradient a combination of the
+    /// active rows (multipliers of the right sign) and the terminal rows, by least squares.
+    #[test]
+    fn solutions_meet_the_kkt_conditions() {
+        let st = Structure::new();
+        let mut s = ActiveSet::new(&st, 200);
+        let (mut solved, mut infeasible, mut most_active) = (0, 0, 0);
+        for (x0, qf, h) in cases(3000) {
+            let mut jerk = [0.0; H];
+            let out = s.solve(&st, 0, x0, qf, h, 1e-3, &BD, Enforced::ALL, true, &mut jerk);
+            match out {
+                JointOutcome::Solved { .. } => solved += 1,
+                JointOutcome::Infeasible => {
+                    infeasible += 1;
+                    continue;
+                }
+                JointOutcome::Failed(f) => panic!("{x0:?} {qf} {h}: {f:?}"),
+            }
+            let sc = Scaled::new(x0, qf, h, &BD, Enforced::ALL);
+            let u = RowU::from_iterator(jerk.iter().map(|v| v * h * h * h / sc.sigma));
+            let xt = sc.xt;
+            let term = st.t[H] * xt + st.s[H] * u;
+            assert!(term.abs().max() < 1e-9, "terminal state {term}");
+            let g = points(&st, &xt, &u);
+            for (r, row) in st.rows.iter().enumerate() {
+                let (lo, hi) = sc.bounds[row.kind_index()];
+                let tol = 1e-8 * (1.0 + lo.abs().max(hi.abs()));
+                assert!(
+                    g[r] >= lo - tol && g[r] <= hi + tol,
+                    "row {r}: {} not in [{lo}, {hi}]",
+                    g[r]
+                );
+            }
+            // ∇f(ũ) = ũ + Σ_j S_jᵀ W x̃_j, W = diag(0, h⁴/r, h²/r).
+            let (w2, w3) = (h.powi(4) / 1e-3, h * h / 1e-3);
+            let mut grad = u;
+            for j in 1..=H {
+                let x = st.t[j] * xt + st.s[j] * u;
+                grad += st.s[j].row(1).transpose() * (w2 * x[1])
+                    + st.s[j].row(2).transpose() * (w3 * x[2]);
+            }
+            let act = &s.warm[0];
+            most_active = most_active.max(act.len);
+            let cols = 3 + act.len;
+            let mut a = nalgebra::DMatrix::<f64>::zeros(NU, cols);
+            for k in 0..3 {
+                a.set_column(k, &st.s[H].row(k).transpose());
+            }
+            for (i, b) in act.set[..act.len].iter().enumerate() {
+                let row = &st.rows[b.row as usize];
+                let j = row.seg;
+                let cx = Vector3::new(row.c[0], row.c[1], row.c[2]);
+                let mut a_u: RowU = (cx.transpose() * st.s[j]).transpose();
+                a_u[j] += row.c[3];
+                if j + 1 < NU {
+                    a_u[j + 1] += row.c[4];
+                }
+                // ∇f = λ ∇g with λ ≥ 0 at a lower bound (g ≥ lo), λ ≤ 0 at an upper one.
+                a.set_column(3 + i, &a_u);
+            }
+            let gd = nalgebra::DVector::from_column_slice(grad.as_slice());
+            let svd = a.clone().svd(true, true);
+            let lam = svd.solve(&gd, 1e-14).expect("least squares");
+            let res = &a * &lam - &gd;
+            assert!(
+                res.amax() <= 1e-7 * (1.0 + gd.amax()),
+                "stationarity residual {} (gradient {})",
+                res.amax(),
+                gd.amax()
+            );
+            for (i, b) in act.set[..act.len].iter().enumerate() {
+                let l = lam[3 + i] * if b.upper { -1.0 } else { 1.0 };
+                assert!(l >= -1e-7 * (1.0 + gd.amax()), "multiplier {l} of {b:?}");
+            }
+        }
+        eprintln!("{solved} solved ({most_active} active at most), {infeasible} infeasible");
+        assert!(solved > 1000 && infeasible > 10);
+    }
+
+    /// Infeasible exactly when Clarabel (the reference) says so, on the same random problems.
+    #[test]
+    fn infeasible_exactly_when_clarabel_says_so() {
+        let st = Structure::new();
+        let mut s = ActiveSet::new(&st, 200);
+        let mut c = crate::qp::JointQp::new(&st, 100).expect("clarabel");
+        let mut n = [0usize; 2];
+        for (x0, qf, h) in cases(600) {
+            let mut jerk = [0.0; H];
+            let a = s.solve(&st, 0, x0, qf, h, 1e-3, &BD, Enforced::ALL, true, &mut jerk);
+            let b = c.solve(&st, x0, qf, h, 1e-3, &BD, Enforced::ALL, &mut jerk);
+            let inf = |o: JointOutcome| matches!(o, JointOutcome::Infeasible);
+            assert_eq!(inf(a), inf(b), "{x0:?} → {qf} with h = {h}: {a:?} vs {b:?}");
+            n[usize::from(inf(a))] += 1;
+        }
+        eprintln!("{} feasible, {} infeasible", n[0], n[1]);
+    }
+
     #[test]
     fn condensed_maps_are_exact() {
         let st = Structure::new();
