@@ -27,7 +27,7 @@ use unstuck_runtime::{ConfigFile, Ipc, Topic};
 use unstuck_dashboards::Series;
 
 use crate::scenario::{Fault, LoopMode, Scenario, DEFAULT_SCENARIO};
-use crate::summary::{ProcessReport, RunContext, Summary};
+use crate::summary::{Observed, ProcessReport, RunContext, Summary};
 
 /// The processes, in start order (the bridge last: it starts the clock). The recorder runs
 /// unless `--no-record` (and no `--connect`).
@@ -445,6 +445,20 @@ struct Proc {
     killed_by_fault: bool,
     /// Niceness the process runs at (0: the launcher's).
     nice: i32,
+    /// CPU time (s) read just before it was stopped.
+    cpu_s: Option<f64>,
+}
+
+/// CPU time (user + system, s) of a running process, from `/proc/PID/stat` (fields 14 and 15,
+/// in USER_HZ = 100 ticks per second on Linux).
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) is in parentheses and may hold spaces: count after it.
+    let rest = &text[text.rfind(')')? + 1..];
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: f64 = fields.next()?.parse().ok()?;
+    let stime: f64 = fields.next()?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -470,6 +484,7 @@ impl Proc {
             exit: None,
             killed_by_fault: false,
             nice,
+            cpu_s: None,
         }
     }
 
@@ -550,6 +565,7 @@ impl Proc {
         if self.child.is_none() {
             return;
         }
+        self.cpu_s = cpu_seconds(self.pid);
         self.signal(rustix::process::Signal::TERM);
         let deadline = Instant::now() + grace;
         while Instant::now() < deadline {
@@ -576,6 +592,7 @@ impl Proc {
             restarts: self.restarts,
             exit: self.exit.clone().unwrap_or_else(|| "running".into()),
             log: self.log.display().to_string(),
+            cpu_s: self.cpu_s,
         }
     }
 }
@@ -831,6 +848,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
 
     let mut series = Series::new((scenario.duration() / 1e-3) as usize + 16)?;
+    let mut observed = Observed::with_capacity((scenario.duration() / 1e-3) as usize + 16);
     let outcome = drive(
         &scenario,
         args.restart,
@@ -847,6 +865,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             friction: &friction,
         },
         &mut series,
+        &mut observed,
     );
     // After the bridge's `Finished` the recorder ends by itself (once the final friction
     // statistics are in and its file is flushed); otherwise, and for the others, SIGTERM (the
@@ -890,6 +909,19 @@ pub fn run(args: &RunArgs) -> Result<()> {
         mode_switches: outcome.mode_switches,
         replans: outcome.planner.map(|s| s.replans).unwrap_or(0),
         replan_failures: outcome.planner.map(|s| s.failures).unwrap_or(0),
+        metaperiod_ticks: outcome.planner.map(|s| s.metaperiod_ticks),
+        delay_ticks: outcome.planner.map(|s| s.delay_ticks),
+        run_wall_s: outcome.run_wall_s,
+        nullspace_drift: observed.drift(
+            &panda,
+            scenario.tf,
+            &scenario.pushes,
+            outcome.planner.map_or(0, |s| u64::from(s.delay_ticks)),
+        ),
+        pushes: observed.push_recoveries(
+            &scenario.pushes,
+            outcome.planner.map_or(0, |s| u64::from(s.delay_ticks)),
+        ),
         wall_s: wall.elapsed().as_secs_f64(),
         events: outcome.events.clone(),
         processes: procs
@@ -976,6 +1008,8 @@ struct Outcome {
     mode_switches: u64,
     events: Vec<String>,
     friction: Option<FrictionStatsMsg>,
+    /// Wall time from the bridge's start to its end (s).
+    run_wall_s: f64,
 }
 
 fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
@@ -996,6 +1030,7 @@ fn drive(
     goals: &unstuck_runtime::GoalClient,
     obs: Observers<'_>,
     series: &mut Series,
+    observed: &mut Observed,
 ) -> Result<Outcome> {
     let mut out = Outcome::default();
     let (bridge, others) = procs.split_last_mut().expect("the bridge is last");
@@ -1021,6 +1056,7 @@ fn drive(
         Some(_) => {}
     }
     bridge.start()?;
+    let run_start = Instant::now();
 
     let mut faults: Vec<(Fault, bool, Option<f64>)> = scenario
         .faults
@@ -1050,6 +1086,7 @@ fn drive(
         })?;
         drain(obs.modes, |m| {
             series.on_mode(&m);
+            observed.on_mode(&m);
             out.mode_switches = out.mode_switches.max(m.switches);
             if let Ok((mode, prev, reason)) = m.validate() {
                 out.events.push(format!(
@@ -1065,9 +1102,11 @@ fn drive(
         drain(obs.states, |s| {
             now = now.max(s.time);
             series.on_state(&s);
+            observed.on_state(&s);
         })?;
         drain(obs.trajectories, |t| {
             series.on_trajectory(&t);
+            observed.on_trajectory(&t);
             out.plan_misses = out.plan_misses.max(t.plan_misses)
         })?;
         // Read every topic all along: an iceoryx2 subscriber that never reads has no open
@@ -1124,6 +1163,7 @@ fn drive(
             }
         }
         if let Some(status) = bridge.poll() {
+            out.run_wall_s = run_start.elapsed().as_secs_f64();
             // Last reports and events.
             std::thread::sleep(Duration::from_millis(20));
             drain(obs.reports, |r| out.report = Some(r))?;

@@ -4,7 +4,8 @@
 
 use serde::Serialize;
 use unstuck_model::{JointVec, Panda, NJ};
-use unstuck_msgs::RunReport;
+use unstuck_msgs::{Mode, ModeEvent, RunReport, StateMsg, TrajectoryMsg, NO_TICK, TICK};
+use unstuck_sim::Push;
 
 /// Velocity below which a joint counts as still for the stiction exposure (rad/s); the bridge
 /// counts with the same threshold.
@@ -19,6 +20,190 @@ pub struct ProcessReport {
     /// Exit status as the launcher saw it ("0", "signal 9", "running" …).
     pub exit: String,
     pub log: String,
+    /// CPU time (user + system, s) of its last incarnation, read just before it was stopped;
+    /// null when it had already exited.
+    pub cpu_s: Option<f64>,
+}
+
+/// What the launcher saw of each tick (states, trajectories, mode events): the measures the
+/// bridge's run report does not have. The launcher is an observer; a tick it did not see is
+/// left out (the counts say how many were used).
+#[derive(Debug, Clone, Default)]
+pub struct Observed {
+    /// Measured q by tick.
+    q: Vec<Option<[f64; NJ]>>,
+    /// Trajectory by tick: q_mpc (the plan at t_{k+1}) and the plan's deploy tick.
+    traj: Vec<Option<([f64; NJ], u64)>>,
+    /// Mode events (tick, admittance), in tick order.
+    modes: Vec<(u64, bool)>,
+}
+
+/// The end-effector distance between the measured pose and the plan in force's (FK of the
+/// measured q at t_{k+1} against FK of the plan's q at t_{k+1}), over the motion, in trajectory
+/// mode on a plan made after the last intervention, pushes left out: the task-space drift that the null-space
+/// motion builds up between two replans (the closed loop removes it at each replan; with a
+/// replan on every tick at once).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Drift {
+    pub max_mm: f64,
+    pub rms_mm: f64,
+    /// Ticks measured.
+    pub ticks: u64,
+}
+
+/// How one scenario push ended: the times from its end (s) until the supervisor was back in
+/// trajectory mode and until the shaper was back on a plan made from a state at or after both.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PushRecovery {
+    /// The push's end (start + duration, s).
+    pub end_s: f64,
+    /// Whether the push switched the arm to admittance.
+    pub admittance: bool,
+    /// From the push's end to the switch back to trajectory mode (s); 0 without admittance,
+    /// negative when the switch came before the push's end; null if it never came.
+    pub back_in_trajectory_s: Option<f64>,
+    /// From the push's end to the first tick whose plan in force was planned from a state at
+    /// or after the push's end and the switch back (s); null if none came.
+    pub back_on_plan_s: Option<f64>,
+}
+
+fn slot<T: Copy>(v: &mut Vec<Option<T>>, tick: u64, x: T) {
+    let Ok(i) = usize::try_from(tick) else { return };
+    // A tick far beyond the run (a bad message) would cost memory for nothing.
+    if i > v.len() + 1_000_000 {
+        return;
+    }
+    if v.len() <= i {
+        v.resize(i + 1, None);
+    }
+    v[i] = Some(x);
+}
+
+impl Observed {
+    /// Room for `ticks` ticks.
+    pub fn with_capacity(ticks: usize) -> Self {
+        Observed {
+            q: Vec::with_capacity(ticks),
+            traj: Vec::with_capacity(ticks),
+            modes: Vec::new(),
+        }
+    }
+
+    /// A state (invalid ones are ignored).
+    pub fn on_state(&mut self, s: &StateMsg) {
+        if s.validate().is_ok() {
+            slot(&mut self.q, s.tick, s.q);
+        }
+    }
+
+    /// A trajectory (invalid ones and those without a plan are ignored).
+    pub fn on_trajectory(&mut self, t: &TrajectoryMsg) {
+        if t.validate().is_ok() && t.goal_id != 0 && t.plan_deploy_tick != NO_TICK {
+            slot(&mut self.traj, t.tick, (t.q_mpc, t.plan_deploy_tick));
+        }
+    }
+
+    /// A mode event (invalid ones are ignored).
+    pub fn on_mode(&mut self, e: &ModeEvent) {
+        if let Ok((mode, _, _)) = e.validate() {
+            self.modes.push((e.tick, mode == Mode::Admittance));
+            self.modes.sort_by_key(|m| m.0);
+        }
+    }
+
+    /// Whether command `k` was in admittance, and the tick of the last switch to trajectory at
+    /// or before `k` (0 if none).
+    fn mode_at(&self, k: u64) -> (bool, u64) {
+        let mut admittance = false;
+        let mut back = 0;
+        for &(t, a) in self.modes.iter().take_while(|m| m.0 <= k) {
+            admittance = a;
+            if !a {
+                back = t;
+            }
+        }
+        (admittance, back)
+    }
+
+    /// [`Drift`] over the ticks `k < t_f/1 ms`, leaving out each push from its start until the
+    /// arm is back on a plan ([`Observed::push_recoveries`]: the push moves the arm, not the
+    /// null-space motion). Null when no tick could be measured.
+    pub fn drift(
+        &self,
+        panda: &Panda,
+        t_f: f64,
+        pushes: &[Push],
+        delay_ticks: u64,
+    ) -> Option<Drift> {
+        let end = (t_f / TICK).round().max(0.0) as usize;
+        let pushed: Vec<(u64, u64)> = pushes
+            .iter()
+            .zip(self.push_recoveries(pushes, delay_ticks))
+            .map(|(p, r)| {
+                let back = r.end_s + r.back_on_plan_s.unwrap_or(f64::INFINITY);
+                let tick = |t: f64| (t / TICK).round().clamp(0.0, u64::MAX as f64) as u64;
+                (tick(p.start), tick(back))
+            })
+            .collect();
+        let (mut max, mut sum, mut n) = (0.0f64, 0.0, 0u64);
+        for k in 0..end.min(self.traj.len()) {
+            let (Some((q_mpc, deploy)), Some(Some(q))) = (self.traj[k], self.q.get(k + 1)) else {
+                continue;
+            };
+            let (admittance, back) = self.mode_at(k as u64);
+            let k_pushed = pushed.iter().any(|&(a, b)| (a..b).contains(&(k as u64)));
+            if admittance || deploy < back || k_pushed {
+                continue;
+            }
+            let a = panda.ee_pose(&JointVec::from(*q)).translation.vector;
+            let b = panda.ee_pose(&JointVec::from(q_mpc)).translation.vector;
+            let d = (a - b).norm() * 1e3;
+            max = max.max(d);
+            sum += d * d;
+            n += 1;
+        }
+        (n > 0).then(|| Drift {
+            max_mm: max,
+            rms_mm: (sum / n as f64).sqrt(),
+            ticks: n,
+        })
+    }
+
+    /// [`PushRecovery`] of each push; `delay_ticks`: the planner's δ (a plan deployed at `d`
+    /// was planned from state `d − δ`).
+    pub fn push_recoveries(&self, pushes: &[Push], delay_ticks: u64) -> Vec<PushRecovery> {
+        pushes
+            .iter()
+            .map(|p| {
+                let end_s = p.start + p.duration;
+                let start = (p.start / TICK).round().max(0.0) as u64;
+                let end = (end_s / TICK).round().max(0.0) as u64;
+                let entered = self
+                    .modes
+                    .iter()
+                    .find(|m| m.1 && m.0 >= start && m.0 <= end);
+                let back = entered.and_then(|e| self.modes.iter().find(|m| !m.1 && m.0 > e.0));
+                let back_in = match (entered, back) {
+                    (None, _) => Some(0.0),
+                    (Some(_), Some(b)) => Some((b.0 as f64 - end as f64) * TICK),
+                    (Some(_), None) => None,
+                };
+                let from = end.max(back.map_or(0, |b| b.0));
+                let on_plan = (from as usize..self.traj.len()).find_map(|k| {
+                    let (_, deploy) = self.traj[k]?;
+                    let (admittance, _) = self.mode_at(k as u64);
+                    (!admittance && deploy >= from + delay_ticks)
+                        .then(|| (k as f64 - end as f64) * TICK)
+                });
+                PushRecovery {
+                    end_s,
+                    admittance: entered.is_some(),
+                    back_in_trajectory_s: back_in,
+                    back_on_plan_s: on_plan,
+                }
+            })
+            .collect()
+    }
 }
 
 /// The JSON summary of one run.
@@ -55,6 +240,20 @@ pub struct Summary {
     pub rate_limited_commands: u64,
     pub replans: u64,
     pub replan_failures: u64,
+    /// The planner's replanning period and planning delay δ, in 1 ms ticks (its status);
+    /// null if it never reported.
+    pub metaperiod_ticks: Option<u32>,
+    pub delay_ticks: Option<u32>,
+    /// The planner process's CPU time (s), its share of one core over the run (bridge start to
+    /// end) and per replan (µs); null when it could not be read.
+    pub planner_cpu_s: Option<f64>,
+    pub planner_cpu_share: Option<f64>,
+    pub planner_cpu_per_replan_us: Option<f64>,
+    /// Closed-loop null-space drift ([`Drift`]): end-effector distance between the measured
+    /// pose and the plan in force's, over [0, T_F] in trajectory mode (mm); null without data.
+    pub nullspace_drift: Option<Drift>,
+    /// One entry per scenario push ([`PushRecovery`]).
+    pub pushes: Vec<PushRecovery>,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
@@ -89,6 +288,12 @@ pub struct RunContext {
     pub mode_switches: u64,
     pub replans: u64,
     pub replan_failures: u64,
+    pub metaperiod_ticks: Option<u32>,
+    pub delay_ticks: Option<u32>,
+    /// Wall time from the bridge's start to its end (s).
+    pub run_wall_s: f64,
+    pub nullspace_drift: Option<Drift>,
+    pub pushes: Vec<PushRecovery>,
     pub wall_s: f64,
     pub events: Vec<String>,
     pub processes: Vec<ProcessReport>,
@@ -113,6 +318,17 @@ impl Summary {
                 report.still_ticks[i] as f64 / report.window_ticks as f64
             }
         });
+        let planner_cpu_s = ctx
+            .processes
+            .iter()
+            .find(|p| p.name == "planner")
+            .and_then(|p| p.cpu_s);
+        let planner_cpu_share = planner_cpu_s
+            .filter(|_| ctx.run_wall_s > 0.0)
+            .map(|c| c / ctx.run_wall_s);
+        let planner_cpu_per_replan_us = planner_cpu_s
+            .filter(|_| ctx.replans > 0)
+            .map(|c| c * 1e6 / ctx.replans as f64);
         Summary {
             scenario: ctx.scenario,
             backend: ctx.backend,
@@ -142,6 +358,13 @@ impl Summary {
             rate_limited_commands: report.rate_limited_commands,
             replans: ctx.replans,
             replan_failures: ctx.replan_failures,
+            metaperiod_ticks: ctx.metaperiod_ticks,
+            delay_ticks: ctx.delay_ticks,
+            planner_cpu_s,
+            planner_cpu_share,
+            planner_cpu_per_replan_us,
+            nullspace_drift: ctx.nullspace_drift,
+            pushes: ctx.pushes,
             latency_p50_us: report.latency_p50_us,
             latency_p99_us: report.latency_p99_us,
             latency_max_us: report.latency_max_us,
@@ -202,6 +425,38 @@ impl Summary {
             self.safe_stops,
             self.reflexes
         );
+        if let (Some(m), Some(d)) = (self.metaperiod_ticks, self.delay_ticks) {
+            let cpu = match (self.planner_cpu_s, self.planner_cpu_share) {
+                (Some(c), Some(f)) => format!(
+                    "   CPU {c:.2} s ({:.0} % of a core, {:.0} µs per replan)",
+                    f * 100.0,
+                    self.planner_cpu_per_replan_us.unwrap_or(0.0)
+                ),
+                _ => String::new(),
+            };
+            out!("planner         metaperiod {m} ms, delay {d} ms{cpu}");
+        }
+        if let Some(d) = &self.nullspace_drift {
+            out!(
+                "drift           {:.3} mm max, {:.3} mm rms (end effector vs plan in force, {} ticks)",
+                d.max_mm,
+                d.rms_mm,
+                d.ticks
+            );
+        }
+        for p in &self.pushes {
+            let s = |x: Option<f64>| x.map_or("never".to_string(), |v| format!("{v:+.3} s"));
+            out!(
+                "push            ends {:.3} s{}: back on a plan {}",
+                p.end_s,
+                if p.admittance {
+                    format!(", back in trajectory {}", s(p.back_in_trajectory_s))
+                } else {
+                    " (no admittance)".to_string()
+                },
+                s(p.back_on_plan_s)
+            );
+        }
         out!(
             "limits          {} violations   deadline misses {} (commands {}, plans {})   rate-limited {}",
             self.limit_violations,
@@ -281,6 +536,100 @@ mod tests {
             finished: 1,
             reserved: 0,
         }
+    }
+
+    fn traj(k: u64, q_mpc: [f64; NJ], deploy: u64) -> TrajectoryMsg {
+        TrajectoryMsg {
+            tick: k,
+            goal_id: 1,
+            plan_deploy_tick: deploy,
+            plan_misses: 0,
+            q_mpc,
+            dq_mpc: [0.0; NJ],
+            ddq_mpc: [0.0; NJ],
+            dq_ns: [0.0; NJ],
+            dq_ref: [0.0; NJ],
+            ns_unit: [0.0; NJ],
+            ns_scale: 0.0,
+            jacobian_rank: 6,
+            nullspace_on: 0,
+        }
+    }
+
+    fn mode(tick: u64, m: Mode) -> ModeEvent {
+        ModeEvent {
+            tick,
+            mode: m as u32,
+            previous: 1 - m as u32,
+            reason: 0,
+            reserved: 0,
+            tau_ext_max: 5.0,
+            switches: 1,
+        }
+    }
+
+    #[test]
+    fn drift_is_the_ee_distance_from_the_plan_and_pushes_are_timed_from_their_end() {
+        let p = Panda::from_embedded().expect("urdf");
+        let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+        let mut moved = q0;
+        moved[1] += 0.001; // about 0.5 mm at the flange
+        let d_moved = (p.ee_pose(&JointVec::from(moved)).translation.vector
+            - p.ee_pose(&JointVec::from(q0)).translation.vector)
+            .norm()
+            * 1e3;
+        let mut o = Observed::with_capacity(0);
+        // A plan every 100 ticks, deployed at its slot; δ = 20 ticks.
+        let deploy = |k: u64| k / 100 * 100;
+        // Ticks 0..1000 on the plan, except ticks 300..310 off it by `moved`; a push from
+        // 0.5 s to 0.6 s, admittance from tick 520 to 650, the next plan at 700 (state 680).
+        for k in 0..1000u64 {
+            let mut s = StateMsg::zeroed(k);
+            s.q = if (301..=310).contains(&k) { moved } else { q0 };
+            o.on_state(&s);
+            o.on_trajectory(&traj(k, q0, deploy(k)));
+        }
+        o.on_mode(&mode(520, Mode::Admittance));
+        o.on_mode(&mode(650, Mode::Trajectory));
+        let push = Push {
+            start: 0.5,
+            duration: 0.1,
+            ..Push::default()
+        };
+        let r = o.push_recoveries(std::slice::from_ref(&push), 20);
+        assert_eq!(r.len(), 1);
+        assert!(r[0].admittance);
+        assert!((r[0].back_in_trajectory_s.unwrap() - 0.05).abs() < 1e-9);
+        // The first tick whose plan was planned from state ≥ 650: the plan deployed at 700.
+        assert!((r[0].back_on_plan_s.unwrap() - 0.1).abs() < 1e-9);
+        // Off the plan at 10 ticks; the push (ticks 500..700) is left out even off the plan.
+        let mut pushed = o.clone();
+        for k in 500..700u64 {
+            let mut s = StateMsg::zeroed(k + 1);
+            s.q = moved;
+            pushed.on_state(&s);
+        }
+        let d = pushed.drift(&p, 1.0, &[push], 20).expect("drift");
+        assert!(
+            (d.max_mm - d_moved).abs() < 1e-9,
+            "{} vs {d_moved}",
+            d.max_mm
+        );
+        assert!((d.rms_mm - d_moved * (10.0 / d.ticks as f64).sqrt()).abs() < 1e-9);
+        assert_eq!(d.ticks, 1000 - 200 - 1, "tick 999 has no state 1000");
+        // A push without admittance: back on the first plan planned from a state after it.
+        let r = o.push_recoveries(
+            &[Push {
+                start: 0.8,
+                duration: 0.05,
+                ..Push::default()
+            }],
+            20,
+        );
+        assert!(!r[0].admittance);
+        assert_eq!(r[0].back_in_trajectory_s, Some(0.0));
+        // Ends at tick 850; the plan deployed at 900 was planned from state 880 ≥ 850.
+        assert!((r[0].back_on_plan_s.unwrap() - 0.05).abs() < 1e-9);
     }
 
     #[test]
