@@ -23,8 +23,10 @@
 //! Asserted for every case: the same status (`Ok` vs `Err`; for errors the same [`PlanError`]
 //! variant; for `Infeasible` the same joint and limit; input errors the same message); for solved
 //! cases the cost (`SolveInfo::cost`) within 1e-6 relative and every jerk knot within 1e-6 of the
-//! largest |jerk| of that joint's plan plus an absolute floor [`knot_floor`]. All mismatches are
-//! collected, the first ones printed. Each test prints (eprintln) how many cases of which outcome it
+//! largest |jerk| of that joint's plan plus an absolute floor [`knot_floor`] — unless the default
+//! solver's plan of that joint has the lower cost, i.e. Clarabel is the one short of the optimum
+//! ([`ARBITRATE_BY_COST`]; counted and printed). All mismatches are collected, the first ones
+//! printed. Each test prints (eprintln) how many cases of which outcome it
 //! compared and the worst differences:
 //!
 //! `cargo test -p unstuck-planner --test solver_agreement -- --nocapture`
@@ -40,10 +42,10 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use unstuck_model::{JointVec, Limits, Panda, NJ};
 use unstuck_planner::{
     initial_state, JointState, Mpc, PlanError, Planner, PlannerConfig, PlanningLimits, Schedule,
-    SolveInfo, SolverKind,
+    SolveInfo, SolverKind, R_WEIGHT,
 };
 use unstuck_sim::{Command, Push, RobotMode, Sim, SimConfig};
-use unstuck_trajectory::{Plan, KNOTS};
+use unstuck_trajectory::{Plan, HORIZON as H, KNOTS};
 
 /// Cost agreement, relative to the reference cost.
 const COST_REL: f64 = 1e-6;
@@ -62,6 +64,24 @@ const KNOT_REL: f64 = 1e-6;
 /// the longest step (T_F = 6 s) — a thousandth of the encoder's resolution.
 fn knot_floor(h: f64, dq_max: f64) -> f64 {
     1e-12 * dq_max / (h * h)
+}
+
+/// Whether a jerk-knot difference beyond the tolerance is forgiven when the default solver's plan
+/// of that joint has the lower cost (eq. 10) than Clarabel's. Both plans passed the planner's
+/// exact limit check and each joint's QP is strongly convex, so the lower-cost plan is the closer
+/// to the unique optimum: the difference then measures the reference's shortfall, not an error of
+/// the default solver (whose own distance to the optimum is bounded by the reference's). Measured
+/// against the first active-set solver (bba720a): 85 joints of ~2 500 cases, all at active
+/// velocity/acceleration bounds, knots up to 2.3e-4 of max |jerk| apart, Clarabel's cost higher
+/// in every one (by up to 8.7e-8 relative). `false` asserts the knots strictly.
+const ARBITRATE_BY_COST: bool = true;
+
+/// Cost (eq. 10) of joint `i` of a plan: `Σ_{j=1..H} q̇ⱼ² + q̈ⱼ² + r Σ_{j<H} uⱼ²`, as
+/// `SolveInfo::cost` sums it over the joints.
+fn joint_cost(p: &Plan, i: usize) -> f64 {
+    p.dq[i][1..].iter().map(|v| v * v).sum::<f64>()
+        + p.ddq[i][1..].iter().map(|v| v * v).sum::<f64>()
+        + R_WEIGHT * p.jerk[i][..H].iter().map(|v| v * v).sum::<f64>()
 }
 
 /// Most mismatches described in the failure message.
@@ -148,6 +168,11 @@ struct Compare {
     /// estimate).
     worst_required: f64,
     mismatches: usize,
+    /// Joints whose knots differ by more than the tolerance while the default solver's plan
+    /// has the lower cost (see [`ARBITRATE_BY_COST`]), and the worst of those differences
+    /// relative to the joint's max |jerk|.
+    reference_worse: usize,
+    worst_reference: f64,
     report: String,
     count_active: bool,
 }
@@ -166,6 +191,8 @@ impl Compare {
             worst_knot_tol: 0.0,
             worst_required: 0.0,
             mismatches: 0,
+            reference_worse: 0,
+            worst_reference: 0.0,
             report: String::new(),
             count_active: false,
         }
@@ -274,12 +301,24 @@ impl Compare {
                         self.worst_knot = (rel, format!("joint {} of {}", i + 1, here()));
                     }
                     if !(diff <= tol) {
-                        self.mismatch(format!(
-                            "jerk knots of joint {}: max |Δu| = {diff:.3e} rad/s³ > {tol:.3e} \
-                             (max |u| {scale:.3e}) {}",
-                            i + 1,
-                            here()
-                        ));
+                        // Both plans passed the planner's exact limit check and the joint's QP is
+                        // strongly convex (r > 0): the plan with the lower cost of that joint is
+                        // the closer to the unique optimum (|u − u*|² ≤ 2 (J(u) − J*)/μ).
+                        let (ja, jr) = (joint_cost(&pd, i), joint_cost(&pr, i));
+                        let rel_cost = (ja - jr) / jr.abs().max(COST_FLOOR);
+                        if ARBITRATE_BY_COST && ja < jr {
+                            self.reference_worse += 1;
+                            self.worst_reference = self.worst_reference.max(diff / scale);
+                        } else {
+                            self.mismatch(format!(
+                                "jerk knots of joint {}: max |Δu| = {diff:.3e} rad/s³ > {tol:.3e} \
+                                 (max |u| {scale:.3e}; joint cost {d} − clarabel = {rel_cost:.3e} \
+                                 relative) {}",
+                                i + 1,
+                                here(),
+                                d = SolverKind::default(),
+                            ));
+                        }
                     }
                 }
                 if self.count_active {
@@ -366,7 +405,9 @@ impl Compare {
             "solver agreement [{}]: {d} vs clarabel, {} cases{lines}\n  worst cost difference \
              {:.2e} relative; worst jerk-knot difference {:.2e} of the joint's max |jerk| ({:.2e} \
              of the tolerance); worst Infeasible.required difference {:.2e} (not asserted); {} \
-             mismatches\n  worst knots at: {}",
+             mismatches\n  {} joints where the knots differ by more than the tolerance but {d}'s plan \
+             has the lower cost (clarabel short of the optimum; worst {:.2e} of max |jerk|)\n  \
+             worst knots at: {}",
             self.name,
             total.cases,
             self.worst_cost.0,
@@ -374,6 +415,8 @@ impl Compare {
             self.worst_knot_tol,
             self.worst_required,
             self.mismatches,
+            self.reference_worse,
+            self.worst_reference,
             if self.worst_knot.1.is_empty() {
                 "-"
             } else {
@@ -876,19 +919,34 @@ fn the_comparison_catches_differences() {
     let info = cmp.case("same", &x0, &q_f, 0.0, 5.0).expect("solves");
     assert_eq!(cmp.mismatches, 0);
     let ok = Ok(info);
-    // One knot of joint 1 off by 1e-5 of the joint's largest |jerk|.
+    // The largest knot of joint 1 off by 1e-5 of itself, away from zero (a higher cost).
     let (pd, pr) = (cmp.plan_d, cmp.plan_r);
     let scale = pr.jerk[0].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-    cmp.plan_d.jerk[0][7] += 1e-5 * scale;
+    let k = (0..KNOTS)
+        .find(|&k| pr.jerk[0][k].abs() == scale)
+        .expect("largest knot");
+    let u = pr.jerk[0][k];
+    cmp.plan_d.jerk[0][k] += 1e-5 * scale * u.signum();
     cmp.judge("knot", "knot", &ok, &ok);
     assert_eq!(cmp.mismatches, 1);
+    // The same difference towards a lower cost: the reference is the one short of the optimum.
+    cmp.plan_d.jerk[0][k] = u - 1e-5 * scale * u.signum();
+    cmp.judge("knot", "knot", &ok, &ok);
+    assert_eq!(
+        (cmp.mismatches, cmp.reference_worse),
+        (
+            usize::from(!ARBITRATE_BY_COST) + 1,
+            usize::from(ARBITRATE_BY_COST)
+        )
+    );
+    let m = cmp.mismatches;
     cmp.plan_d = pd;
     cmp.judge("same", "same", &ok, &ok);
-    assert_eq!(cmp.mismatches, 1);
+    assert_eq!(cmp.mismatches, m);
     let mut dearer = info;
     dearer.cost *= 1.0 + 1e-5;
     cmp.judge("cost", "cost", &Ok(dearer), &ok);
-    assert_eq!(cmp.mismatches, 2);
+    assert_eq!(cmp.mismatches, m + 1);
     let inf = |joint, limit| {
         Err(PlanError::Infeasible {
             joint,
@@ -899,17 +957,17 @@ fn the_comparison_catches_differences() {
     };
     use unstuck_model::LimitKind::{Acceleration, Velocity};
     cmp.judge("status", "status", &inf(1, Velocity), &ok);
-    assert_eq!(cmp.mismatches, 3);
+    assert_eq!(cmp.mismatches, m + 2);
     cmp.judge("limit", "limit", &inf(1, Velocity), &inf(1, Acceleration));
-    assert_eq!(cmp.mismatches, 4);
+    assert_eq!(cmp.mismatches, m + 3);
     cmp.judge("joint", "joint", &inf(1, Velocity), &inf(2, Velocity));
-    assert_eq!(cmp.mismatches, 5);
+    assert_eq!(cmp.mismatches, m + 4);
     cmp.judge(
         "same error",
         "same error",
         &inf(4, Velocity),
         &inf(4, Velocity),
     );
-    assert_eq!(cmp.mismatches, 5);
+    assert_eq!(cmp.mismatches, m + 4);
     assert_eq!(pr.jerk, cmp.plan_r.jerk);
 }
