@@ -67,6 +67,28 @@ struct Condensed {
     nu: Vec<f64>,
     /// Per constraint point: `k_r`, its value is `a_r·v + k_r·x̃_0`.
     k: Vec<Vector3<f64>>,
+    /// The point types of a segment (the same coefficients in every segment), for the scan.
+    types: [PointType; TYPES],
+    /// `ν` of type `t` in segment `j` at `t·H + j`; 0 where the point does not exist (last
+    /// segment) or depends on `x̃_0` alone (never violated by a choice of `v`).
+    scan_nu: [f64; TYPES * H],
+    /// Constraint point of slot `t·H + j` (`u16::MAX`: none).
+    row_of: [u16; TYPES * H],
+    /// Slot `t·H + j` of each constraint point.
+    slot_of: Vec<u16>,
+    /// The points that depend on `x̃_0` alone (`ν = 0`).
+    fixed: Vec<usize>,
+}
+
+/// Kinds of constraint point per segment: q's b₁…b₄, q̇'s b₁…b₃, q̈'s b₁, b₂ and the jerk knot.
+const TYPES: usize = 10;
+
+/// One kind of constraint point: its coefficients over `(x̃_j, ũ_j, ũ_{j+1})` and limit.
+#[derive(Debug, Clone, Copy, Default)]
+struct PointType {
+    c: [f64; 5],
+    /// Index into [`Scaled::bounds`].
+    kind: usize,
 }
 
 impl Condensed {
@@ -139,6 +161,32 @@ impl Condensed {
             nu.push(inv);
             k.push(k_r);
         }
+        // Point types in the order of their first appearance (segment 0 has all 10).
+        let mut types = [PointType::default(); TYPES];
+        let mut n_types = 0;
+        let mut scan_nu = [0.0; TYPES * H];
+        let mut row_of = [u16::MAX; TYPES * H];
+        let mut slot_of = Vec::with_capacity(st.rows.len());
+        for (r, row) in st.rows.iter().enumerate() {
+            let kind = row.kind_index();
+            let t = match types[..n_types]
+                .iter()
+                .position(|ty| ty.kind == kind && ty.c == row.c)
+            {
+                Some(t) => t,
+                None => {
+                    assert!(n_types < TYPES, "more than {TYPES} point types");
+                    types[n_types] = PointType { c: row.c, kind };
+                    n_types += 1;
+                    n_types - 1
+                }
+            };
+            let slot = t * H + row.seg;
+            scan_nu[slot] = nu[r];
+            row_of[slot] = r as u16;
+            slot_of.push(slot as u16);
+        }
+        let fixed = (0..st.rows.len()).filter(|&r| nu[r] == 0.0).collect();
         Condensed {
             z,
             p,
@@ -150,6 +198,126 @@ impl Condensed {
             normals,
             nu,
             k,
+            types,
+            scan_nu,
+            row_of,
+            slot_of,
+            fixed,
+        }
+    }
+}
+
+impl Condensed {
+    /// The most violated constraint point at `v`, `(row, upper)`, by its distance in `v` (the
+    /// violation times `ν`), among those beyond [`FEAS_TOL`] and not active. Stage space: `ũ`,
+    /// the knot states by eq. (5), then each point type over all segments at once.
+    fn most_violated(&self, sc: &Scaled, up: &RowU, v: &VecN, w: &Work) -> Option<(usize, bool)> {
+        let u: RowU = up + self.z * v;
+        let (mut x0, mut x1, mut x2) = ([0.0; H], [0.0; H], [0.0; H]);
+        let mut u1 = [0.0; H];
+        (x0[0], x1[0], x2[0]) = (sc.xt[0], sc.xt[1], sc.xt[2]);
+        for j in 0..H - 1 {
+            let (a, b) = (u[j], u[j + 1]);
+            u1[j] = b;
+            // Φ̃ x + (Γ̃ − Γ̃₁) u_j + Γ̃₁ u_{j+1} (eq. 5 at h = 1).
+            x0[j + 1] = x0[j] + x1[j] + 0.5 * x2[j] + a / 8.0 + b / 24.0;
+            x1[j + 1] = x1[j] + x2[j] + a / 3.0 + b / 6.0;
+            x2[j + 1] = x2[j] + 0.5 * a + 0.5 * b;
+        }
+        let u0: &[f64] = u.as_slice();
+        let mut score = [0.0; TYPES * H];
+        for (t, ty) in self.types.iter().enumerate() {
+            let c = ty.c;
+            let (lo, hi) = sc.bounds[ty.kind];
+            let (tlo, thi) = (FEAS_TOL * (1.0 + lo.abs()), FEAS_TOL * (1.0 + hi.abs()));
+            let nu = &self.scan_nu[t * H..(t + 1) * H];
+            let out = &mut score[t * H..(t + 1) * H];
+            for j in 0..H {
+                let g = c[0] * x0[j] + c[1] * x1[j] + c[2] * x2[j] + c[3] * u0[j] + c[4] * u1[j];
+                let (a, b) = (lo - g, g - hi);
+                // Signed: negative for a point above its upper bound.
+                let s_lo = if a > tlo { a * nu[j] } else { 0.0 };
+                let s_hi = if b > thi { -b * nu[j] } else { 0.0 };
+                out[j] = s_lo + s_hi;
+            }
+        }
+        for b in &w.active[..w.q] {
+            score[self.slot_of[b.row as usize] as usize] = 0.0;
+        }
+        let (mut best, mut worst) = (usize::MAX, 0.0);
+        for (k, s) in score.iter().enumerate() {
+            if s.abs() > worst {
+                worst = s.abs();
+                best = k;
+            }
+        }
+        (best != usize::MAX).then(|| (self.row_of[best] as usize, score[best] < 0.0))
+    }
+
+    /// Normal `n` and right-hand side `b` of constraint `nᵀv ≥ b` for bound `bd`.
+    fn constraint(&self, st: &Structure, sc: &Scaled, bd: Bound) -> (VecN, f64) {
+        let r = bd.row as usize;
+        let (lo, hi) = sc.bounds[st.rows[r].kind_index()];
+        let off = self.k[r].dot(&sc.xt);
+        let n = self.normals[r];
+        let nu = self.nu[r];
+        if bd.upper {
+            (-n, -nu * (hi - off))
+        } else {
+            (n, nu * (lo - off))
+        }
+    }
+
+    /// Factors the warm active set, drops constraints until every multiplier is ≥ 0 and returns
+    /// the minimiser on that set: a dual feasible start.
+    fn warm_start(
+        &self,
+        st: &Structure,
+        sc: &Scaled,
+        j0: &MatN,
+        x_unc: &VecN,
+        warm: &Warm,
+        w: &mut Work,
+    ) -> VecN {
+        for &bd in &warm.set[..warm.len] {
+            if w.q == N {
+                break;
+            }
+            let (n, _) = self.constraint(st, sc, bd);
+            let d = w.jt_mul(j0, &n);
+            if !dependent(&d, w.q).0 {
+                w.add(j0, d, bd);
+            }
+        }
+        loop {
+            // y = R⁻ᵀ (b_A − N_Aᵀ x_unc), u = R⁻¹ y.
+            let mut y = VecN::zeros();
+            for i in 0..w.q {
+                let (n, b) = self.constraint(st, sc, w.active[i]);
+                y[i] = b - n.dot(x_unc);
+            }
+            w.rt_solve(&mut y);
+            let mut u = y;
+            w.r_solve(&mut u);
+            let mut worst = 0.0;
+            let mut l = usize::MAX;
+            for i in 0..w.q {
+                if u[i] < worst {
+                    worst = u[i];
+                    l = i;
+                }
+            }
+            if l == usize::MAX {
+                for i in 0..w.q {
+                    w.u[i] = u[i].max(0.0);
+                }
+                let mut x = *x_unc;
+                for i in 0..w.q {
+                    x.axpy(y[i], &w.j(j0).column(i), 1.0);
+                }
+                return x;
+            }
+            w.drop(l);
         }
     }
 }
@@ -190,43 +358,50 @@ pub(crate) struct ActiveSet {
     /// `L⁻ᵀ` of `H_r = L Lᵀ`.
     j0: MatN,
     warm: [Warm; NJ],
+    work: Work,
     /// Number of joint solves so far.
     pub calls: u64,
 }
 
-/// The working state of one solve (the method's `J`, `R`, active set and multipliers).
+/// The working state of one solve (the method's `J`, `R`, active set and multipliers), kept
+/// between solves so that a solve neither clears nor copies more than it uses.
+#[derive(Debug)]
 struct Work {
+    /// `J`; while `fresh`, `J = j0` (not copied until the first addition).
     j: MatN,
+    fresh: bool,
+    /// Only the upper triangle of the first `q` columns is ever read.
     r: MatN,
     q: usize,
     active: [Bound; N],
     /// Multipliers of the active set, plus the one of the constraint being added at `q`.
     u: [f64; N + 1],
-    /// Which rows are active (bit per row).
-    mask: [u64; 4],
 }
 
 impl Work {
-    fn new(j0: &MatN) -> Work {
+    fn new() -> Work {
         Work {
-            j: *j0,
+            j: MatN::identity(),
+            fresh: true,
             r: MatN::zeros(),
             q: 0,
             active: [Bound::default(); N],
             u: [0.0; N + 1],
-            mask: [0; 4],
         }
     }
 
-    fn is_active(&self, row: usize) -> bool {
-        self.mask[row / 64] & (1 << (row % 64)) != 0
+    /// An empty active set (`J = j0`).
+    fn reset(&mut self) {
+        self.q = 0;
+        self.fresh = true;
     }
 
-    fn set_mask(&mut self, row: usize, on: bool) {
-        if on {
-            self.mask[row / 64] |= 1 << (row % 64);
+    /// The current `J`.
+    fn j<'a>(&'a self, j0: &'a MatN) -> &'a MatN {
+        if self.fresh {
+            j0
         } else {
-            self.mask[row / 64] &= !(1 << (row % 64));
+            &self.j
         }
     }
 
@@ -244,19 +419,23 @@ impl Work {
     }
 
     /// `d = Jᵀ n`.
-    fn jt_mul(&self, n: &VecN) -> VecN {
-        self.j.tr_mul(n)
+    fn jt_mul(&self, j0: &MatN, n: &VecN) -> VecN {
+        self.j(j0).tr_mul(n)
     }
 
     /// Adds the constraint with `d = Jᵀ n` (already checked independent) at position `q`.
-    fn add(&mut self, mut d: VecN, b: Bound) {
+    fn add(&mut self, j0: &MatN, mut d: VecN, b: Bound) {
+        if self.fresh {
+            self.j = *j0;
+            self.fresh = false;
+        }
         let q = self.q;
         for k in (q + 1..N).rev() {
             let (x, y) = (d[k - 1], d[k]);
             if y == 0.0 {
                 continue;
             }
-            let hyp = x.hypot(y);
+            let hyp = (x * x + y * y).sqrt();
             let (c, s) = (x / hyp, y / hyp);
             d[k - 1] = hyp;
             d[k] = 0.0;
@@ -266,14 +445,12 @@ impl Work {
             self.r[(i, q)] = d[i];
         }
         self.active[q] = b;
-        self.set_mask(b.row as usize, true);
         self.q += 1;
     }
 
     /// Drops active constraint `l` (its multiplier too, shifting `u[l+1..=q]` down).
     fn drop(&mut self, l: usize) {
         let q = self.q;
-        self.set_mask(self.active[l].row as usize, false);
         for k in l..q - 1 {
             for i in 0..=k + 1 {
                 self.r[(i, k)] = self.r[(i, k + 1)];
@@ -290,7 +467,7 @@ impl Work {
             if y == 0.0 {
                 continue;
             }
-            let hyp = x.hypot(y);
+            let hyp = (x * x + y * y).sqrt();
             let (c, s) = (x / hyp, y / hyp);
             for col in k..q - 1 {
                 let (a, b) = (self.r[(k, col)], self.r[(k + 1, col)]);
@@ -343,6 +520,7 @@ impl ActiveSet {
             w3: 0.0,
             j0: MatN::identity(),
             warm: [Warm::default(); NJ],
+            work: Work::new(),
             calls: 0,
         }
     }
@@ -370,75 +548,6 @@ impl ActiveSet {
         true
     }
 
-    /// The value of every constraint point at `v` (stage space), and the most violated one:
-    /// `(row, upper, distance)`, the distance normalised by the row's length in `v`.
-    fn most_violated(
-        &self,
-        st: &Structure,
-        sc: &Scaled,
-        up: &RowU,
-        v: &VecN,
-        w: &Work,
-    ) -> Option<(usize, bool)> {
-        let u: RowU = up + self.c.z * v;
-        let mut xs = [Vector3::zeros(); H];
-        xs[0] = sc.xt;
-        for j in 0..H - 1 {
-            let x = xs[j];
-            let (u0, u1) = (u[j], u[j + 1]);
-            // Φ̃ x + (Γ̃ − Γ̃₁) u_j + Γ̃₁ u_{j+1} (eq. 5 at h = 1).
-            xs[j + 1] = Vector3::new(
-                x[0] + x[1] + 0.5 * x[2] + u0 / 8.0 + u1 / 24.0,
-                x[1] + x[2] + u0 / 3.0 + u1 / 6.0,
-                x[2] + 0.5 * u0 + 0.5 * u1,
-            );
-        }
-        let mut best: Option<(usize, bool)> = None;
-        let mut worst = 0.0;
-        for (r, row) in st.rows.iter().enumerate() {
-            if w.is_active(r) || self.c.nu[r] == 0.0 {
-                continue;
-            }
-            let j = row.seg;
-            let x = &xs[j];
-            let u1 = if j + 1 < NU { u[j + 1] } else { 0.0 };
-            let c = &row.c;
-            let g = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * u[j] + c[4] * u1;
-            let (lo, hi) = sc.bounds[row.kind_index()];
-            let (over, upper) = if g < lo {
-                (lo - g, false)
-            } else if g > hi {
-                (g - hi, true)
-            } else {
-                continue;
-            };
-            let bound = if upper { hi } else { lo };
-            if over <= FEAS_TOL * (1.0 + bound.abs()) {
-                continue;
-            }
-            let dist = over * self.c.nu[r];
-            if dist > worst {
-                worst = dist;
-                best = Some((r, upper));
-            }
-        }
-        best
-    }
-
-    /// Normal `n` and right-hand side `b` of constraint `nᵀv ≥ b` for bound `bd`.
-    fn constraint(&self, st: &Structure, sc: &Scaled, bd: Bound) -> (VecN, f64) {
-        let r = bd.row as usize;
-        let (lo, hi) = sc.bounds[st.rows[r].kind_index()];
-        let off = self.c.k[r].dot(&sc.xt);
-        let n = self.c.normals[r];
-        let nu = self.c.nu[r];
-        if bd.upper {
-            (-n, -nu * (hi - off))
-        } else {
-            (n, nu * (lo - off))
-        }
-    }
-
     /// Solves joint `joint` (same inputs and outputs as [`crate::qp::JointQp::solve`]). With
     /// `warm`, starts from and then keeps that joint's active set; without (the infeasibility
     /// diagnosis), starts cold and leaves the warm start alone.
@@ -460,35 +569,31 @@ impl ActiveSet {
         if !self.factor(h, r) {
             return JointOutcome::Failed(SolverFailure::NumericalError);
         }
+        let (c, j0, w) = (&self.c, &self.j0, &mut self.work);
         let sc = Scaled::new(x0, q_f, h, bd, enforced);
-        let g = (self.c.b1 + self.c.b2 * self.w2 + self.c.b3 * self.w3) * sc.xt;
-        let x_unc: VecN = -(self.j0 * self.j0.tr_mul(&g));
-        let up: RowU = self.c.p * sc.xt;
+        let g = (c.b1 + c.b2 * self.w2 + c.b3 * self.w3) * sc.xt;
+        let x_unc: VecN = -(j0 * j0.tr_mul(&g));
+        let up: RowU = c.p * sc.xt;
         // Points fixed by x̃_0: outside their bound, no jerk can help.
-        for (r, row) in st.rows.iter().enumerate() {
-            if self.c.nu[r] == 0.0 {
-                let g = self.c.k[r].dot(&sc.xt);
-                let (lo, hi) = sc.bounds[row.kind_index()];
-                if g < lo - FEAS_TOL * (1.0 + lo.abs()) || g > hi + FEAS_TOL * (1.0 + hi.abs()) {
-                    return JointOutcome::Infeasible;
-                }
+        for &r in &c.fixed {
+            let g = c.k[r].dot(&sc.xt);
+            let (lo, hi) = sc.bounds[st.rows[r].kind_index()];
+            if g < lo - FEAS_TOL * (1.0 + lo.abs()) || g > hi + FEAS_TOL * (1.0 + hi.abs()) {
+                return JointOutcome::Infeasible;
             }
         }
-        let mut w = Work::new(&self.j0);
+        w.reset();
         let mut x = x_unc;
         if warm {
-            x = self.warm_start(st, &sc, &x_unc, &self.warm[joint], &mut w);
+            x = c.warm_start(st, &sc, j0, &x_unc, &self.warm[joint], w);
         }
         let mut iterations = 0u32;
-        loop {
-            let Some((p, upper)) = self.most_violated(st, &sc, &up, &x, &w) else {
-                break;
-            };
+        while let Some((p, upper)) = c.most_violated(&sc, &up, &x, w) {
             let cand = Bound {
                 row: p as u16,
                 upper,
             };
-            let (n, b) = self.constraint(st, &sc, cand);
+            let (n, b) = c.constraint(st, &sc, cand);
             w.u[w.q] = 0.0;
             loop {
                 iterations += 1;
@@ -496,7 +601,7 @@ impl ActiveSet {
                     return JointOutcome::Failed(SolverFailure::MaxIterations);
                 }
                 let q = w.q;
-                let d = w.jt_mul(&n);
+                let d = w.jt_mul(j0, &n);
                 let (dep, d2) = dependent(&d, q);
                 // Dual step direction r = R⁻¹ d₁.
                 let mut rr = d;
@@ -523,8 +628,9 @@ impl ActiveSet {
                 let t = t1.min(t2);
                 if !dep {
                     // z = J₂ d₂.
+                    let jm = w.j(j0);
                     for k in q..N {
-                        x.axpy(t * d[k], &w.j.column(k), 1.0);
+                        x.axpy(t * d[k], &jm.column(k), 1.0);
                     }
                 }
                 for i in 0..q {
@@ -532,13 +638,13 @@ impl ActiveSet {
                 }
                 w.u[q] += t;
                 if t2 <= t1 {
-                    w.add(d, cand);
+                    w.add(j0, d, cand);
                     break;
                 }
                 w.drop(l);
             }
         }
-        let u: RowU = up + self.c.z * x;
+        let u: RowU = up + c.z * x;
         if !st.write_jerk(&sc, h, u, jerk) {
             return JointOutcome::Failed(SolverFailure::NumericalError);
         }
@@ -548,58 +654,6 @@ impl ActiveSet {
             wm.set[..w.q].copy_from_slice(&w.active[..w.q]);
         }
         JointOutcome::Solved { iterations }
-    }
-
-    /// Factors the warm active set, drops constraints until every multiplier is ≥ 0 and returns
-    /// the minimiser on that set: a dual feasible start.
-    fn warm_start(
-        &self,
-        st: &Structure,
-        sc: &Scaled,
-        x_unc: &VecN,
-        warm: &Warm,
-        w: &mut Work,
-    ) -> VecN {
-        for &bd in &warm.set[..warm.len] {
-            if w.q == N {
-                break;
-            }
-            let (n, _) = self.constraint(st, sc, bd);
-            let d = w.jt_mul(&n);
-            if !dependent(&d, w.q).0 {
-                w.add(d, bd);
-            }
-        }
-        loop {
-            // y = R⁻ᵀ (b_A − N_Aᵀ x_unc), u = R⁻¹ y.
-            let mut y = VecN::zeros();
-            for i in 0..w.q {
-                let (n, b) = self.constraint(st, sc, w.active[i]);
-                y[i] = b - n.dot(x_unc);
-            }
-            w.rt_solve(&mut y);
-            let mut u = y;
-            w.r_solve(&mut u);
-            let mut worst = 0.0;
-            let mut l = usize::MAX;
-            for i in 0..w.q {
-                if u[i] < worst {
-                    worst = u[i];
-                    l = i;
-                }
-            }
-            if l == usize::MAX {
-                for i in 0..w.q {
-                    w.u[i] = u[i].max(0.0);
-                }
-                let mut x = *x_unc;
-                for i in 0..w.q {
-                    x.axpy(y[i], &w.j.column(i), 1.0);
-                }
-                return x;
-            }
-            w.drop(l);
-        }
     }
 }
 

@@ -131,8 +131,8 @@ impl PlannerConfig {
         if !(self.metaperiod.is_finite() && self.metaperiod > 0.0) {
             return Err(err("metaperiod", self.metaperiod, "(0, inf) s"));
         }
-        if !(self.delay.is_finite() && self.delay >= 0.0 && self.delay < self.metaperiod) {
-            return Err(err("delay", self.delay, "[0, metaperiod) s"));
+        if !(self.delay.is_finite() && self.delay >= 0.0 && self.delay <= self.metaperiod) {
+            return Err(err("delay", self.delay, "[0, metaperiod] s"));
         }
         let min_rem = unstuck_trajectory::HORIZON as f64 * crate::MIN_STEP;
         if !(self.min_remaining.is_finite() && self.min_remaining >= min_rem) {

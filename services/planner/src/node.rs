@@ -127,9 +127,9 @@ impl PlannerNode {
                 range,
             });
         }
-        let planner = Planner::new(limits, cfg.solver_config())?;
+        let planner = Planner::new(limits, cfg.planner_config())?;
         Ok(PlannerNode {
-            mpc: Mpc::with_timing(planner, cfg.timing())?,
+            mpc: Mpc::new(planner),
             cfg,
             lockstep,
             goal: None,
@@ -851,8 +851,8 @@ mod tests {
         assert_eq!(last_deploy, Some(350));
         assert_eq!(n.state(), PlannerState::Idle, "T_F reached");
         let end = plan.sample(t_f);
-        for i in 0..NJ {
-            assert!((end.q[i] - QF[i]).abs() < 1e-9, "joint {}", i + 1);
+        for (i, (q, qf)) in end.q.iter().zip(QF).enumerate() {
+            assert!((q - qf).abs() < 1e-9, "joint {}", i + 1);
         }
     }
 

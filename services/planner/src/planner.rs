@@ -111,6 +111,44 @@ impl PlanningLimits {
     /// so by the convex-hull property is every value in between (every 1 ms sample included).
     /// Reports the first violating control point's value.
     pub fn check_plan(&self, p: &Plan) -> Result<(), LimitViolation> {
+        // Fast pass: the extremes of each kind's control points over the plan, then one
+        // comparison per kind and joint; the report (the first violating point) only on failure.
+        let h = p.h;
+        let inside = (0..NJ).all(|i| {
+            let (q_lo, q_hi) = (self.q_min[i], self.q_max[i]);
+            let (v, a, jm) = (
+                self.dq_max[i] * h,
+                self.ddq_max[i] * h * h,
+                self.jerk_max[i],
+            );
+            // `!(x outside)` so that a NaN counts as outside.
+            let mut ok = true;
+            for j in 0..H {
+                let (q, dq, ddq) = (p.q[i][j], h * p.dq[i][j], h * h * p.ddq[i][j]);
+                let u = h * h * h * p.jerk[i][j];
+                let du = h * h * h * p.jerk[i][j + 1] - u;
+                for c in bernstein5([q, dq, ddq / 2.0, u / 6.0, du / 24.0]) {
+                    ok &= c >= q_lo && c <= q_hi;
+                }
+                for c in bernstein4([dq, ddq, u / 2.0, du / 6.0]) {
+                    ok &= c.abs() <= v;
+                }
+                for c in bernstein3([ddq, u, du / 2.0]) {
+                    ok &= c.abs() <= a;
+                }
+                ok &= p.jerk[i][j].abs() <= jm;
+            }
+            ok
+        });
+        if inside {
+            return Ok(());
+        }
+        self.first_violation(p)
+    }
+
+    /// The first control point of `p` outside the box, in [`PlanningLimits::check_plan`]'s
+    /// order (joint, segment, kind).
+    fn first_violation(&self, p: &Plan) -> Result<(), LimitViolation> {
         let h = p.h;
         for i in 0..NJ {
             for j in 0..H {

@@ -4,7 +4,7 @@
 use unstuck_model::NJ;
 use unstuck_trajectory::{Plan, HORIZON as H};
 
-use crate::config::{ConfigError, InitialStateMode, PlannerConfig};
+use crate::config::{InitialStateMode, PlannerConfig};
 use crate::planner::{JointState, PlanError, Planner, SolveInfo, MIN_STEP};
 
 /// Times of the replans for one goal: `t_k = t_first + m·metaperiod`, `h = (T_F − t_k)/H`
@@ -87,47 +87,6 @@ pub fn initial_state(
     }
 }
 
-/// When the MPC replans (DESIGN §2): every `metaperiod`, each replan reading the state a planning
-/// delay `delay` (δ) before its deployment. `delay = metaperiod` is accepted: each replan then
-/// reads the state its predecessor deploys at, so replans never overlap, and with a metaperiod
-/// of one 1 ms tick the MPC replans on every state (δ of one tick).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Timing {
-    /// Replanning period (s), > 0.
-    pub metaperiod: f64,
-    /// Planning delay δ (s), in [0, metaperiod].
-    pub delay: f64,
-}
-
-impl Timing {
-    /// The timing a [`PlannerConfig`] gives.
-    pub fn of(cfg: &PlannerConfig) -> Self {
-        Timing {
-            metaperiod: cfg.metaperiod,
-            delay: cfg.delay,
-        }
-    }
-
-    /// Checks `metaperiod > 0` and `delay` in `[0, metaperiod]`; the error names the field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        if !(self.metaperiod.is_finite() && self.metaperiod > 0.0) {
-            return Err(ConfigError {
-                field: "metaperiod".into(),
-                value: self.metaperiod,
-                range: "(0, inf) s".into(),
-            });
-        }
-        if !(self.delay.is_finite() && self.delay >= 0.0 && self.delay <= self.metaperiod) {
-            return Err(ConfigError {
-                field: "delay".into(),
-                value: self.delay,
-                range: "[0, metaperiod] s".into(),
-            });
-        }
-        Ok(())
-    }
-}
-
 /// One replan that [`Mpc::on_state`] ran.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReplanEvent {
@@ -155,7 +114,6 @@ struct ActiveGoal {
 #[derive(Debug)]
 pub struct Mpc {
     planner: Planner,
-    timing: Timing,
     goal: Option<ActiveGoal>,
     plan: Option<Plan>,
     fresh: Plan,
@@ -163,32 +121,17 @@ pub struct Mpc {
 }
 
 impl Mpc {
-    /// Wraps a planner; the schedule's timing is the planner config's `metaperiod` and `delay`.
+    /// Wraps a planner; the schedule's timing is the planner config's `metaperiod` and `delay`
+    /// (`delay = metaperiod` is accepted: each replan then reads the state its predecessor
+    /// deploys at, and with a metaperiod of one 1 ms tick the MPC replans on every state).
     pub fn new(planner: Planner) -> Self {
-        let timing = Timing::of(planner.config());
         Mpc {
             planner,
-            timing,
             goal: None,
             plan: None,
             fresh: Plan::hold([0.0; NJ], 0.0),
             seq: 0,
         }
-    }
-
-    /// Wraps a planner with a timing of its own (the planner config's `metaperiod` and `delay`
-    /// are then not used): this is how `delay = metaperiod` runs, e.g. a replan on every 1 ms
-    /// state, which [`PlannerConfig::validate`] does not accept (it wants `delay < metaperiod`).
-    pub fn with_timing(planner: Planner, timing: Timing) -> Result<Self, ConfigError> {
-        timing.validate()?;
-        let mut mpc = Mpc::new(planner);
-        mpc.timing = timing;
-        Ok(mpc)
-    }
-
-    /// When it replans.
-    pub fn timing(&self) -> Timing {
-        self.timing
     }
 
     /// The planner.
@@ -208,7 +151,7 @@ impl Mpc {
     /// and restarts from the measured state.
     pub fn set_goal(&mut self, q_f: [f64; NJ], t_f: f64, t_now: f64) -> Result<(), PlanError> {
         let cfg = *self.planner.config();
-        let t_first = t_now + self.timing.delay;
+        let t_first = t_now + self.planner.config().delay;
         let remaining = t_f - t_first;
         let min = H as f64 * MIN_STEP;
         if !(remaining.is_finite() && remaining >= min) {
@@ -232,7 +175,7 @@ impl Mpc {
         let schedule = Schedule {
             t_first,
             t_f,
-            metaperiod: self.timing.metaperiod,
+            metaperiod: self.planner.config().metaperiod,
             min_remaining: cfg.min_remaining,
         };
         self.goal = Some(ActiveGoal {
@@ -272,7 +215,7 @@ impl Mpc {
     /// skipped. Allocation-free.
     pub fn on_state(&mut self, tick: u64, t: f64, measured: &JointState) -> Option<ReplanEvent> {
         const EPS: f64 = 1e-9;
-        let delay = self.timing.delay;
+        let delay = self.planner.config().delay;
         let mode = self.planner.config().initial_state;
         let g = self.goal.as_mut()?;
         // A slot is past when its deployment is not after this sample (with δ > 0: a plan

@@ -7,7 +7,6 @@ use unstuck_model::{Limits, NJ};
 use unstuck_msgs::TICK;
 
 use crate::config::{InitialStateMode, PlannerConfig, SolverKind};
-use crate::schedule::Timing;
 
 /// Largest velocity margin, as a fraction of the joint's `q̇_max`: the planning bound
 /// `q̇_max − dq_margin` must keep at least a quarter of the datasheet limit.
@@ -87,25 +86,6 @@ impl PlannerSection {
         }
     }
 
-    /// The schedule's timing (metaperiod and δ), which the [`crate::Mpc`] is given on its own.
-    pub fn timing(&self) -> Timing {
-        Timing {
-            metaperiod: self.metaperiod,
-            delay: self.delay,
-        }
-    }
-
-    /// The config handed to [`crate::Planner::new`]: [`PlannerSection::planner_config`] with
-    /// `delay = 0`. The QP does not use δ (the [`crate::Mpc`] gets it from
-    /// [`PlannerSection::timing`]), and [`PlannerConfig::validate`] accepts only
-    /// `delay < metaperiod`, which would refuse `delay = metaperiod` (a replan on every tick).
-    pub fn solver_config(&self) -> PlannerConfig {
-        PlannerConfig {
-            delay: 0.0,
-            ..self.planner_config()
-        }
-    }
-
     /// Whether the planner replans on every state (`metaperiod` of one tick).
     pub fn every_tick(&self) -> bool {
         self.metaperiod_ticks() == 1
@@ -159,7 +139,7 @@ impl PlannerSection {
                 self.rest_speed
             ));
         }
-        self.solver_config()
+        self.planner_config()
             .validate(limits)
             .map_err(|e| format!("{} = {} is outside {}", e.field, e.value, e.range))
     }
@@ -224,13 +204,7 @@ mod tests {
         s.validate().expect("a replan on every state");
         assert!(s.every_tick());
         assert_eq!((s.metaperiod_ticks(), s.delay_ticks()), (1, 1));
-        assert_eq!(
-            s.timing(),
-            Timing {
-                metaperiod: 0.001,
-                delay: 0.001
-            }
-        );
+        assert_eq!(s.planner_config().delay, 0.001);
         // δ = metaperiod at any metaperiod; the library config keeps the real δ.
         let s = PlannerSection {
             delay: 0.1,
@@ -238,7 +212,6 @@ mod tests {
         };
         s.validate().expect("delay = metaperiod");
         assert_eq!(s.planner_config().delay, 0.1);
-        assert_eq!(s.solver_config().delay, 0.0);
         assert!(!s.every_tick());
         let e = PlannerSection {
             metaperiod: 0.001,

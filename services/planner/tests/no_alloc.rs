@@ -1,13 +1,13 @@
-//! The replan path allocates nothing after construction, except what Clarabel's `solve()`
-//! itself allocates: a counting global allocator watches `Planner::plan`, `Mpc::on_state` and
-//! the infeasibility diagnosis, and the count must equal the number of Clarabel `solve()`
-//! calls times what one bare `solve()` allocates (measured here on a plain QP). Clarabel 0.11
-//! rebuilds its internal timer maps on every `solve()` (`info.reset` clears the nested
-//! `HashMap`s of `Timers`), so that number is not 0; the planner's own code adds nothing.
+//! The replan path allocates nothing after construction: a counting global allocator watches
+//! `Planner::plan`, `Mpc::on_state` and the infeasibility diagnosis. With the active-set solver
+//! (the default) the count must be 0. With Clarabel it must equal the number of `solve()` calls
+//! times what one bare `solve()` allocates (measured here on a plain QP): Clarabel 0.11 rebuilds
+//! its internal timer maps on every `solve()` (`info.reset` clears the nested `HashMap`s of
+//! `Timers`), so that number is not 0; the planner's own code adds nothing.
 //! Separate test binary, so the allocator only affects these tests.
 
 use unstuck_model::{Limits, NJ};
-use unstuck_planner::{JointState, Mpc, PlanError, Planner, PlannerConfig};
+use unstuck_planner::{JointState, Mpc, PlanError, Planner, PlannerConfig, SolverKind};
 use unstuck_trajectory::Plan;
 
 #[global_allocator]
@@ -50,16 +50,51 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
     (r, unstuck_bench::allocations() - before)
 }
 
+/// What one joint solve of `solver` may allocate.
+fn allocs_per_solve(solver: SolverKind) -> usize {
+    match solver {
+        SolverKind::ActiveSet => 0,
+        SolverKind::Clarabel => clarabel_allocs_per_solve(),
+    }
+}
+
+fn planner(solver: SolverKind) -> Planner {
+    let cfg = PlannerConfig {
+        solver,
+        ..PlannerConfig::default()
+    };
+    Planner::new(&Limits::panda(), cfg).expect("planner")
+}
+
 #[test]
-fn replans_allocate_only_inside_clarabel() {
-    let mut pl = Planner::new(&Limits::panda(), PlannerConfig::default()).expect("planner");
+fn active_set_replans_allocate_nothing() {
+    replans_allocate_only_inside_the_solver(SolverKind::ActiveSet);
+}
+
+#[test]
+fn clarabel_replans_allocate_only_inside_clarabel() {
+    replans_allocate_only_inside_the_solver(SolverKind::Clarabel);
+}
+
+#[test]
+fn active_set_session_and_diagnosis_allocate_nothing() {
+    session_and_diagnosis_allocate_only_inside_the_solver(SolverKind::ActiveSet);
+}
+
+#[test]
+fn clarabel_session_and_diagnosis_allocate_only_inside_clarabel() {
+    session_and_diagnosis_allocate_only_inside_the_solver(SolverKind::Clarabel);
+}
+
+fn replans_allocate_only_inside_the_solver(solver: SolverKind) {
+    let mut pl = planner(solver);
     let q_f = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6];
     let mut p = Plan::hold(Q_HOME, 0.0);
     // Warm-up (first solve may touch lazily initialised state).
     pl.plan(&JointState::at_rest(Q_HOME), &q_f, 0.0, 5.0, &mut p)
         .expect("solved");
-    let per_solve = clarabel_allocs_per_solve();
-    println!("one bare Clarabel solve() allocates {per_solve} times");
+    let per_solve = allocs_per_solve(solver);
+    println!("one {solver} solve allocates {per_solve} times");
     let calls = pl.solver_calls();
     let (ok, n) = count(|| {
         let mut ok = 0;
@@ -89,10 +124,9 @@ fn replans_allocate_only_inside_clarabel() {
     );
 }
 
-#[test]
-fn session_and_diagnosis_allocate_only_inside_clarabel() {
-    let per_solve = clarabel_allocs_per_solve();
-    let mut pl = Planner::new(&Limits::panda(), PlannerConfig::default()).expect("planner");
+fn session_and_diagnosis_allocate_only_inside_the_solver(solver: SolverKind) {
+    let per_solve = allocs_per_solve(solver);
+    let mut pl = planner(solver);
     // Warm-up: the first solve of each joint also creates Clarabel's timer maps.
     pl.plan(
         &JointState::at_rest(Q_HOME),
