@@ -9,7 +9,9 @@
 //! replan keeps the plan in force, as the MPC does). At every replan BOTH solvers solve the very
 //! same `(x0, q_f, t_k, t_f)`, each timed with [`Instant`] around the whole 7-joint
 //! [`Planner::plan`] (which solver goes first alternates from one replan to the next, so neither
-//! always finds the caches warm from the other). A goal the default solver finds infeasible at
+//! always finds the caches warm from the other). Every counted replan is timed whatever its
+//! outcome: a failed one (the plan in force stays) includes the planner's infeasibility diagnosis,
+//! so the few failures are usually the maximum. A goal the default solver finds infeasible at
 //! its first replan is drawn again, and that replan is not counted. Before the timed goals, a few
 //! warm-up goals (from a generator of their own) run untimed.
 
