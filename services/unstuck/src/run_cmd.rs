@@ -864,8 +864,10 @@ pub fn run(args: &RunArgs) -> Result<()> {
             trajectories: &trajectories,
             friction: &friction,
         },
-        &mut series,
-        &mut observed,
+        Tally {
+            series: &mut series,
+            observed: &mut observed,
+        },
     );
     // After the bridge's `Finished` the recorder ends by itself (once the final friction
     // statistics are in and its file is flushed); otherwise, and for the others, SIGTERM (the
@@ -999,6 +1001,30 @@ struct Observers<'a> {
     friction: &'a unstuck_runtime::Subscriber<FrictionStatsMsg>,
 }
 
+/// What the launcher keeps of the stack's messages: the per-tick series (`series.csv`) and what
+/// the summary's measures are computed from. Both see every message.
+struct Tally<'a> {
+    series: &'a mut Series,
+    observed: &'a mut Observed,
+}
+
+impl Tally<'_> {
+    fn on_mode(&mut self, m: &ModeEvent) {
+        self.series.on_mode(m);
+        self.observed.on_mode(m);
+    }
+
+    fn on_state(&mut self, s: &StateMsg) {
+        self.series.on_state(s);
+        self.observed.on_state(s);
+    }
+
+    fn on_trajectory(&mut self, t: &TrajectoryMsg) {
+        self.series.on_trajectory(t);
+        self.observed.on_trajectory(t);
+    }
+}
+
 #[derive(Debug, Default)]
 struct Outcome {
     status: String,
@@ -1029,8 +1055,7 @@ fn drive(
     ipc: &Ipc,
     goals: &unstuck_runtime::GoalClient,
     obs: Observers<'_>,
-    series: &mut Series,
-    observed: &mut Observed,
+    mut tally: Tally<'_>,
 ) -> Result<Outcome> {
     let mut out = Outcome::default();
     let (bridge, others) = procs.split_last_mut().expect("the bridge is last");
@@ -1085,8 +1110,7 @@ fn drive(
             }
         })?;
         drain(obs.modes, |m| {
-            series.on_mode(&m);
-            observed.on_mode(&m);
+            tally.on_mode(&m);
             out.mode_switches = out.mode_switches.max(m.switches);
             if let Ok((mode, prev, reason)) = m.validate() {
                 out.events.push(format!(
@@ -1101,18 +1125,16 @@ fn drive(
         drain(obs.statuses, |s| out.planner = Some(s))?;
         drain(obs.states, |s| {
             now = now.max(s.time);
-            series.on_state(&s);
-            observed.on_state(&s);
+            tally.on_state(&s);
         })?;
         drain(obs.trajectories, |t| {
-            series.on_trajectory(&t);
-            observed.on_trajectory(&t);
+            tally.on_trajectory(&t);
             out.plan_misses = out.plan_misses.max(t.plan_misses)
         })?;
         // Read every topic all along: an iceoryx2 subscriber that never reads has no open
         // connection, and what is sent to it meanwhile is lost.
         drain(obs.friction, |f| {
-            series.on_friction_stats(&f);
+            tally.series.on_friction_stats(&f);
             if unstuck_friction::validate_stats(&f).is_ok() {
                 out.friction = Some(f);
             }

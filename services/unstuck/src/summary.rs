@@ -193,7 +193,7 @@ impl Observed {
                     let (_, deploy) = self.traj[k]?;
                     let (admittance, _) = self.mode_at(k as u64);
                     (!admittance && deploy >= from + delay_ticks)
-                        .then(|| (k as f64 - end as f64) * TICK)
+                        .then_some((k as f64 - end as f64) * TICK)
                 });
                 PushRecovery {
                     end_s,
