@@ -1,6 +1,7 @@
 //! [`Series`]: the per-tick quantities of a run that the figures need, recorded from the topics
 //! the launcher reads, saved as `series.csv` (+ `friction_stats.csv`) in the run directory.
 
+use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -15,8 +16,10 @@ pub const SERIES_FILE: &str = "series.csv";
 /// File name of the last friction statistics in a run directory.
 pub const FRICTION_FILE: &str = "friction_stats.csv";
 
-/// How many of the newest rows a trajectory message may still be matched against.
-const MATCH_WINDOW: usize = 64;
+/// How many trajectory messages may wait for their state. An observer drains the states, then
+/// the trajectories; in a fast lockstep run the shaper answers several newer states meanwhile
+/// (one such slot lost 44 ticks of a run at 1 ms replanning).
+const EARLY_MAX: usize = 1024;
 
 /// Why a series could not be built or saved.
 #[derive(Debug, thiserror::Error)]
@@ -82,8 +85,8 @@ pub struct Series {
     /// (tick at which it takes effect, mode), in arrival order.
     modes: Vec<(u64, Mode)>,
     initial_mode: Mode,
-    /// A trajectory that arrived before the state it answers.
-    early: Option<TrajectoryMsg>,
+    /// Trajectories that arrived before the states they answer, in tick order.
+    early: VecDeque<TrajectoryMsg>,
     friction: Option<Box<FrictionStatsMsg>>,
     counters: SeriesCounters,
 }
@@ -103,7 +106,7 @@ impl Series {
             order: TickOrder::new(),
             modes: Vec::new(),
             initial_mode: Mode::Trajectory,
-            early: None,
+            early: VecDeque::with_capacity(EARLY_MAX),
             friction: None,
             counters: SeriesCounters::default(),
         }
@@ -125,13 +128,14 @@ impl Series {
             dq_ns: nan,
             dq_ref: nan,
         };
-        if let Some(t) = self.early.take() {
-            if t.tick == s.tick {
+        // Waiting trajectories for older ticks will never find their state.
+        while self.early.front().is_some_and(|t| t.tick < s.tick) {
+            self.early.pop_front();
+            self.counters.bad_trajectories += 1;
+        }
+        if self.early.front().is_some_and(|t| t.tick == s.tick) {
+            if let Some(t) = self.early.pop_front() {
                 fill(&mut row, &t);
-            } else if t.tick > s.tick {
-                self.early = Some(t);
-            } else {
-                self.counters.bad_trajectories += 1;
             }
         }
         self.rows.push(row);
@@ -146,19 +150,19 @@ impl Series {
         }
         let newest = self.rows.last().map(|r| r.tick);
         if newest.is_none_or(|n| t.tick > n) {
-            if self.early.replace(*t).is_some() {
+            if self.early.back().is_some_and(|b| b.tick >= t.tick) || self.early.len() == EARLY_MAX
+            {
                 self.counters.bad_trajectories += 1;
+            } else {
+                self.early.push_back(*t);
             }
             return;
         }
-        let start = self.rows.len().saturating_sub(MATCH_WINDOW);
-        match self.rows[start..]
-            .iter_mut()
-            .rev()
-            .find(|r| r.tick == t.tick)
-        {
-            Some(row) => fill(row, t),
-            None => self.counters.bad_trajectories += 1,
+        // Rows are in strictly increasing tick order (`TickOrder`): a trajectory finds its
+        // state however many newer states the observer read first.
+        match self.rows.binary_search_by_key(&t.tick, |r| r.tick) {
+            Ok(k) => fill(&mut self.rows[k], t),
+            Err(_) => self.counters.bad_trajectories += 1,
         }
     }
 
@@ -372,6 +376,31 @@ mod tests {
         let c = s.counters();
         assert_eq!(c.bad_states, 2);
         assert_eq!(c.bad_trajectories, 2);
+    }
+
+    #[test]
+    fn trajectories_find_their_state_whatever_the_order_of_reading() {
+        let mut s = Series::with_panda(Panda::from_embedded().unwrap(), 8);
+        s.on_state(&state(0, 0.0));
+        // The observer drained state 0, then finds the trajectories of ticks 0..=3.
+        for k in 0..=3 {
+            s.on_trajectory(&traj(k, 0.1 * (k + 1) as f64));
+        }
+        for k in 1..=3 {
+            s.on_state(&state(k, 0.0));
+        }
+        assert_eq!(s.len(), 4);
+        for (k, row) in s.rows.iter().enumerate() {
+            assert!((row.dq_mpc[0] - 0.1 * (k + 1) as f64).abs() < 1e-12, "tick {k}");
+        }
+        assert_eq!(s.counters().bad_trajectories, 0);
+        // The observer read 200 newer states before the trajectory of tick 4.
+        for k in 4..204 {
+            s.on_state(&state(k, 0.0));
+        }
+        s.on_trajectory(&traj(4, 0.5));
+        assert_eq!(s.rows[4].dq_mpc[0], 0.5);
+        assert_eq!(s.counters().bad_trajectories, 0);
     }
 
     #[test]
