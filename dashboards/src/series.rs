@@ -391,7 +391,10 @@ mod tests {
         }
         assert_eq!(s.len(), 4);
         for (k, row) in s.rows.iter().enumerate() {
-            assert!((row.dq_mpc[0] - 0.1 * (k + 1) as f64).abs() < 1e-12, "tick {k}");
+            assert!(
+                (row.dq_mpc[0] - 0.1 * (k + 1) as f64).abs() < 1e-12,
+                "tick {k}"
+            );
         }
         assert_eq!(s.counters().bad_trajectories, 0);
         // The observer read 200 newer states before the trajectory of tick 4.
