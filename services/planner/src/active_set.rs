@@ -139,15 +139,8 @@ impl Condensed {
         let mut nu = Vec::with_capacity(st.rows.len());
         let mut k = Vec::with_capacity(st.rows.len());
         for row in &st.rows {
-            let j = row.seg;
-            // The row in ũ: c[0..3]·S_j + c3 e_j + c4 e_{j+1}; its offset: c[0..3]·T_j.
-            let cx = Vector3::new(row.c[0], row.c[1], row.c[2]);
-            let mut a_u: RowU = (cx.transpose() * st.s[j]).transpose();
-            a_u[j] += row.c[3];
-            if j + 1 < NU {
-                a_u[j + 1] += row.c[4];
-            }
-            let k_r = (cx.transpose() * st.t[j]).transpose() + (a_u.transpose() * p).transpose();
+            let (a_u, k_t) = st.point_map(row);
+            let k_r = k_t + (a_u.transpose() * p).transpose();
             let a_v: VecN = zt * a_u;
             // A point of the first segment that depends on x̃_0 alone (e.g. q̇'s b₁ = q̇₀ + h q̈₀/3)
             // has no row in v: ν = 0 marks it, and it is checked once per solve.
@@ -760,14 +753,7 @@ mod tests {
                 a.set_column(k, &st.s[H].row(k).transpose());
             }
             for (i, b) in act.set[..act.len].iter().enumerate() {
-                let row = &st.rows[b.row as usize];
-                let j = row.seg;
-                let cx = Vector3::new(row.c[0], row.c[1], row.c[2]);
-                let mut a_u: RowU = (cx.transpose() * st.s[j]).transpose();
-                a_u[j] += row.c[3];
-                if j + 1 < NU {
-                    a_u[j + 1] += row.c[4];
-                }
+                let (a_u, _) = st.point_map(&st.rows[b.row as usize]);
                 // ∇f = λ ∇g with λ ≥ 0 at a lower bound (g ≥ lo), λ ≤ 0 at an upper one.
                 a.set_column(3 + i, &a_u);
             }

@@ -414,10 +414,9 @@ impl PlannerNode {
         }
     }
 
-    /// Handles one state sample: checks it, applies due mode events, (re)starts the goal or runs
-    /// a due replan, and returns what to publish. A bad sample is dropped (`Err`), counted and
-    /// changes nothing.
-    pub fn on_state(&mut self, s: &StateMsg) -> Result<Output, MsgError> {
+    /// Checks a state sample and makes it the latest, with the mode events due at its tick; a
+    /// bad one is dropped, counted, logged (throttled) and changes nothing.
+    fn take_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
         if let Err(e) = self.accept_state(s) {
             self.dropped.states += 1;
             if let Some(n) = self.warn_state.ready() {
@@ -428,6 +427,14 @@ impl PlannerNode {
         self.latest = Some(*s);
         self.last_tick = s.tick;
         self.apply_modes(s.tick);
+        Ok(())
+    }
+
+    /// Handles one state sample: checks it, applies due mode events, (re)starts the goal or runs
+    /// a due replan, and returns what to publish. A bad sample is dropped (`Err`), counted and
+    /// changes nothing.
+    pub fn on_state(&mut self, s: &StateMsg) -> Result<Output, MsgError> {
+        self.take_state(s)?;
 
         let mut out = Output::default();
         let mut replanned = false;
@@ -477,16 +484,7 @@ impl PlannerNode {
     /// never has a backlog (the bridge waits for the acknowledgement of every state): there
     /// every state goes to [`PlannerNode::on_state`].
     pub fn skip_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
-        if let Err(e) = self.accept_state(s) {
-            self.dropped.states += 1;
-            if let Some(n) = self.warn_state.ready() {
-                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.states, "state dropped");
-            }
-            return Err(e);
-        }
-        self.latest = Some(*s);
-        self.last_tick = s.tick;
-        self.apply_modes(s.tick);
+        self.take_state(s)?;
         self.skipped += 1;
         Ok(())
     }

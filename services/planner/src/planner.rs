@@ -1,4 +1,5 @@
-//! [`Planner`]: one MPC solve for all 7 joints (eqs. 5–14), 7 independent Clarabel QPs.
+//! [`Planner`]: one MPC solve for all 7 joints (eqs. 5–14), 7 independent per-joint QPs (the
+//! active-set solver, or Clarabel).
 
 use std::time::Instant;
 
@@ -206,7 +207,8 @@ pub struct SolveInfo {
     pub cost: f64,
     /// Wall time of the whole solve (7 QPs, projection, checks), µs.
     pub solve_time_us: f64,
-    /// Largest Clarabel iteration count over the joints.
+    /// Largest iteration count over the joints (the solver's own: Clarabel's interior-point
+    /// iterations, the active-set solver's additions and removals).
     pub iterations: u32,
     /// Largest terminal error `max |x_H − [q_F, 0, 0]|` over the joints.
     pub terminal_error: f64,
@@ -258,12 +260,12 @@ pub enum PlanError {
         /// does not help (e.g. the initial velocity runs into a position limit).
         required: f64,
     },
-    /// Clarabel did not finish (iterations, numerics).
+    /// The solver did not finish (iterations, numerics).
     #[error("solver failure on joint {joint}: {}", reason.as_str())]
     Solver {
         /// 1-based joint.
         joint: usize,
-        /// Clarabel's reason.
+        /// The solver's reason.
         reason: SolverFailure,
     },
     /// The solution broke a limit by more than the solver tolerance (should not happen).

@@ -328,6 +328,19 @@ impl Structure {
         }
     }
 
+    /// A constraint point as a map of the jerk knots and the initial state: its value is
+    /// `a·ũ + k·x̃_0`, with `a = c[0..3]·S_j + c₃ e_j + c₄ e_{j+1}` and `k = c[0..3]·T_j`.
+    pub fn point_map(&self, row: &CpRow) -> (RowU, Vector3<f64>) {
+        let j = row.seg;
+        let cx = Vector3::new(row.c[0], row.c[1], row.c[2]);
+        let mut a: RowU = (cx.transpose() * self.s[j]).transpose();
+        a[j] += row.c[3];
+        if j + 1 < NU {
+            a[j + 1] += row.c[4];
+        }
+        (a, (cx.transpose() * self.t[j]).transpose())
+    }
+
     /// Writes the solution `ũ` as jerk knots (rad/s³) into `jerk[..H]`, after the exact
     /// minimum-norm projection onto the terminal equality (eq. 11):
     /// `ũ += Eᵀ(EEᵀ)⁻¹(x̃_goal − T_H x̃_0 − E ũ)`, so that it is met to rounding, not to the
@@ -351,7 +364,7 @@ impl Structure {
     }
 }
 
-/// Why a solve did not give a solution (mapped from Clarabel's status).
+/// Why a solve did not give a solution (Clarabel's status, or the active-set solver's iteration cap).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SolverFailure {
     /// Iteration limit reached.
