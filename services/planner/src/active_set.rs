@@ -71,7 +71,7 @@ struct Condensed {
     types: [PointType; TYPES],
     /// `ν` of type `t` in segment `j` at `t·H + j`; 0 where the point does not exist (last
     /// segment) or depends on `x̃_0` alone (never violated by a choice of `v`).
-    scan_nu: [f64; TYPES * H],
+    scan_nu: [[f64; H]; TYPES],
     /// Constraint point of slot `t·H + j` (`u16::MAX`: none).
     row_of: [u16; TYPES * H],
     /// Slot `t·H + j` of each constraint point.
@@ -157,7 +157,7 @@ impl Condensed {
         // Point types in the order of their first appearance (segment 0 has all 10).
         let mut types = [PointType::default(); TYPES];
         let mut n_types = 0;
-        let mut scan_nu = [0.0; TYPES * H];
+        let mut scan_nu = [[0.0; H]; TYPES];
         let mut row_of = [u16::MAX; TYPES * H];
         let mut slot_of = Vec::with_capacity(st.rows.len());
         for (r, row) in st.rows.iter().enumerate() {
@@ -175,7 +175,7 @@ impl Condensed {
                 }
             };
             let slot = t * H + row.seg;
-            scan_nu[slot] = nu[r];
+            scan_nu[t][row.seg] = nu[r];
             row_of[slot] = r as u16;
             slot_of.push(slot as u16);
         }
@@ -217,23 +217,35 @@ impl Condensed {
             x1[j + 1] = x1[j] + x2[j] + a / 3.0 + b / 6.0;
             x2[j + 1] = x2[j] + 0.5 * a + 0.5 * b;
         }
-        let u0: &[f64] = u.as_slice();
-        let mut score = [0.0; TYPES * H];
-        for (t, ty) in self.types.iter().enumerate() {
+        let mut u0 = [0.0; H];
+        u0.copy_from_slice(&u.as_slice()[..H]);
+        // Fixed-size rows, so that the loop over the segments has no bounds check and
+        // vectorises.
+        let mut score = [[0.0; H]; TYPES];
+        for ((ty, nu), out) in self.types.iter().zip(&self.scan_nu).zip(&mut score) {
             let c = ty.c;
             let (lo, hi) = sc.bounds[ty.kind];
             let (tlo, thi) = (FEAS_TOL * (1.0 + lo.abs()), FEAS_TOL * (1.0 + hi.abs()));
-            let nu = &self.scan_nu[t * H..(t + 1) * H];
-            let out = &mut score[t * H..(t + 1) * H];
             for j in 0..H {
                 let g = c[0] * x0[j] + c[1] * x1[j] + c[2] * x2[j] + c[3] * u0[j] + c[4] * u1[j];
                 let (a, b) = (lo - g, g - hi);
-                // Signed: negative for a point above its upper bound.
+                // Signed: negative for a point above its upper bound; 0 within tolerance or
+                // where ν = 0 (no point, or one fixed by x̃₀).
                 let s_lo = if a > tlo { a * nu[j] } else { 0.0 };
                 let s_hi = if b > thi { -b * nu[j] } else { 0.0 };
                 out[j] = s_lo + s_hi;
             }
         }
+        // At an optimum (the last scan of every solve) no point is beyond its tolerance: no
+        // search for the worst.
+        let any = score
+            .iter()
+            .flatten()
+            .fold(false, |any, &s| any | (s != 0.0));
+        if !any {
+            return None;
+        }
+        let score = score.as_flattened_mut();
         for b in &w.active[..w.q] {
             score[self.slot_of[b.row as usize] as usize] = 0.0;
         }
@@ -529,8 +541,21 @@ impl ActiveSet {
             self.factored = None;
             return false;
         };
-        let mut linv = MatN::identity();
-        if !chol.l().solve_lower_triangular_mut(&mut linv) {
+        // J₀ = L⁻ᵀ, by forward substitution on the columns of the identity (only the part at
+        // and below the diagonal of each is non-zero).
+        let l = chol.l_dirty();
+        let mut linv = MatN::zeros();
+        for k in 0..N {
+            linv[(k, k)] = 1.0 / l[(k, k)];
+            for i in k + 1..N {
+                let mut v = 0.0;
+                for m in k..i {
+                    v += l[(i, m)] * linv[(m, k)];
+                }
+                linv[(i, k)] = -v / l[(i, i)];
+            }
+        }
+        if linv.iter().any(|v| !v.is_finite()) {
             self.factored = None;
             return false;
         }
