@@ -151,7 +151,7 @@ impl Mpc {
     /// and restarts from the measured state.
     pub fn set_goal(&mut self, q_f: [f64; NJ], t_f: f64, t_now: f64) -> Result<(), PlanError> {
         let cfg = *self.planner.config();
-        let t_first = t_now + self.planner.config().delay;
+        let t_first = t_now + cfg.delay;
         let remaining = t_f - t_first;
         let min = H as f64 * MIN_STEP;
         if !(remaining.is_finite() && remaining >= min) {
@@ -172,12 +172,7 @@ impl Mpc {
                 }));
             }
         }
-        let schedule = Schedule {
-            t_first,
-            t_f,
-            metaperiod: self.planner.config().metaperiod,
-            min_remaining: cfg.min_remaining,
-        };
+        let schedule = Schedule::new(t_first, t_f, &cfg);
         self.goal = Some(ActiveGoal {
             q_f,
             schedule,
