@@ -604,6 +604,10 @@ fn tail(path: &Path, lines: usize) -> String {
     all[all.len().saturating_sub(lines)..].join("\n")
 }
 
+/// The processes between the plan and the robot: without one of them the arm cannot reach its
+/// goal.
+const CONTROL: [&str; 3] = ["planner", "shaper", "supervisor"];
+
 /// `[planner] ddq_scale` of a realtime run on a Panda (or the emulator): jerk_max · 1 ms is
 /// half of q̈_max on every Panda joint; a little below it.
 const GAP_TOLERANT_DDQ_SCALE: f64 = 0.49;
@@ -869,6 +873,23 @@ pub fn run(args: &RunArgs) -> Result<()> {
             observed: &mut observed,
         },
     );
+    // The control processes not running when the bridge ended (a crash, or a fault without a
+    // restart): a goal not reached is put down to them. The observers (recorder, friction
+    // estimator) cannot keep the arm from its goal.
+    let lost: Vec<String> = procs
+        .iter_mut()
+        .filter(|p| CONTROL.contains(&p.name))
+        .filter_map(|p| {
+            p.poll();
+            p.child.is_none().then(|| {
+                format!(
+                    "{} ({})",
+                    p.name,
+                    p.exit.as_deref().unwrap_or("not started")
+                )
+            })
+        })
+        .collect();
     // After the bridge's `Finished` the recorder ends by itself (once the final friction
     // statistics are in and its file is flushed); otherwise, and for the others, SIGTERM (the
     // recorder then flushes what it has).
@@ -907,6 +928,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         namespace,
         status: outcome.status.clone(),
         goal: scenario.goal,
+        state_at_tf: observed.q_at_or_after((scenario.tf / 1e-3).round() as u64),
+        tolerance: (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
+        lost,
         plan_misses: outcome.plan_misses,
         mode_switches: outcome.mode_switches,
         replans: outcome.planner.map(|s| s.replans).unwrap_or(0),
@@ -985,8 +1009,17 @@ pub fn run(args: &RunArgs) -> Result<()> {
     )
     .with_context(|| format!("--summary {}", summary_path.display()))?;
     out!("summary         {}", summary_path.display());
-    if outcome.status != "completed" {
-        bail!("run did not complete: {}", outcome.status);
+    if summary.status != "completed" {
+        let g = &summary.goal_check;
+        bail!(
+            "run did not complete: {} (at T_F the end effector was {:.3} mm, {:.3} deg from the \
+             goal; tolerance {} mm, {} deg)",
+            summary.status,
+            g.position_error_mm,
+            g.orientation_error_deg,
+            g.tolerance_mm,
+            g.tolerance_deg
+        );
     }
     Ok(())
 }

@@ -116,6 +116,25 @@ pub struct Scenario {
     /// Faults to inject, `[[faults]]` tables.
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// The run is `completed` only when the end effector is within this distance of the goal
+    /// pose at T_F (mm).
+    #[serde(default = "default_tolerance_mm")]
+    pub goal_tolerance_mm: f64,
+    /// … and within this rotation of it (deg).
+    #[serde(default = "default_tolerance_deg")]
+    pub goal_tolerance_deg: f64,
+}
+
+/// Default `goal_tolerance_mm`: the shipped closed-loop scenarios end 0.1–0.3 mm from the goal.
+pub const DEFAULT_TOLERANCE_MM: f64 = 1.0;
+/// Default `goal_tolerance_deg`: they end 0.1–0.2° from it.
+pub const DEFAULT_TOLERANCE_DEG: f64 = 0.5;
+
+fn default_tolerance_mm() -> f64 {
+    DEFAULT_TOLERANCE_MM
+}
+fn default_tolerance_deg() -> f64 {
+    DEFAULT_TOLERANCE_DEG
 }
 
 fn default_name() -> String {
@@ -214,6 +233,18 @@ impl Scenario {
         if !(self.settle >= 0.0 && self.settle <= 60.0) {
             bail!("settle = {} s is outside [0, 60] s", self.settle);
         }
+        if !(self.goal_tolerance_mm > 0.0 && self.goal_tolerance_mm <= 1000.0) {
+            bail!(
+                "goal_tolerance_mm = {} mm is outside (0, 1000] mm",
+                self.goal_tolerance_mm
+            );
+        }
+        if !(self.goal_tolerance_deg > 0.0 && self.goal_tolerance_deg <= 180.0) {
+            bail!(
+                "goal_tolerance_deg = {} deg is outside (0, 180] deg",
+                self.goal_tolerance_deg
+            );
+        }
         for (i, f) in self.faults.iter().enumerate() {
             if !["planner", "shaper", "supervisor", "bridge"].contains(&f.kill.as_str()) {
                 bail!(
@@ -296,6 +327,10 @@ mod tests {
         assert!(err("tf = 5.0\nq0 = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]").contains("q0: joint 4"));
         assert!(err("tf = 5.0\nnullspace_period = 0.0015").contains("nullspace_period"));
         assert!(err("tf = 5.0\nloop = \"sideways\"").contains("unknown variant `sideways`"));
+        assert!(err("tf = 5.0\ngoal_tolerance_mm = 0.0")
+            .contains("goal_tolerance_mm = 0 mm is outside (0, 1000] mm"));
+        assert!(err("tf = 5.0\ngoal_tolerance_deg = nan")
+            .contains("goal_tolerance_deg = NaN deg is outside (0, 180] deg"));
         assert!(Scenario::parse("tf = 5.0", &l).is_err(), "goal is required");
     }
 }

@@ -89,6 +89,16 @@ impl Observed {
         }
     }
 
+    /// The first measured q seen at or after `tick`, with its tick.
+    pub fn q_at_or_after(&self, tick: u64) -> Option<(u64, [f64; NJ])> {
+        let from = usize::try_from(tick).ok()?;
+        self.q
+            .iter()
+            .enumerate()
+            .skip(from)
+            .find_map(|(k, q)| q.map(|q| (k as u64, q)))
+    }
+
     /// A state (invalid ones are ignored).
     pub fn on_state(&mut self, s: &StateMsg) {
         if s.validate().is_ok() {
@@ -216,8 +226,11 @@ pub struct Summary {
     pub robot_ip: Option<String>,
     pub clock: String,
     pub namespace: String,
-    /// `completed`, or what stopped the run.
+    /// `completed` (the goal was reached at T_F, see [`GoalCheck`]), or what happened instead:
+    /// `goal not reached`, `safe stopped`, `aborted: <process>`, or how the bridge ended.
     pub status: String,
+    /// The end effector against the goal at T_F, and the scenario's tolerance.
+    pub goal_check: GoalCheck,
     pub final_q: [f64; NJ],
     pub goal_q: [f64; NJ],
     /// Eq. (23): distance of the final end-effector position from the goal's (mm).
@@ -272,6 +285,47 @@ pub struct Summary {
     pub friction_sigma_elsewhere_nm: Option<[Option<f64>; NJ]>,
 }
 
+/// Whether a run reached its goal: the end-effector pose of the measured state at T_F (the
+/// first the launcher saw at or after it; the bridge's final state if it saw none) against the
+/// goal's, within the scenario's `goal_tolerance_mm` and `goal_tolerance_deg`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct GoalCheck {
+    pub reached: bool,
+    pub position_error_mm: f64,
+    pub orientation_error_deg: f64,
+    pub tolerance_mm: f64,
+    pub tolerance_deg: f64,
+    /// Tick of the state it was judged at.
+    pub tick: u64,
+}
+
+/// Distance (mm) and rotation (deg) of the end effector at `q` from its pose at `goal`.
+fn pose_error(panda: &Panda, q: &[f64; NJ], goal: &[f64; NJ]) -> (f64, f64) {
+    let reached = panda.ee_pose(&JointVec::from(*q));
+    let target = panda.ee_pose(&JointVec::from(*goal));
+    (
+        (reached.translation.vector - target.translation.vector).norm() * 1e3,
+        (target.rotation * reached.rotation.inverse())
+            .angle()
+            .to_degrees(),
+    )
+}
+
+/// The status of a run the bridge ended normally: `completed` only when the goal was reached,
+/// else what explains it best — a process that was not running at the end, a safe stop, or
+/// simply the distance.
+fn verdict(check: &GoalCheck, lost: &[String], safe_stops: u64) -> String {
+    if check.reached {
+        "completed".into()
+    } else if let Some(p) = lost.first() {
+        format!("aborted: {p}")
+    } else if safe_stops > 0 {
+        "safe stopped".into()
+    } else {
+        "goal not reached".into()
+    }
+}
+
 /// The parts of a summary that are not in the run report.
 #[derive(Debug, Clone, Default)]
 pub struct RunContext {
@@ -282,8 +336,16 @@ pub struct RunContext {
     pub robot_ip: Option<String>,
     pub clock: String,
     pub namespace: String,
+    /// How the run ended as the launcher saw it (`completed`: the bridge finished normally;
+    /// [`Summary::new`] then checks the goal).
     pub status: String,
     pub goal: [f64; NJ],
+    /// The measured state the goal is judged at (tick, q), see [`GoalCheck`].
+    pub state_at_tf: Option<(u64, [f64; NJ])>,
+    /// The scenario's `goal_tolerance_mm`, `goal_tolerance_deg`.
+    pub tolerance: (f64, f64),
+    /// The stack's processes (the bridge aside) that were not running when the run ended.
+    pub lost: Vec<String>,
     pub plan_misses: u64,
     pub mode_switches: u64,
     pub replans: u64,
@@ -307,10 +369,22 @@ pub struct RunContext {
 impl Summary {
     /// Combines the bridge's last run report with the run's context.
     pub fn new(panda: &Panda, report: &RunReport, ctx: RunContext) -> Self {
-        let final_q = JointVec::from(report.final_q);
-        let goal = JointVec::from(ctx.goal);
-        let reached = panda.ee_pose(&final_q);
-        let target = panda.ee_pose(&goal);
+        let (final_mm, final_deg) = pose_error(panda, &report.final_q, &ctx.goal);
+        let (tick, q) = ctx.state_at_tf.unwrap_or((report.tick, report.final_q));
+        let (mm, deg) = pose_error(panda, &q, &ctx.goal);
+        let goal_check = GoalCheck {
+            reached: mm <= ctx.tolerance.0 && deg <= ctx.tolerance.1,
+            position_error_mm: mm,
+            orientation_error_deg: deg,
+            tolerance_mm: ctx.tolerance.0,
+            tolerance_deg: ctx.tolerance.1,
+            tick,
+        };
+        let status = if ctx.status == "completed" {
+            verdict(&goal_check, &ctx.lost, report.safe_stops)
+        } else {
+            ctx.status
+        };
         let exposure = std::array::from_fn(|i| {
             if report.window_ticks == 0 {
                 0.0
@@ -335,15 +409,12 @@ impl Summary {
             robot_ip: ctx.robot_ip,
             clock: ctx.clock,
             namespace: ctx.namespace,
-            status: ctx.status,
+            status,
+            goal_check,
             final_q: report.final_q,
             goal_q: ctx.goal,
-            final_position_error_mm: (reached.translation.vector - target.translation.vector)
-                .norm()
-                * 1e3,
-            final_orientation_error_deg: (target.rotation * reached.rotation.inverse())
-                .angle()
-                .to_degrees(),
+            final_position_error_mm: final_mm,
+            final_orientation_error_deg: final_deg,
             max_abs_dq: report.max_abs_dq,
             limit_violations: report.limit_violations,
             stiction_exposure: exposure,
@@ -398,7 +469,15 @@ impl Summary {
             self.clock,
             self.namespace
         );
-        out!("status          {}", self.status);
+        let g = &self.goal_check;
+        out!(
+            "status          {}   (at T_F {:.3} mm, {:.3} deg from the goal; tolerance {} mm, {} deg)",
+            self.status,
+            g.position_error_mm,
+            g.orientation_error_deg,
+            g.tolerance_mm,
+            g.tolerance_deg
+        );
         out!(
             "time            {:.3} s simulated in {:.2} s wall ({} ticks)",
             self.simulated_s,
@@ -658,5 +737,53 @@ mod tests {
             },
         );
         assert!(s.final_position_error_mm > 1.0 && s.final_position_error_mm < 20.0);
+    }
+
+    #[test]
+    fn completed_only_when_the_goal_is_reached_at_tf_else_what_happened() {
+        let p = Panda::from_embedded().expect("urdf");
+        let r = report();
+        let mut off = r.final_q;
+        off[1] += 0.01; // ~1 cm from the goal
+        let ctx = |status: &str, state: [f64; NJ], lost: &[&str]| RunContext {
+            status: status.into(),
+            goal: r.final_q,
+            state_at_tf: Some((5000, state)),
+            tolerance: (1.0, 0.5),
+            lost: lost.iter().map(|s| s.to_string()).collect(),
+            ..RunContext::default()
+        };
+        let s = Summary::new(&p, &r, ctx("completed", r.final_q, &[]));
+        assert_eq!(s.status, "completed");
+        assert!(s.goal_check.reached && s.goal_check.tick == 5000);
+        // Judged at T_F, not at the run's end: the final state is on the goal, T_F's is not.
+        let s = Summary::new(&p, &r, ctx("completed", off, &[]));
+        assert_eq!(s.status, "goal not reached");
+        assert!(s.goal_check.position_error_mm > 1.0 && s.final_position_error_mm < 1e-9);
+        let s = Summary::new(&p, &r, ctx("completed", off, &["planner (signal 9)"]));
+        assert_eq!(s.status, "aborted: planner (signal 9)");
+        let mut stopped = r;
+        stopped.safe_stops = 1;
+        let s = Summary::new(&p, &stopped, ctx("completed", off, &[]));
+        assert_eq!(s.status, "safe stopped");
+        // A reached goal after a safe stop and a restart is still a completed run.
+        let s = Summary::new(&p, &stopped, ctx("completed", r.final_q, &[]));
+        assert_eq!(s.status, "completed");
+        // How the bridge ended wins over the goal.
+        let s = Summary::new(&p, &r, ctx("interrupted", r.final_q, &[]));
+        assert_eq!(s.status, "interrupted");
+        // No state seen at T_F: the bridge's final state is judged.
+        let s = Summary::new(
+            &p,
+            &r,
+            RunContext {
+                state_at_tf: None,
+                ..ctx("completed", off, &[])
+            },
+        );
+        assert_eq!(
+            (s.status.as_str(), s.goal_check.tick),
+            ("completed", r.tick)
+        );
     }
 }
