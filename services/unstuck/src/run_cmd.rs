@@ -566,6 +566,8 @@ impl Proc {
             return;
         }
         self.cpu_s = cpu_seconds(self.pid);
+        // A process a fault left stopped gets SIGTERM only once it runs again.
+        self.signal(rustix::process::Signal::CONT);
         self.signal(rustix::process::Signal::TERM);
         let deadline = Instant::now() + grace;
         while Instant::now() < deadline {
@@ -602,6 +604,16 @@ fn tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+/// A scenario fault and how far it got.
+struct FaultState {
+    fault: Fault,
+    started: bool,
+    /// Stack time at which a killed process starts again.
+    restart_at: Option<f64>,
+    /// Wall time at which a stopped process continues.
+    cont_at: Option<Instant>,
 }
 
 /// The processes between the plan and the robot: without one of them the arm cannot reach its
@@ -1116,10 +1128,15 @@ fn drive(
     bridge.start()?;
     let run_start = Instant::now();
 
-    let mut faults: Vec<(Fault, bool, Option<f64>)> = scenario
+    let mut faults: Vec<FaultState> = scenario
         .faults
         .iter()
-        .map(|f| (f.clone(), false, None))
+        .map(|f| FaultState {
+            fault: f.clone(),
+            started: false,
+            restart_at: None,
+            cont_at: None,
+        })
         .collect();
     let mut now = 0.0f64;
     let limit = Instant::now() + Duration::from_secs_f64(scenario.duration() * 20.0 + 120.0);
@@ -1173,30 +1190,49 @@ fn drive(
             }
         })?;
 
-        // Scenario faults: kill at a stack time, restart after a delay.
-        for (f, killed, restart_at) in faults.iter_mut() {
-            if let Some(p) = others
+        // Scenario faults: kill at a stack time (restart after a delay), or stall (SIGSTOP, then
+        // SIGCONT after a wall-clock delay: the stack's time stands still while the bridge is
+        // stopped).
+        for fs in faults.iter_mut() {
+            let f = &fs.fault;
+            let Some(p) = others
                 .iter_mut()
                 .chain(std::iter::once(&mut *bridge))
-                .find(|p| p.name == f.kill)
-            {
-                if !*killed && now >= f.at {
+                .find(|p| p.name == f.process())
+            else {
+                continue;
+            };
+            if !fs.started && now >= f.at {
+                fs.started = true;
+                if f.kill.is_some() {
                     p.killed_by_fault = true;
                     p.signal(rustix::process::Signal::KILL);
-                    *killed = true;
-                    *restart_at = f.restart_after.map(|d| now + d);
+                    fs.restart_at = f.restart_after.map(|d| now + d);
                     out.events
                         .push(format!("t={now:.3} s fault: killed {} (SIGKILL)", p.name));
+                } else if let Some(d) = f.stop_for {
+                    p.signal(rustix::process::Signal::STOP);
+                    fs.cont_at = Some(Instant::now() + Duration::from_secs_f64(d));
+                    out.events.push(format!(
+                        "t={now:.3} s fault: stopped {} (SIGSTOP for {d} s)",
+                        p.name
+                    ));
                 }
-                if let Some(at) = *restart_at {
-                    if *killed && now >= at && p.child.is_none() {
-                        p.restarts += 1;
-                        p.start()?;
-                        *restart_at = None;
-                        out.events
-                            .push(format!("t={now:.3} s fault: restarted {}", p.name));
-                    }
-                }
+            }
+            if fs.restart_at.is_some_and(|at| now >= at) && p.child.is_none() {
+                p.restarts += 1;
+                p.start()?;
+                fs.restart_at = None;
+                out.events
+                    .push(format!("t={now:.3} s fault: restarted {}", p.name));
+            }
+            if fs.cont_at.is_some_and(|at| Instant::now() >= at) {
+                p.signal(rustix::process::Signal::CONT);
+                fs.cont_at = None;
+                out.events.push(format!(
+                    "t={now:.3} s fault: continued {} (SIGCONT)",
+                    p.name
+                ));
             }
         }
         for p in others.iter_mut() {

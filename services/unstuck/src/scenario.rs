@@ -10,17 +10,43 @@ use unstuck_model::{JointVec, LimitKind, Limits, NJ};
 use unstuck_runtime::ClockSetting;
 use unstuck_sim::{Push, SimConfig};
 
-/// A fault the launcher injects: SIGKILL a process at a stack time, optionally start it again.
+/// A fault the launcher injects at a stack time: SIGKILL a process (`kill`), optionally
+/// starting it again, or stall it (`stop`: SIGSTOP, then SIGCONT `stop_for` s of wall time
+/// later — the stack's time stands still while the bridge is stopped).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
-    /// Stack time (s) at which the process is killed.
+    /// Stack time (s) at which the fault starts.
     pub at: f64,
-    /// Which process: `planner`, `shaper`, `supervisor` or `bridge`.
-    pub kill: String,
-    /// Start it again this long after (s); never, when absent.
+    /// The process to kill (one of [`FAULT_PROCESSES`]).
+    #[serde(default)]
+    pub kill: Option<String>,
+    /// With `kill`: start it again this long after (s, stack time); never, when absent.
     #[serde(default)]
     pub restart_after: Option<f64>,
+    /// The process to stall (one of [`FAULT_PROCESSES`]).
+    #[serde(default)]
+    pub stop: Option<String>,
+    /// With `stop`: how long it stays stopped (s, wall time).
+    #[serde(default)]
+    pub stop_for: Option<f64>,
+}
+
+/// The processes a fault may hit.
+pub const FAULT_PROCESSES: [&str; 6] = [
+    "planner",
+    "shaper",
+    "supervisor",
+    "friction",
+    "recorder",
+    "bridge",
+];
+
+impl Fault {
+    /// The process it hits.
+    pub fn process(&self) -> &str {
+        self.kill.as_deref().or(self.stop.as_deref()).unwrap_or("")
+    }
 }
 
 /// The paper's eq. (22) start configuration.
@@ -245,12 +271,29 @@ impl Scenario {
                 self.goal_tolerance_deg
             );
         }
+        let names = FAULT_PROCESSES.join(", ");
         for (i, f) in self.faults.iter().enumerate() {
-            if !["planner", "shaper", "supervisor", "bridge"].contains(&f.kill.as_str()) {
-                bail!(
-                    "faults[{i}].kill = {:?} must be one of planner, shaper, supervisor, bridge",
-                    f.kill
-                );
+            let (field, name) = match (&f.kill, &f.stop) {
+                (Some(k), None) => ("kill", k),
+                (None, Some(k)) => ("stop", k),
+                _ => bail!(
+                    "faults[{i}] needs exactly one of kill = \"<process>\" or stop = \"<process>\""
+                ),
+            };
+            if !FAULT_PROCESSES.contains(&name.as_str()) {
+                bail!("faults[{i}].{field} = {name:?} must be one of {names}");
+            }
+            match (f.stop.is_some(), f.stop_for, f.restart_after) {
+                (true, Some(d), None) if d > 0.0 && d <= 60.0 => {}
+                (true, Some(d), None) => {
+                    bail!("faults[{i}].stop_for = {d} s is outside (0, 60] s")
+                }
+                (true, None, _) => bail!("faults[{i}].stop needs stop_for = <s> in (0, 60] s"),
+                (true, _, Some(_)) => {
+                    bail!("faults[{i}].restart_after goes with kill, not with stop")
+                }
+                (false, Some(_), _) => bail!("faults[{i}].stop_for goes with stop, not with kill"),
+                _ => {}
             }
             if !(f.at >= 0.0 && f.at <= self.duration()) {
                 bail!(
@@ -327,6 +370,22 @@ mod tests {
         assert!(err("tf = 5.0\nq0 = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]").contains("q0: joint 4"));
         assert!(err("tf = 5.0\nnullspace_period = 0.0015").contains("nullspace_period"));
         assert!(err("tf = 5.0\nloop = \"sideways\"").contains("unknown variant `sideways`"));
+        let fault = |body: &str| err(&format!("tf = 5.0\n[[faults]]\nat = 1.0\n{body}"));
+        assert!(fault("kill = \"planer\"").contains("faults[0].kill = \"planer\" must be one of"));
+        assert!(fault("stop = \"shaper\"").contains("faults[0].stop needs stop_for"));
+        assert!(fault("stop = \"shaper\"\nstop_for = 0.0").contains("stop_for = 0 s is outside"));
+        assert!(fault("kill = \"shaper\"\nstop = \"planner\"").contains("exactly one of"));
+        assert!(fault("kill = \"shaper\"\nstop_for = 1.0").contains("goes with stop"));
+        assert!(
+            fault("stop = \"shaper\"\nstop_for = 1.0\nrestart_after = 1.0")
+                .contains("goes with kill")
+        );
+        let ok =
+            format!("{base}tf = 5.0\n[[faults]]\nat = 1.0\nstop = \"recorder\"\nstop_for = 2.0");
+        assert_eq!(
+            Scenario::parse(&ok, &l).expect("a stall").faults[0].process(),
+            "recorder"
+        );
         assert!(err("tf = 5.0\ngoal_tolerance_mm = 0.0")
             .contains("goal_tolerance_mm = 0 mm is outside (0, 1000] mm"));
         assert!(err("tf = 5.0\ngoal_tolerance_deg = nan")
