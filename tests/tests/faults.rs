@@ -1,0 +1,107 @@
+//! Scenario faults, as a user injects them (`[[faults]]` in a scenario file): a stalled control
+//! process, lost observers, a planner that dies. The assertions are about safety and about the
+//! truth of the run's status, not about a number of late commands, which a busy machine
+//! changes.
+
+use std::path::PathBuf;
+use std::process::Output;
+
+use serde_json::Value;
+use unstuck_e2e::explain;
+
+/// One stack at a time: each starts six processes on a 2-core machine.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// The default motion (6 s, closed loop, null space) with `faults` (TOML `[[faults]]` tables)
+/// on `clock`.
+fn run(tag: &str, clock: &str, faults: &str) -> (Output, Value, PathBuf) {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, _) = unstuck_e2e::place("f", &format!("{tag}-scenario"));
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"fault-{tag}\"\nclock = \"{clock}\"\n\
+             goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\ntf = 6.0\n{faults}"
+        ),
+    )
+    .expect("scenario");
+    let (out, json, dir) =
+        unstuck_e2e::run_unstuck("f", tag, &["--scenario", scenario.to_str().expect("utf-8")]);
+    let s = json.unwrap_or_else(|| panic!("no summary: {}", explain(&out, &dir)));
+    (out, s, dir)
+}
+
+/// The status is the truth: `completed` exactly when the goal check passed, and then only.
+fn assert_truthful(out: &Output, s: &Value) {
+    let reached = s["goal_check"]["reached"]
+        .as_bool()
+        .expect("goal_check.reached");
+    assert_eq!(s["status"] == "completed", reached, "{s}");
+    assert_eq!(
+        out.status.success(),
+        reached,
+        "exit status {:?}: {s}",
+        out.status
+    );
+}
+
+#[test]
+fn a_supervisor_stalled_for_50_ms_stops_the_arm_safely_and_the_motion_goes_on() {
+    let (out, s, dir) = run(
+        "sup",
+        "realtime",
+        "[[faults]]\nat = 2.0\nstop = \"supervisor\"\nstop_for = 0.05\n",
+    );
+    assert_truthful(&out, &s);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let events = s["events"].to_string();
+    assert!(events.contains("stopped supervisor (SIGSTOP"), "{events}");
+    assert!(
+        events.contains("continued supervisor (SIGCONT)"),
+        "{events}"
+    );
+    // 50 ms without commands is past the bridge's 20 missed ticks: a safe stop, within the
+    // robot's limits, then the closed loop replans from where the arm stopped.
+    assert!(s["safe_stops"].as_u64().expect("safe stops") >= 1, "{s}");
+    assert_eq!(s["limit_violations"], 0, "{s}");
+    assert_eq!(s["reflexes"], 0, "{s}");
+}
+
+#[test]
+fn losing_the_observers_changes_nothing_for_the_arm() {
+    let (out, s, dir) = run(
+        "obs",
+        "lockstep",
+        "[[faults]]\nat = 1.5\nkill = \"recorder\"\n\
+         [[faults]]\nat = 2.5\nkill = \"friction\"\n",
+    );
+    assert_truthful(&out, &s);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    assert_eq!(s["safe_stops"], 0, "{s}");
+    assert_eq!(s["limit_violations"], 0, "{s}");
+    assert_eq!(s["deadline_misses"], 0, "lockstep: {s}");
+    let events = s["events"].to_string();
+    assert!(events.contains("killed recorder (SIGKILL)"), "{events}");
+    assert!(events.contains("killed friction (SIGKILL)"), "{events}");
+    // What the recorder wrote before it was killed stays on disk.
+    let rrd = dir.join("recording.rrd");
+    let len = std::fs::metadata(&rrd).map(|m| m.len()).unwrap_or(0);
+    assert!(len > 0, "{} is empty", rrd.display());
+}
+
+#[test]
+fn a_planner_killed_mid_motion_is_reported_and_never_completed_unless_the_goal_was_met() {
+    let (out, s, _) = run(
+        "pk",
+        "realtime",
+        "[[faults]]\nat = 2.0\nkill = \"planner\"\n",
+    );
+    assert_truthful(&out, &s);
+    let status = s["status"].as_str().expect("status");
+    if status != "completed" {
+        assert!(status.starts_with("aborted: planner"), "{s}");
+    }
+    assert_eq!(s["limit_violations"], 0, "{s}");
+    assert_eq!(s["reflexes"], 0, "{s}");
+}
