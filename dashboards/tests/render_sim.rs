@@ -41,6 +41,8 @@ fn reference(tick: u64) -> TrajectoryMsg {
         ns_scale: 0.0,
         jacobian_rank: 6,
         nullspace_on: 1,
+        goal_q: [0.0; NJ],
+        goal_t_f: 0.0,
     }
 }
 

@@ -105,3 +105,24 @@ fn a_planner_killed_mid_motion_is_reported_and_never_completed_unless_the_goal_w
     assert_eq!(s["limit_violations"], 0, "{s}");
     assert_eq!(s["reflexes"], 0, "{s}");
 }
+
+#[test]
+fn a_planner_killed_and_started_again_takes_up_the_goal_and_the_motion_completes() {
+    let (out, s, dir) = run(
+        "pr",
+        "realtime",
+        "[[faults]]\nat = 1.37\nkill = \"planner\"\nrestart_after = 0.4\n",
+    );
+    assert_truthful(&out, &s);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    assert!(s["events"].to_string().contains("restarted planner"), "{s}");
+    // The restarted planner found the goal in force in the shaper's reference and replanned.
+    let log = std::fs::read_to_string(dir.join("planner.log")).expect("planner log");
+    assert!(
+        log.contains("goal in force taken from the shaper's reference"),
+        "{log}"
+    );
+    assert!(s["replans"].as_u64().expect("replans") > 0, "{s}");
+    assert_eq!(s["limit_violations"], 0, "{s}");
+    assert_eq!(s["reflexes"], 0, "{s}");
+}

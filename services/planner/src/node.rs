@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use unstuck_model::{LimitKind, LimitViolation, Limits, NJ};
 use unstuck_msgs::{
     GoalRequest, GoalResponse, GoalStatus, Mode, ModeEvent, MsgError, PlanMsg, PlanStatus,
-    PlannerState, PlannerStatus, StateMsg, Text, TickOrder, NO_TICK, TICK,
+    PlannerState, PlannerStatus, StateMsg, Text, TickOrder, TrajectoryMsg, NO_TICK, TICK,
 };
 use unstuck_trajectory::Plan;
 
@@ -102,6 +102,8 @@ pub struct PlannerNode {
     warn_state: Throttle,
     warn_mode: Throttle,
     trial: Plan,
+    /// The (goal id, T_F) of the last reference a goal was sought in (tried once each).
+    reference_tried: Option<(u64, u64)>,
 }
 
 fn deploy_tick(t: f64) -> u64 {
@@ -153,6 +155,7 @@ impl PlannerNode {
             warn_state: Throttle::default(),
             warn_mode: Throttle::default(),
             trial: Plan::hold([0.0; NJ], 0.0),
+            reference_tried: None,
         })
     }
 
@@ -290,6 +293,46 @@ impl PlannerNode {
                     "goal accepted; the first plan starts from the next state"
                 );
                 self.respond(req, None)
+            }
+        }
+    }
+
+    /// A reference from the shaper (`trajectory`). A planner without a goal — one started again
+    /// after it died — takes the goal in force from it: the plan the shaper still follows
+    /// carries its goal id, final knot (the goal) and T_F. The goal then restarts from the next
+    /// state, from the measured state, as after an intervention. Each (goal, T_F) is tried
+    /// once; one that can no longer be met (T_F too close) is left alone. Returns whether it
+    /// took the goal.
+    pub fn on_reference(&mut self, t: &TrajectoryMsg) -> bool {
+        if self.goal.is_some() || self.latest.is_none() || t.goal_id == 0 || t.validate().is_err() {
+            return false;
+        }
+        let key = (t.goal_id, t.goal_t_f.to_bits());
+        if self.reference_tried == Some(key) {
+            return false;
+        }
+        self.reference_tried = Some(key);
+        let req = GoalRequest {
+            id: t.goal_id,
+            q_f: t.goal_q,
+            t_f: t.goal_t_f,
+        };
+        match self.check_goal(&req) {
+            Ok(()) => {
+                tracing::info!(
+                    goal_id = req.id,
+                    t_f = req.t_f,
+                    "goal in force taken from the shaper's reference (the planner started again)"
+                );
+                self.on_goal(&req).status == GoalStatus::Accepted as u32
+            }
+            Err(reason) => {
+                tracing::info!(
+                    goal_id = req.id,
+                    %reason,
+                    "the shaper's goal in force cannot be taken up again"
+                );
+                false
             }
         }
     }
@@ -902,5 +945,72 @@ mod tests {
         }
         // Slots at 102, 202, 302.
         assert_eq!(published, 3);
+    }
+
+    /// The shaper's reference while it follows plan `goal_id` to `q_f` at `t_f`.
+    fn reference(tick: u64, goal_id: u64, q_f: [f64; NJ], t_f: f64) -> TrajectoryMsg {
+        TrajectoryMsg {
+            tick,
+            goal_id,
+            plan_deploy_tick: 0,
+            plan_misses: 0,
+            q_mpc: Q0,
+            dq_mpc: [0.0; NJ],
+            ddq_mpc: [0.0; NJ],
+            dq_ns: [0.0; NJ],
+            dq_ref: [0.0; NJ],
+            ns_unit: [0.0; NJ],
+            ns_scale: 0.0,
+            jacobian_rank: 6,
+            nullspace_on: 0,
+            goal_q: q_f,
+            goal_t_f: t_f,
+        }
+    }
+
+    #[test]
+    fn a_restarted_planner_takes_the_goal_in_force_from_the_shaper() {
+        // Started again at 1.5 s of a motion to QF at T_F = 4 s.
+        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        assert!(
+            !n.on_reference(&reference(1499, 7, QF, 4.0)),
+            "no state yet: no time"
+        );
+        let mut s = at(1500, Q0);
+        s.time = 1.5;
+        n.on_state(&s).unwrap();
+        assert!(
+            !n.on_reference(&reference(1500, 0, QF, 4.0)),
+            "no plan in force"
+        );
+        assert!(n.on_reference(&reference(1500, 7, QF, 4.0)));
+        assert_eq!(n.state(), PlannerState::Pending);
+        assert_eq!(
+            (n.status().goal_id, n.status().goal_q, n.status().t_f),
+            (7, QF, 4.0)
+        );
+        // The next state starts it from the measured state: a plan for goal 7 ending at T_F.
+        let mut s = at(1501, Q0);
+        s.time = 1.501;
+        let out = n.on_state(&s).unwrap();
+        let plan = out.plan.expect("the goal restarts at once");
+        assert_eq!(plan.goal_id, 7);
+        assert!((plan.plan.t_f - 4.0).abs() < 1e-9);
+        for i in 0..NJ {
+            assert!((plan.plan.q[i][unstuck_msgs::KNOTS - 1] - QF[i]).abs() < 1e-9);
+        }
+        // With a goal in force, references change nothing.
+        assert!(!n.on_reference(&reference(1501, 8, Q0, 5.0)));
+        assert_eq!(n.status().goal_id, 7);
+
+        // Too close to T_F: left alone, and tried only once.
+        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        let mut s = at(3990, Q0);
+        s.time = 3.99;
+        n.on_state(&s).unwrap();
+        assert!(!n.on_reference(&reference(3990, 7, QF, 4.0)));
+        assert!(!n.on_reference(&reference(3991, 7, QF, 4.0)));
+        assert_eq!(n.state(), PlannerState::Idle);
+        assert_eq!(n.dropped().goals, 0, "not a client's goal: nothing refused");
     }
 }

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use unstuck_msgs::{service as names, ModeEvent, PlanMsg, PlannerStatus, StateMsg};
+use unstuck_msgs::{service as names, ModeEvent, PlanMsg, PlannerStatus, StateMsg, TrajectoryMsg};
 use unstuck_runtime::{ClockSetting, Ipc, StackSection, Topic};
 
 use crate::node::PlannerNode;
@@ -27,6 +27,8 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
     let mut node = PlannerNode::new(*cfg, lockstep).context("planner config")?;
     let states = ipc.subscriber::<StateMsg>(Topic::State)?;
     let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
+    // The shaper's reference carries the goal in force: what a restarted planner takes up.
+    let references = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
     let plans = ipc.publisher::<PlanMsg>(Topic::Plan)?;
     let statuses = ipc.publisher::<PlannerStatus>(Topic::PlannerStatus)?;
     let goals = ipc.goal_server()?;
@@ -84,6 +86,11 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
             // Mode events published while this state was handled, before the next one.
             while let Some(ev) = modes.receive()? {
                 let _ = node.on_mode(&ev);
+            }
+        }
+        while let Some(t) = references.receive()? {
+            if node.on_reference(&t) {
+                statuses.send(&node.status())?;
             }
         }
         if got {

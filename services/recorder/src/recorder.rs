@@ -1066,6 +1066,8 @@ mod tests {
             ns_scale: 0.0,
             jacobian_rank: 9,
             nullspace_on: 0,
+            goal_q: [0.0; NJ],
+            goal_t_f: 0.0,
         };
         assert!(matches!(r.on_trajectory(&t).unwrap(), Outcome::Refused(_)));
         t.jacobian_rank = 6;

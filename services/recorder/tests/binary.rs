@@ -66,6 +66,8 @@ impl FakeBridge {
             ns_scale: 0.0,
             jacobian_rank: 6,
             nullspace_on: 1,
+            goal_q: [0.0; NJ],
+            goal_t_f: 0.0,
         };
         let c = CommandMsg {
             tick: k,

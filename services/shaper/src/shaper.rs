@@ -5,7 +5,7 @@ use unstuck_msgs::{
     Mode, MsgError, PlanMsg, PlanStatus, StateMsg, TickOrder, TrajectoryMsg, HORIZON, NJ, NO_TICK,
     TICK,
 };
-use unstuck_trajectory::Plan;
+use unstuck_trajectory::{Plan, KNOTS};
 
 use crate::config::{Qa, ShaperConfig, STILL_JOINT};
 
@@ -327,10 +327,14 @@ impl Shaper {
             ns_scale: 0.0,
             jacobian_rank: self.rank,
             nullspace_on: 0,
+            goal_q: state.q,
+            goal_t_f: 0.0,
         };
         if let Some(f) = &self.in_force {
             out.goal_id = f.goal_id;
             out.plan_deploy_tick = f.deploy_tick;
+            out.goal_q = std::array::from_fn(|i| f.plan.q[i][KNOTS - 1]);
+            out.goal_t_f = f.plan.t_f;
             for i in 0..NJ {
                 let a = f.plan.sample_joint(i, t0);
                 let b = f.plan.sample_joint(i, t1);
@@ -573,8 +577,18 @@ mod tests {
         s.on_plan(&a).expect("valid");
         let t = s.step(&state(9, &Q0)).expect("valid");
         assert_eq!((t.goal_id, t.plan_deploy_tick), (0, NO_TICK));
+        assert_eq!(
+            (t.goal_q, t.goal_t_f),
+            (Q0, 0.0),
+            "no plan: the measured q, no T_F"
+        );
         let t = s.step(&state(10, &Q0)).expect("valid");
         assert_eq!((t.goal_id, t.plan_deploy_tick), (1, 10));
+        // The goal in force, for a planner started again: the plan's final knot and T_F.
+        assert_eq!(t.goal_t_f, a.plan.t_f);
+        for i in 0..NJ {
+            assert_eq!(t.goal_q[i], a.plan.q[i][KNOTS - 1]);
+        }
         // The next plan arrives early and waits in the queue.
         let q_b: [f64; NJ] = a.plan.sample(0.11).q;
         let b = moving_plan(1, 110, 210, &q_b, -1.0);

@@ -52,6 +52,8 @@ fn the_tick_path_does_not_allocate() {
             ns_scale: 0.0,
             jacobian_rank: 6,
             nullspace_on: 0,
+            goal_q: [0.0; NJ],
+            goal_t_f: 0.0,
         };
         let out = sup.step(&t).expect("answered");
         applied = out.command.tick;

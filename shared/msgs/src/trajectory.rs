@@ -37,6 +37,11 @@ pub struct TrajectoryMsg {
     pub jacobian_rank: u32,
     /// 1 while null-space motion is on.
     pub nullspace_on: u32,
+    /// The goal of the plan in force: its final knot (rad); the measured q without a plan.
+    /// With `goal_t_f`, what a restarted planner takes the goal in force from.
+    pub goal_q: [f64; NJ],
+    /// The plan in force's final time T_F (s, stack time); 0 without a plan.
+    pub goal_t_f: f64,
 }
 
 impl TrajectoryMsg {
@@ -48,6 +53,8 @@ impl TrajectoryMsg {
         check_finite("trajectory", "dq_ns", &self.dq_ns)?;
         check_finite("trajectory", "dq_ref", &self.dq_ref)?;
         check_finite("trajectory", "ns_unit", &self.ns_unit)?;
+        check_finite("trajectory", "goal_q", &self.goal_q)?;
+        crate::check_range("trajectory", "goal_t_f", self.goal_t_f, 0.0, 1e9)?;
         crate::check_range("trajectory", "ns_scale", self.ns_scale, -1e3, 1e3)?;
         if self.jacobian_rank > 6 {
             return Err(MsgError::Invalid {
