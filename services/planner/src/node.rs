@@ -996,8 +996,8 @@ mod tests {
         let plan = out.plan.expect("the goal restarts at once");
         assert_eq!(plan.goal_id, 7);
         assert!((plan.plan.t_f - 4.0).abs() < 1e-9);
-        for i in 0..NJ {
-            assert!((plan.plan.q[i][unstuck_msgs::KNOTS - 1] - QF[i]).abs() < 1e-9);
+        for (q, qf) in plan.plan.q.iter().zip(QF) {
+            assert!((q[unstuck_msgs::KNOTS - 1] - qf).abs() < 1e-9);
         }
         // With a goal in force, references change nothing.
         assert!(!n.on_reference(&reference(1501, 8, Q0, 5.0)));
