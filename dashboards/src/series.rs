@@ -335,21 +335,13 @@ mod tests {
 
     fn traj(tick: u64, v: f64) -> TrajectoryMsg {
         TrajectoryMsg {
-            tick,
             goal_id: 1,
-            plan_deploy_tick: 0,
-            plan_misses: 0,
-            q_mpc: [0.0; NJ],
             dq_mpc: [v; NJ],
-            ddq_mpc: [0.0; NJ],
             dq_ns: [2.0 * v; NJ],
             dq_ref: [3.0 * v; NJ],
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 6,
             nullspace_on: 1,
-            goal_q: [0.0; NJ],
-            goal_t_f: 0.0,
+            ..TrajectoryMsg::zeroed(tick)
         }
     }
 

@@ -11,21 +11,8 @@ use unstuck_supervisor::{Supervisor, SupervisorConfig};
 
 fn hold(tick: u64) -> TrajectoryMsg {
     TrajectoryMsg {
-        tick,
-        goal_id: 0,
-        plan_deploy_tick: 0,
-        plan_misses: 0,
-        q_mpc: [0.0; NJ],
-        dq_mpc: [0.0; NJ],
-        ddq_mpc: [0.0; NJ],
-        dq_ns: [0.0; NJ],
-        dq_ref: [0.0; NJ],
-        ns_unit: [0.0; NJ],
-        ns_scale: 0.0,
         jacobian_rank: 6,
-        nullspace_on: 0,
-        goal_q: [0.0; NJ],
-        goal_t_f: 0.0,
+        ..TrajectoryMsg::zeroed(tick)
     }
 }
 

@@ -950,21 +950,12 @@ mod tests {
     /// The shaper's reference while it follows plan `goal_id` to `q_f` at `t_f`.
     fn reference(tick: u64, goal_id: u64, q_f: [f64; NJ], t_f: f64) -> TrajectoryMsg {
         TrajectoryMsg {
-            tick,
             goal_id,
-            plan_deploy_tick: 0,
-            plan_misses: 0,
             q_mpc: Q0,
-            dq_mpc: [0.0; NJ],
-            ddq_mpc: [0.0; NJ],
-            dq_ns: [0.0; NJ],
-            dq_ref: [0.0; NJ],
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 6,
-            nullspace_on: 0,
             goal_q: q_f,
             goal_t_f: t_f,
+            ..TrajectoryMsg::zeroed(tick)
         }
     }
 

@@ -1053,21 +1053,9 @@ mod tests {
         };
         assert!(r.on_bridge_event(&ev).unwrap().is_err());
         let mut t = TrajectoryMsg {
-            tick: 1,
             goal_id: 1,
-            plan_deploy_tick: 0,
-            plan_misses: 0,
-            q_mpc: [0.0; NJ],
-            dq_mpc: [0.0; NJ],
-            ddq_mpc: [0.0; NJ],
-            dq_ns: [0.0; NJ],
-            dq_ref: [0.0; NJ],
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 9,
-            nullspace_on: 0,
-            goal_q: [0.0; NJ],
-            goal_t_f: 0.0,
+            ..TrajectoryMsg::zeroed(1)
         };
         assert!(matches!(r.on_trajectory(&t).unwrap(), Outcome::Refused(_)));
         t.jacobian_rank = 6;

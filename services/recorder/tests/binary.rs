@@ -53,21 +53,14 @@ impl FakeBridge {
             s.dq[i] = 0.2 * (t + i as f64).cos();
         }
         let tr = TrajectoryMsg {
-            tick: k,
             goal_id: 1,
-            plan_deploy_tick: 0,
-            plan_misses: 0,
             q_mpc: s.q,
             dq_mpc: s.dq,
-            ddq_mpc: [0.0; NJ],
             dq_ns: [0.01; NJ],
             dq_ref: s.dq,
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 6,
             nullspace_on: 1,
-            goal_q: [0.0; NJ],
-            goal_t_f: 0.0,
+            ..TrajectoryMsg::zeroed(k)
         };
         let c = CommandMsg {
             tick: k,

@@ -181,21 +181,12 @@ mod tests {
 
     fn traj(k: u64, dq_ref: [f64; NJ]) -> TrajectoryMsg {
         TrajectoryMsg {
-            tick: k,
             goal_id: 1,
-            plan_deploy_tick: 0,
-            plan_misses: 0,
             q_mpc: Q0,
             dq_mpc: dq_ref,
-            ddq_mpc: [0.0; NJ],
-            dq_ns: [0.0; NJ],
             dq_ref,
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 6,
-            nullspace_on: 0,
-            goal_q: [0.0; NJ],
-            goal_t_f: 0.0,
+            ..TrajectoryMsg::zeroed(k)
         }
     }
 

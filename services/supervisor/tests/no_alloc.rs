@@ -39,21 +39,12 @@ fn the_tick_path_does_not_allocate() {
             .expect("valid");
         }
         let t = TrajectoryMsg {
-            tick: k,
             goal_id: 1,
-            plan_deploy_tick: 0,
-            plan_misses: 0,
             q_mpc: q0,
             dq_mpc: [0.2; NJ],
-            ddq_mpc: [0.0; NJ],
-            dq_ns: [0.0; NJ],
             dq_ref: [0.2; NJ],
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 6,
-            nullspace_on: 0,
-            goal_q: [0.0; NJ],
-            goal_t_f: 0.0,
+            ..TrajectoryMsg::zeroed(k)
         };
         let out = sup.step(&t).expect("answered");
         applied = out.command.tick;

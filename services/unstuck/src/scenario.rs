@@ -10,6 +10,8 @@ use unstuck_model::{JointVec, LimitKind, Limits, NJ};
 use unstuck_runtime::ClockSetting;
 use unstuck_sim::{Push, SimConfig};
 
+use crate::run_cmd::PROCESSES;
+
 /// A fault the launcher injects at a stack time: SIGKILL a process (`kill`), optionally
 /// starting it again, or stall it (`stop`: SIGSTOP, then SIGCONT `stop_for` s of wall time
 /// later — the stack's time stands still while the bridge is stopped).
@@ -18,29 +20,19 @@ use unstuck_sim::{Push, SimConfig};
 pub struct Fault {
     /// Stack time (s) at which the fault starts.
     pub at: f64,
-    /// The process to kill (one of [`FAULT_PROCESSES`]).
+    /// The process to kill (any of the stack's, [`PROCESSES`]).
     #[serde(default)]
     pub kill: Option<String>,
     /// With `kill`: start it again this long after (s, stack time); never, when absent.
     #[serde(default)]
     pub restart_after: Option<f64>,
-    /// The process to stall (one of [`FAULT_PROCESSES`]).
+    /// The process to stall (any of the stack's, [`PROCESSES`]).
     #[serde(default)]
     pub stop: Option<String>,
     /// With `stop`: how long it stays stopped (s, wall time).
     #[serde(default)]
     pub stop_for: Option<f64>,
 }
-
-/// The processes a fault may hit.
-pub const FAULT_PROCESSES: [&str; 6] = [
-    "planner",
-    "shaper",
-    "supervisor",
-    "friction",
-    "recorder",
-    "bridge",
-];
 
 impl Fault {
     /// The process it hits.
@@ -271,7 +263,7 @@ impl Scenario {
                 self.goal_tolerance_deg
             );
         }
-        let names = FAULT_PROCESSES.join(", ");
+        let names = PROCESSES.join(", ");
         for (i, f) in self.faults.iter().enumerate() {
             let (field, name) = match (&f.kill, &f.stop) {
                 (Some(k), None) => ("kill", k),
@@ -280,7 +272,7 @@ impl Scenario {
                     "faults[{i}] needs exactly one of kill = \"<process>\" or stop = \"<process>\""
                 ),
             };
-            if !FAULT_PROCESSES.contains(&name.as_str()) {
+            if !PROCESSES.contains(&name.as_str()) {
                 bail!("faults[{i}].{field} = {name:?} must be one of {names}");
             }
             match (f.stop.is_some(), f.stop_for, f.restart_after) {

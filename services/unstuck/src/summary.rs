@@ -619,21 +619,11 @@ mod tests {
 
     fn traj(k: u64, q_mpc: [f64; NJ], deploy: u64) -> TrajectoryMsg {
         TrajectoryMsg {
-            tick: k,
             goal_id: 1,
             plan_deploy_tick: deploy,
-            plan_misses: 0,
             q_mpc,
-            dq_mpc: [0.0; NJ],
-            ddq_mpc: [0.0; NJ],
-            dq_ns: [0.0; NJ],
-            dq_ref: [0.0; NJ],
-            ns_unit: [0.0; NJ],
-            ns_scale: 0.0,
             jacobian_rank: 6,
-            nullspace_on: 0,
-            goal_q: [0.0; NJ],
-            goal_t_f: 0.0,
+            ..TrajectoryMsg::zeroed(k)
         }
     }
 

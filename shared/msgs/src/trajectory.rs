@@ -45,6 +45,28 @@ pub struct TrajectoryMsg {
 }
 
 impl TrajectoryMsg {
+    /// The reference of tick `tick` with every other field zero (no plan, no null space):
+    /// a base for `TrajectoryMsg { field: …, ..TrajectoryMsg::zeroed(k) }`.
+    pub fn zeroed(tick: u64) -> Self {
+        TrajectoryMsg {
+            tick,
+            goal_id: 0,
+            plan_deploy_tick: 0,
+            plan_misses: 0,
+            q_mpc: [0.0; NJ],
+            dq_mpc: [0.0; NJ],
+            ddq_mpc: [0.0; NJ],
+            dq_ns: [0.0; NJ],
+            dq_ref: [0.0; NJ],
+            ns_unit: [0.0; NJ],
+            ns_scale: 0.0,
+            jacobian_rank: 0,
+            nullspace_on: 0,
+            goal_q: [0.0; NJ],
+            goal_t_f: 0.0,
+        }
+    }
+
     /// Checks that every vector is finite.
     pub fn validate(&self) -> Result<(), MsgError> {
         check_finite("trajectory", "q_mpc", &self.q_mpc)?;
