@@ -69,11 +69,11 @@ fn a_supervisor_stalled_for_50_ms_stops_the_arm_safely_and_the_motion_goes_on() 
 }
 
 #[test]
-fn losing_the_observers_changes_nothing_for_the_arm() {
+fn losing_the_observers_changes_nothing_for_the_arm_and_loses_no_recording() {
     let (out, s, dir) = run(
         "obs",
         "lockstep",
-        "[[faults]]\nat = 1.5\nkill = \"recorder\"\n\
+        "[[faults]]\nat = 1.5\nkill = \"recorder\"\nrestart_after = 0.5\n\
          [[faults]]\nat = 2.5\nkill = \"friction\"\n",
     );
     assert_truthful(&out, &s);
@@ -84,10 +84,14 @@ fn losing_the_observers_changes_nothing_for_the_arm() {
     let events = s["events"].to_string();
     assert!(events.contains("killed recorder (SIGKILL)"), "{events}");
     assert!(events.contains("killed friction (SIGKILL)"), "{events}");
-    // What the recorder wrote before it was killed stays on disk.
-    let rrd = dir.join("recording.rrd");
-    let len = std::fs::metadata(&rrd).map(|m| m.len()).unwrap_or(0);
-    assert!(len > 0, "{} is empty", rrd.display());
+    // What the recorder wrote before it was killed stays on disk; the recorder started again
+    // writes a file of its own.
+    assert!(events.contains("recording goes on in"), "{events}");
+    for file in ["recording.rrd", "recording.1.rrd"] {
+        let rrd = dir.join(file);
+        let len = std::fs::metadata(&rrd).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{} is empty", rrd.display());
+    }
 }
 
 #[test]

@@ -587,6 +587,55 @@ impl Proc {
         self.exit = Some("killed after SIGTERM timeout".into());
     }
 
+    /// Starts it again after it died (a fault's restart, or `--restart on-failure`). The
+    /// recorder gets a file of its own for each incarnation (`recording.1.rrd`, …: a new
+    /// recorder would overwrite what the one before wrote), through a copy of the run's config
+    /// with `[recorder] file` changed. Returns that file.
+    fn restart(&mut self) -> Result<Option<PathBuf>> {
+        self.restarts += 1;
+        let mut file = None;
+        if self.name == "recorder" {
+            let text = std::fs::read_to_string(&self.config)
+                .with_context(|| format!("reading {}", self.config.display()))?;
+            let mut table: toml::Table = text
+                .parse()
+                .with_context(|| format!("parsing {}", self.config.display()))?;
+            let old = table
+                .get("recorder")
+                .and_then(|r| r.get("file"))
+                .and_then(|f| f.as_str())
+                .unwrap_or_default()
+                .to_string();
+            if !old.is_empty() {
+                let path = PathBuf::from(&old);
+                let stem = path
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("recording");
+                // `recording.1` (the previous restart's) → `recording`.
+                let stem = match stem.rsplit_once('.') {
+                    Some((base, n)) if n.parse::<u32>().is_ok() => base,
+                    _ => stem,
+                };
+                let new = path.with_file_name(format!("{stem}.{}.rrd", self.restarts));
+                set(
+                    &mut table,
+                    &["recorder", "file"],
+                    toml::Value::String(new.display().to_string()),
+                );
+                let config = self
+                    .config
+                    .with_file_name(format!("config.recorder.{}.toml", self.restarts));
+                std::fs::write(&config, toml::to_string(&table)?)
+                    .with_context(|| format!("writing {}", config.display()))?;
+                self.config = config;
+                file = Some(new);
+            }
+        }
+        self.start()?;
+        Ok(file)
+    }
+
     fn report(&self) -> ProcessReport {
         ProcessReport {
             name: self.name.to_string(),
@@ -604,6 +653,12 @@ fn tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+/// `"; recording goes on in FILE"` for a restarted recorder's event line.
+fn recording_note(file: Option<&Path>) -> String {
+    file.map(|f| format!("; recording goes on in {}", f.display()))
+        .unwrap_or_default()
 }
 
 /// A scenario fault and how far it got.
@@ -1220,11 +1275,13 @@ fn drive(
                 }
             }
             if fs.restart_at.is_some_and(|at| now >= at) && p.child.is_none() {
-                p.restarts += 1;
-                p.start()?;
+                let file = p.restart()?;
                 fs.restart_at = None;
-                out.events
-                    .push(format!("t={now:.3} s fault: restarted {}", p.name));
+                out.events.push(format!(
+                    "t={now:.3} s fault: restarted {}{}",
+                    p.name,
+                    recording_note(file.as_deref())
+                ));
             }
             if fs.cont_at.is_some_and(|at| Instant::now() >= at) {
                 p.signal(rustix::process::Signal::CONT);
@@ -1246,10 +1303,12 @@ fn drive(
                     describe(status)
                 ));
                 if restart == Restart::OnFailure && !status.success() && p.restarts < 5 {
-                    p.restarts += 1;
-                    p.start()?;
-                    out.events
-                        .push(format!("t={now:.3} s restarted {} (on-failure)", p.name));
+                    let file = p.restart()?;
+                    out.events.push(format!(
+                        "t={now:.3} s restarted {} (on-failure){}",
+                        p.name,
+                        recording_note(file.as_deref())
+                    ));
                 }
             }
         }
