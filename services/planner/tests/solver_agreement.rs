@@ -91,7 +91,7 @@ fn uniform(rng: &mut Xoshiro256PlusPlus, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// Joint positions uniform in the middle 80 % of each joint's range (as `benches/replan.rs`).
+/// Joint positions uniform in the middle 80 % of each joint's range (as `unstuck bench plan` draws them).
 fn random_q(rng: &mut Xoshiro256PlusPlus, l: &Limits) -> [f64; NJ] {
     std::array::from_fn(|i| {
         let (lo, hi) = (l.q_min[i], l.q_max[i]);
