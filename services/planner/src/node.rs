@@ -266,35 +266,41 @@ impl PlannerNode {
         match self.check_goal(req) {
             Err(reason) => self.respond(req, Some(reason)),
             Ok(()) => {
-                let g = Goal {
-                    id: req.id,
-                    q_f: req.q_f,
-                    t_f: req.t_f,
-                };
-                if self.goal == Some(g) {
-                    // The same request again (a client resending): nothing changes.
-                    return self.respond(req, None);
-                }
-                self.goal = Some(g);
-                self.mpc.clear();
-                self.phase = PlannerState::Pending;
-                self.start_pending = true;
-                self.replans = 0;
-                self.failures = 0;
-                self.last_error = Text::empty();
-                self.next_index = 0;
-                self.status_dirty = true;
-                tracing::info!(
-                    goal_id = g.id,
-                    q_f = ?g.q_f,
-                    t_f = g.t_f,
-                    now = self.now(),
-                    suspended = self.suspended,
-                    "goal accepted; the first plan starts from the next state"
-                );
+                self.accept_goal(req);
                 self.respond(req, None)
             }
         }
+    }
+
+    /// Makes a checked goal the goal in force (the same one again changes nothing): it starts
+    /// from the next state.
+    fn accept_goal(&mut self, req: &GoalRequest) {
+        let g = Goal {
+            id: req.id,
+            q_f: req.q_f,
+            t_f: req.t_f,
+        };
+        if self.goal == Some(g) {
+            // The same request again (a client resending): nothing changes.
+            return;
+        }
+        self.goal = Some(g);
+        self.mpc.clear();
+        self.phase = PlannerState::Pending;
+        self.start_pending = true;
+        self.replans = 0;
+        self.failures = 0;
+        self.last_error = Text::empty();
+        self.next_index = 0;
+        self.status_dirty = true;
+        tracing::info!(
+            goal_id = g.id,
+            q_f = ?g.q_f,
+            t_f = g.t_f,
+            now = self.now(),
+            suspended = self.suspended,
+            "goal accepted; the first plan starts from the next state"
+        );
     }
 
     /// A reference from the shaper (`trajectory`). A planner without a goal — one started again
@@ -324,7 +330,8 @@ impl PlannerNode {
                     t_f = req.t_f,
                     "goal in force taken from the shaper's reference (the planner started again)"
                 );
-                self.on_goal(&req).status == GoalStatus::Accepted as u32
+                self.accept_goal(&req);
+                true
             }
             Err(reason) => {
                 tracing::info!(

@@ -112,8 +112,9 @@ impl PlanningLimits {
     /// so by the convex-hull property is every value in between (every 1 ms sample included).
     /// Reports the first violating control point's value.
     pub fn check_plan(&self, p: &Plan) -> Result<(), LimitViolation> {
-        // Fast pass: the extremes of each kind's control points over the plan, then one
-        // comparison per kind and joint; the report (the first violating point) only on failure.
+        // Fast pass: every control point against its joint's bounds, scaled once per joint
+        // (h·q̇_max, h²·q̈_max), no report built; the report (the first violating point) only on
+        // failure.
         let h = p.h;
         let inside = (0..NJ).all(|i| {
             let (q_lo, q_hi) = (self.q_min[i], self.q_max[i]);
@@ -125,16 +126,14 @@ impl PlanningLimits {
             // `!(x outside)` so that a NaN counts as outside.
             let mut ok = true;
             for j in 0..H {
-                let (q, dq, ddq) = (p.q[i][j], h * p.dq[i][j], h * h * p.ddq[i][j]);
-                let u = h * h * h * p.jerk[i][j];
-                let du = h * h * h * p.jerk[i][j + 1] - u;
-                for c in bernstein5([q, dq, ddq / 2.0, u / 6.0, du / 24.0]) {
+                let (qc, dc, ac) = control_points(p, i, j);
+                for c in qc {
                     ok &= c >= q_lo && c <= q_hi;
                 }
-                for c in bernstein4([dq, ddq, u / 2.0, du / 6.0]) {
+                for c in dc {
                     ok &= c.abs() <= v;
                 }
-                for c in bernstein3([ddq, u, du / 2.0]) {
+                for c in ac {
                     ok &= c.abs() <= a;
                 }
                 ok &= p.jerk[i][j].abs() <= jm;
@@ -153,13 +152,7 @@ impl PlanningLimits {
         let h = p.h;
         for i in 0..NJ {
             for j in 0..H {
-                let (q, dq, ddq) = (p.q[i][j], h * p.dq[i][j], h * h * p.ddq[i][j]);
-                let u = h * h * h * p.jerk[i][j];
-                let du = h * h * h * p.jerk[i][j + 1] - u;
-                // Power coefficients in s = τ/h ∈ [0, 1]; derivatives scaled by h^k back below.
-                let qc = bernstein5([q, dq, ddq / 2.0, u / 6.0, du / 24.0]);
-                let dc = bernstein4([dq, ddq, u / 2.0, du / 6.0]);
-                let ac = bernstein3([ddq, u, du / 2.0]);
+                let (qc, dc, ac) = control_points(p, i, j);
                 for v in qc {
                     self.check_value(LimitKind::Position, i, v)?;
                 }
@@ -174,6 +167,20 @@ impl PlanningLimits {
         }
         Ok(())
     }
+}
+
+/// The Bernstein control points of joint `i`'s segment `j` of `p`: of q (degree 4), of h·q̇ (3)
+/// and of h²·q̈ (2), from the power coefficients in s = τ/h ∈ [0, 1].
+fn control_points(p: &Plan, i: usize, j: usize) -> ([f64; 5], [f64; 4], [f64; 3]) {
+    let h = p.h;
+    let (q, dq, ddq) = (p.q[i][j], h * p.dq[i][j], h * h * p.ddq[i][j]);
+    let u = h * h * h * p.jerk[i][j];
+    let du = h * h * h * p.jerk[i][j + 1] - u;
+    (
+        bernstein5([q, dq, ddq / 2.0, u / 6.0, du / 24.0]),
+        bernstein4([dq, ddq, u / 2.0, du / 6.0]),
+        bernstein3([ddq, u, du / 2.0]),
+    )
 }
 
 fn bernstein5(a: [f64; 5]) -> [f64; 5] {
