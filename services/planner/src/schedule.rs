@@ -94,6 +94,8 @@ pub struct ReplanEvent {
     pub index: u32,
     /// Deployment time of the plan (s).
     pub t_k: f64,
+    /// The initial state it planned from (the estimate at `t_k`).
+    pub x0: JointState,
     /// The outcome; on `Ok` the new plan is [`Mpc::plan_in_force`], on `Err` the previous plan
     /// stays in force.
     pub result: Result<SolveInfo, PlanError>,
@@ -253,6 +255,11 @@ impl Mpc {
             self.fresh.state_tick = tick;
             self.plan = Some(self.fresh);
         }
-        Some(ReplanEvent { index, t_k, result })
+        Some(ReplanEvent {
+            index,
+            t_k,
+            x0,
+            result,
+        })
     }
 }

@@ -1,7 +1,7 @@
 //! Helpers shared by the planner's integration tests.
 #![allow(dead_code)]
 
-use unstuck_model::{Limits, NJ};
+use unstuck_model::{JointVec, Limits, NJ};
 use unstuck_planner::{JointState, PlanningLimits};
 use unstuck_trajectory::Plan;
 
@@ -59,4 +59,44 @@ pub fn terminal_error(p: &Plan, q_f: &[f64; NJ]) -> f64 {
 
 pub fn rest(q: [f64; NJ]) -> JointState {
     JointState::at_rest(q)
+}
+
+/// What the shaper does with plans, for a simulator loop: a new plan waits until its
+/// deployment time `t_k`, and the velocity command is the plan in force's average velocity over
+/// the 1 ms step (the robot integrates it into its desired position, so that follows the plan's
+/// positions exactly); zero before the first plan.
+#[derive(Debug, Default)]
+pub struct Follower {
+    active: Option<Plan>,
+    pending: Option<Plan>,
+}
+
+impl Follower {
+    /// A new plan, deployed at its `t_k`.
+    pub fn offer(&mut self, p: Plan) {
+        self.pending = Some(p);
+    }
+
+    /// Whether a plan is in force.
+    pub fn following(&self) -> bool {
+        self.active.is_some()
+    }
+
+    /// The velocity command for the step from `t` to `t + dt` (a pending plan due by `t` takes
+    /// over first).
+    pub fn command(&mut self, t: f64, dt: f64) -> JointVec {
+        if let Some(p) = self.pending {
+            if t + 1e-9 >= p.t_k {
+                self.active = Some(p);
+                self.pending = None;
+            }
+        }
+        match &self.active {
+            Some(p) => {
+                let (a, b) = (p.sample(t), p.sample(t + dt));
+                JointVec::from_fn(|i, _| (b.q[i] - a.q[i]) / dt)
+            }
+            None => JointVec::zeros(),
+        }
+    }
 }

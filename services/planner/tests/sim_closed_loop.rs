@@ -3,10 +3,12 @@
 //! imperfect internal joint controller) and the velocity interface is fed the plan's average
 //! velocity over each 1 ms step, as the shaper does. The goal is reached at T_F.
 
+mod common;
+
+use common::Follower;
 use unstuck_model::{JointVec, Panda, NJ};
 use unstuck_planner::{InitialStateMode, JointState, Mpc, Planner, PlannerConfig};
 use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
-use unstuck_trajectory::Plan;
 
 const DT: f64 = 1e-3;
 const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
@@ -29,8 +31,7 @@ fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64
     )
     .expect("sim");
     mpc.set_goal(q_f, t_f, 0.0).expect("goal");
-    let mut active: Option<Plan> = None;
-    let mut pending: Option<Plan> = None;
+    let mut follower = Follower::default();
     let n = (t_f / DT).round() as u64;
     for tick in 0..n {
         let t = tick as f64 * DT;
@@ -43,7 +44,7 @@ fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64
         );
         let measured = JointState {
             q: s.q.into(),
-            dq: if active.is_some() {
+            dq: if follower.following() {
                 s.dq.into()
             } else {
                 [0.0; NJ]
@@ -52,24 +53,11 @@ fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64
         };
         if let Some(ev) = mpc.on_state(tick, t, &measured) {
             ev.result.expect("every replan solves");
-            pending = mpc.plan_in_force().copied();
-        }
-        if let Some(p) = pending {
-            if t + 1e-9 >= p.t_k {
-                active = Some(p);
-                pending = None;
+            if let Some(p) = mpc.plan_in_force() {
+                follower.offer(*p);
             }
         }
-        let v = match &active {
-            // The average plan velocity over the step: the robot integrates it into its desired
-            // position, so the desired position follows the plan exactly.
-            Some(p) => {
-                let (a, b) = (p.sample(t), p.sample(t + DT));
-                JointVec::from_fn(|i, _| (b.q[i] - a.q[i]) / DT)
-            }
-            None => JointVec::zeros(),
-        };
-        sim.step(&Command::Velocity(v));
+        sim.step(&Command::Velocity(follower.command(t, DT)));
     }
     let q = sim.truth().q;
     let qf = JointVec::from(q_f);

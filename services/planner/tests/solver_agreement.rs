@@ -36,13 +36,13 @@ mod common;
 
 use std::fmt::Write as _;
 
-use common::worst_sampled;
+use common::{worst_sampled, Follower};
 use rand_core::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use unstuck_model::{JointVec, Limits, Panda, NJ};
+use unstuck_model::{Limits, Panda, NJ};
 use unstuck_planner::{
-    initial_state, JointState, Mpc, PlanError, Planner, PlannerConfig, PlanningLimits, Schedule,
-    SolveInfo, SolverKind, R_WEIGHT,
+    JointState, Mpc, PlanError, Planner, PlannerConfig, PlanningLimits, Schedule, SolveInfo,
+    SolverKind, R_WEIGHT,
 };
 use unstuck_sim::{Command, Push, RobotMode, Sim, SimConfig};
 use unstuck_trajectory::{Plan, HORIZON as H, KNOTS};
@@ -737,9 +737,7 @@ fn record(
     .expect("sim");
     mpc.set_goal(q_f, t_f, 0.0).expect("goal");
     let mut rec = Vec::new();
-    let mut in_force: Option<Plan> = None;
-    let mut active: Option<Plan> = None;
-    let mut pending: Option<Plan> = None;
+    let mut follower = Follower::default();
     for tick in 0..(t_f / DT).round() as u64 {
         let t = tick as f64 * DT;
         let s = *sim.state();
@@ -748,7 +746,7 @@ fn record(
         }
         let measured = JointState {
             q: s.q.into(),
-            dq: if active.is_some() {
+            dq: if follower.following() {
                 s.dq.into()
             } else {
                 [0.0; NJ]
@@ -756,48 +754,21 @@ fn record(
             ddq: [0.0; NJ],
         };
         if let Some(ev) = mpc.on_state(tick, t, &measured) {
-            // The initial state the MPC planned from (`Mpc::on_state`).
-            let x0 = match &in_force {
-                Some(p) => initial_state(cfg.initial_state, p, &measured.q, t, ev.t_k),
-                None => {
-                    let d = ev.t_k - t;
-                    let m = &measured;
-                    JointState {
-                        q: std::array::from_fn(|i| m.q[i] + m.dq[i] * d + m.ddq[i] * d * d / 2.0),
-                        dq: std::array::from_fn(|i| m.dq[i] + m.ddq[i] * d),
-                        ddq: m.ddq,
-                    }
-                }
-            };
             let jerk = match ev.result {
                 Ok(_) => {
                     let p = *mpc.plan_in_force().expect("plan");
-                    in_force = Some(p);
-                    pending = Some(p);
+                    follower.offer(p);
                     Some(p.jerk)
                 }
                 Err(_) => None,
             };
             rec.push(Recorded {
-                x0,
+                x0: ev.x0,
                 t_k: ev.t_k,
                 jerk,
             });
         }
-        if let Some(p) = pending {
-            if t + 1e-9 >= p.t_k {
-                active = Some(p);
-                pending = None;
-            }
-        }
-        let v = match &active {
-            Some(p) => {
-                let (a, b) = (p.sample(t), p.sample(t + DT));
-                JointVec::from_fn(|i, _| (b.q[i] - a.q[i]) / DT)
-            }
-            None => JointVec::zeros(),
-        };
-        sim.step(&Command::Velocity(v));
+        sim.step(&Command::Velocity(follower.command(t, DT)));
     }
     rec
 }
