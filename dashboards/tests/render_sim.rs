@@ -28,21 +28,13 @@ fn reference(tick: u64) -> TrajectoryMsg {
     let dq_ns: [f64; NJ] =
         std::array::from_fn(|i| fade * 0.05 * (w * 2.0 * t).sin() * (i as f64 - 3.0) / 3.0);
     TrajectoryMsg {
-        tick,
         goal_id: 1,
-        plan_deploy_tick: 0,
-        plan_misses: 0,
-        q_mpc: [0.0; NJ],
         dq_mpc,
-        ddq_mpc: [0.0; NJ],
         dq_ns,
         dq_ref: std::array::from_fn(|i| dq_mpc[i] + dq_ns[i]),
-        ns_unit: [0.0; NJ],
-        ns_scale: 0.0,
         jacobian_rank: 6,
         nullspace_on: 1,
-        goal_q: [0.0; NJ],
-        goal_t_f: 0.0,
+        ..TrajectoryMsg::zeroed(tick)
     }
 }
 

@@ -91,3 +91,13 @@ pub fn f64s(v: &Value) -> Vec<f64> {
         .map(|x| x.as_f64().expect("number"))
         .collect()
 }
+
+/// Asserts that two runs' summaries agree on every one of `fields` (two lockstep runs must).
+pub fn assert_same_fields(a: &Value, b: &Value, fields: &[&str]) {
+    for field in fields {
+        assert_eq!(
+            a[field], b[field],
+            "{field} differs between two lockstep runs"
+        );
+    }
+}

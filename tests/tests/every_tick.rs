@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 use serde_json::Value;
-use unstuck_e2e::explain;
+use unstuck_e2e::{assert_same_fields, explain};
 
 /// One stack at a time: each run starts six processes on the machine's two cores.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -70,21 +70,20 @@ fn one_tick_metaperiod_in_lockstep_is_deterministic_on_time_and_at_least_as_accu
         series(&da) == series(&db),
         "series.csv differs between two lockstep runs"
     );
-    for field in [
-        "final_q",
-        "final_position_error_mm",
-        "final_orientation_error_deg",
-        "max_abs_dq",
-        "stiction_exposure",
-        "ticks",
-        "replans",
-        "nullspace_drift",
-    ] {
-        assert_eq!(
-            a[field], b[field],
-            "{field} differs between two lockstep runs"
-        );
-    }
+    assert_same_fields(
+        &a,
+        &b,
+        &[
+            "final_q",
+            "final_position_error_mm",
+            "final_orientation_error_deg",
+            "max_abs_dq",
+            "stiction_exposure",
+            "ticks",
+            "replans",
+            "nullspace_drift",
+        ],
+    );
 
     // No worse than the 0.1 s metaperiod: final error and the drift from the plan in force.
     let (err, err_base) = (

@@ -32,8 +32,11 @@ fn run(tag: &str, clock: &str, faults: &str) -> (Output, Value, PathBuf) {
     (out, s, dir)
 }
 
-/// The status is the truth: `completed` exactly when the goal check passed, and then only.
-fn assert_truthful(out: &Output, s: &Value) {
+/// What every fault must leave: no limit violated, no reflex, and a status that is the truth
+/// (`completed` exactly when the goal check passed, and the exit status to match).
+fn assert_safe_and_truthful(out: &Output, s: &Value) {
+    assert_eq!(s["limit_violations"], 0, "{s}");
+    assert_eq!(s["reflexes"], 0, "{s}");
     let reached = s["goal_check"]["reached"]
         .as_bool()
         .expect("goal_check.reached");
@@ -53,7 +56,7 @@ fn a_supervisor_stalled_for_50_ms_stops_the_arm_safely_and_the_motion_goes_on() 
         "realtime",
         "[[faults]]\nat = 2.0\nstop = \"supervisor\"\nstop_for = 0.05\n",
     );
-    assert_truthful(&out, &s);
+    assert_safe_and_truthful(&out, &s);
     assert!(out.status.success(), "{}", explain(&out, &dir));
     let events = s["events"].to_string();
     assert!(events.contains("stopped supervisor (SIGSTOP"), "{events}");
@@ -64,8 +67,6 @@ fn a_supervisor_stalled_for_50_ms_stops_the_arm_safely_and_the_motion_goes_on() 
     // 50 ms without commands is past the bridge's 20 missed ticks: a safe stop, within the
     // robot's limits, then the closed loop replans from where the arm stopped.
     assert!(s["safe_stops"].as_u64().expect("safe stops") >= 1, "{s}");
-    assert_eq!(s["limit_violations"], 0, "{s}");
-    assert_eq!(s["reflexes"], 0, "{s}");
 }
 
 #[test]
@@ -76,10 +77,9 @@ fn losing_the_observers_changes_nothing_for_the_arm_and_loses_no_recording() {
         "[[faults]]\nat = 1.5\nkill = \"recorder\"\nrestart_after = 0.5\n\
          [[faults]]\nat = 2.5\nkill = \"friction\"\n",
     );
-    assert_truthful(&out, &s);
+    assert_safe_and_truthful(&out, &s);
     assert!(out.status.success(), "{}", explain(&out, &dir));
     assert_eq!(s["safe_stops"], 0, "{s}");
-    assert_eq!(s["limit_violations"], 0, "{s}");
     assert_eq!(s["deadline_misses"], 0, "lockstep: {s}");
     let events = s["events"].to_string();
     assert!(events.contains("killed recorder (SIGKILL)"), "{events}");
@@ -101,13 +101,11 @@ fn a_planner_killed_mid_motion_is_reported_and_never_completed_unless_the_goal_w
         "realtime",
         "[[faults]]\nat = 2.0\nkill = \"planner\"\n",
     );
-    assert_truthful(&out, &s);
+    assert_safe_and_truthful(&out, &s);
     let status = s["status"].as_str().expect("status");
     if status != "completed" {
         assert!(status.starts_with("aborted: planner"), "{s}");
     }
-    assert_eq!(s["limit_violations"], 0, "{s}");
-    assert_eq!(s["reflexes"], 0, "{s}");
 }
 
 #[test]
@@ -117,7 +115,7 @@ fn a_planner_killed_and_started_again_takes_up_the_goal_and_the_motion_completes
         "realtime",
         "[[faults]]\nat = 1.37\nkill = \"planner\"\nrestart_after = 0.4\n",
     );
-    assert_truthful(&out, &s);
+    assert_safe_and_truthful(&out, &s);
     assert!(out.status.success(), "{}", explain(&out, &dir));
     assert!(s["events"].to_string().contains("restarted planner"), "{s}");
     // The restarted planner found the goal in force in the shaper's reference and replanned.
@@ -127,6 +125,4 @@ fn a_planner_killed_and_started_again_takes_up_the_goal_and_the_motion_completes
         "{log}"
     );
     assert!(s["replans"].as_u64().expect("replans") > 0, "{s}");
-    assert_eq!(s["limit_violations"], 0, "{s}");
-    assert_eq!(s["reflexes"], 0, "{s}");
 }

@@ -7,7 +7,7 @@ use std::process::Output;
 use std::time::Duration;
 
 use serde_json::Value;
-use unstuck_e2e::{explain, f64s};
+use unstuck_e2e::{assert_same_fields, explain, f64s};
 
 /// Stack tests run one at a time: each starts five processes, and the realtime ones need the
 /// machine's two cores to keep their 1 ms deadlines.
@@ -52,23 +52,22 @@ fn lockstep_runs_are_identical() {
     assert!(a.status.success(), "{}", explain(&a, &da));
     assert!(b.status.success(), "{}", explain(&b, &db));
     let (sa, sb) = (sa.expect("summary"), sb.expect("summary"));
-    for field in [
-        "final_q",
-        "final_position_error_mm",
-        "final_orientation_error_deg",
-        "max_abs_dq",
-        "stiction_exposure",
-        "limit_violations",
-        "ticks",
-        "replans",
-        "mode_switches",
-        "deadline_misses",
-    ] {
-        assert_eq!(
-            sa[field], sb[field],
-            "{field} differs between two lockstep runs"
-        );
-    }
+    assert_same_fields(
+        &sa,
+        &sb,
+        &[
+            "final_q",
+            "final_position_error_mm",
+            "final_orientation_error_deg",
+            "max_abs_dq",
+            "stiction_exposure",
+            "limit_violations",
+            "ticks",
+            "replans",
+            "mode_switches",
+            "deadline_misses",
+        ],
+    );
 }
 
 #[test]
