@@ -18,7 +18,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match unstuck_runtime::start("bridge", "bridge", &args.process, BridgeConfig::validate) {
+    match unstuck_runtime::start_loop("bridge", "bridge", &args.process, BridgeConfig::validate) {
         Ok((ipc, stack, config)) => match unstuck_bridge::run(&ipc, &stack, &config) {
             Ok(outcome) => ExitCode::from(outcome.exit_code()),
             Err(e) => {

@@ -16,7 +16,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match unstuck_runtime::start(PROCESS, "shaper", &args.process, ShaperConfig::validate) {
+    match unstuck_runtime::start_loop(PROCESS, "shaper", &args.process, ShaperConfig::validate) {
         Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_shaper::run(&ipc, config)),
         Err(code) => code,
     }

@@ -16,7 +16,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match unstuck_runtime::start(
+    match unstuck_runtime::start_loop(
         PROCESS,
         "supervisor",
         &args.process,

@@ -6,8 +6,19 @@ use std::process::ExitCode;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use crate::config::{default_section_toml, load_config, StackSection};
+use crate::config::{
+    default_section_toml, load_config, ClockSetting, ConfigError, ConfigFile, StackSection,
+};
+use crate::realtime::RuntimeSection;
 use crate::Ipc;
+
+/// Reads and checks `[runtime]` (absent: the defaults).
+pub fn load_runtime(path: Option<&std::path::Path>) -> Result<RuntimeSection, ConfigError> {
+    let file = ConfigFile::read(path)?;
+    let r: RuntimeSection = file.section("runtime")?;
+    r.validate().map_err(|d| file.invalid("runtime", d))?;
+    Ok(r)
+}
 
 /// `--config FILE`, `--print-default-config`, `--check-config`, `--namespace NAME`.
 #[derive(Debug, Clone, clap::Args)]
@@ -38,19 +49,52 @@ pub fn start<T: Serialize + DeserializeOwned + Default>(
     args: &ProcessArgs,
     validate: impl FnOnce(&T) -> Result<(), String>,
 ) -> Result<(Ipc, StackSection, T), ExitCode> {
+    start_with(process, section, args, validate, false)
+}
+
+/// [`start`] for a process of the 1 kHz loop (the bridge, the shaper, the supervisor): it also
+/// reads `[runtime]` (printed with the defaults, checked by `--check-config`) and, in a
+/// realtime run with `realtime_priority` not 0, asks for `SCHED_FIFO` at that priority and
+/// locked memory ([`crate::realtime::request`]) before it joins the stack. One log line says
+/// whether the system granted it; a refusal is a warning, not an error: the process runs on.
+pub fn start_loop<T: Serialize + DeserializeOwned + Default>(
+    process: &'static str,
+    section: &'static str,
+    args: &ProcessArgs,
+    validate: impl FnOnce(&T) -> Result<(), String>,
+) -> Result<(Ipc, StackSection, T), ExitCode> {
+    start_with(process, section, args, validate, true)
+}
+
+fn start_with<T: Serialize + DeserializeOwned + Default>(
+    process: &'static str,
+    section: &'static str,
+    args: &ProcessArgs,
+    validate: impl FnOnce(&T) -> Result<(), String>,
+    in_loop: bool,
+) -> Result<(Ipc, StackSection, T), ExitCode> {
     if args.print_default_config {
         print!(
             "{}\n{}",
             default_section_toml::<StackSection>("stack"),
             default_section_toml::<T>(section)
         );
+        if in_loop {
+            print!("\n{}", default_section_toml::<RuntimeSection>("runtime"));
+        }
         return Err(ExitCode::SUCCESS);
     }
+    let bad = |e: ConfigError| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    };
     let (mut stack, config) =
-        load_config::<T>(args.config.as_deref(), section, validate).map_err(|e| {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        })?;
+        load_config::<T>(args.config.as_deref(), section, validate).map_err(bad)?;
+    let runtime = if in_loop {
+        Some(load_runtime(args.config.as_deref()).map_err(bad)?)
+    } else {
+        None
+    };
     if let Some(ns) = &args.namespace {
         stack.namespace = ns.clone();
         stack.validate().map_err(|e| {
@@ -63,6 +107,16 @@ pub fn start<T: Serialize + DeserializeOwned + Default>(
         return Err(ExitCode::SUCCESS);
     }
     crate::logging::init(process);
+    match (&runtime, stack.clock) {
+        (Some(r), ClockSetting::Realtime) => match r.priority() {
+            Some(p) => crate::realtime::request(p).log(),
+            None => tracing::info!("realtime priority off ([runtime] realtime_priority = 0)"),
+        },
+        (Some(_), ClockSetting::Lockstep) => {
+            tracing::debug!("realtime priority not asked for: lockstep clock")
+        }
+        (None, _) => {}
+    }
     let ipc = Ipc::new(process, &stack.namespace).map_err(|e| {
         eprintln!("error: {e}");
         ExitCode::from(1)

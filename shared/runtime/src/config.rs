@@ -17,6 +17,7 @@ pub const SECTIONS: &[&str] = &[
     "friction",
     "recorder",
     "fci",
+    "runtime",
 ];
 
 /// Why a config file was refused.

@@ -6,10 +6,12 @@ pub mod config;
 pub mod ipc;
 pub mod logging;
 pub mod ratelimit;
+pub mod realtime;
 
-pub use cli::{exit_code, start, ProcessArgs};
+pub use cli::{exit_code, start, start_loop, ProcessArgs};
 pub use clock::TickClock;
 pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
 pub use iceoryx2::prelude::ZeroCopySend;
 pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic, POLL_PERIOD};
 pub use ratelimit::{InputWatch, RateLimited, WAITING_LOG, WAIT_SLICE};
+pub use realtime::RuntimeSection;
