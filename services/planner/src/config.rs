@@ -18,6 +18,31 @@ pub enum InitialStateMode {
     Open,
 }
 
+/// What a closed-loop replan does with the goal when the arm is off the plan in force.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GoalUpdate {
+    /// The goal configuration stays as given: the MPC undoes every deviation, null-space
+    /// displacement included (the paper's closed loop).
+    Fixed,
+    /// The goal moves along the self-motion manifold of its end-effector pose: to the
+    /// configuration with the goal's pose nearest to the goal shifted by the measured deviation
+    /// (`Panda::project_to_pose`). The MPC then keeps the null-space displacement and corrects
+    /// only what moves the end effector; the final pose stays exact. The default.
+    #[default]
+    SelfMotion,
+}
+
+impl GoalUpdate {
+    /// The name in config and scenario files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GoalUpdate::Fixed => "fixed",
+            GoalUpdate::SelfMotion => "self-motion",
+        }
+    }
+}
+
 /// Which QP solver plans (the same problem, the same optimum; see the crate README, "Solvers").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -76,6 +101,8 @@ pub struct PlannerConfig {
     pub jerk_scale: f64,
     /// How the initial state of each replan is estimated.
     pub initial_state: InitialStateMode,
+    /// What a closed-loop replan does with the goal (needs [`crate::Mpc::with_kinematics`]).
+    pub goal_update: GoalUpdate,
     /// The QP solver.
     pub solver: SolverKind,
     /// Iteration limit per joint QP: Clarabel's interior-point iterations, or the active-set
@@ -93,6 +120,7 @@ impl Default for PlannerConfig {
             ddq_scale: 1.0,
             jerk_scale: 1.0,
             initial_state: InitialStateMode::Closed,
+            goal_update: GoalUpdate::SelfMotion,
             solver: SolverKind::ActiveSet,
             max_iter: 100,
         }

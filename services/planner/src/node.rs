@@ -5,14 +5,14 @@
 
 use std::time::{Duration, Instant};
 
-use unstuck_model::{LimitKind, LimitViolation, Limits, NJ};
+use unstuck_model::{LimitKind, LimitViolation, Limits, Panda, NJ};
 use unstuck_msgs::{
     GoalRequest, GoalResponse, GoalStatus, Mode, ModeEvent, MsgError, PlanMsg, PlanStatus,
     PlannerState, PlannerStatus, StateMsg, Text, TickOrder, TrajectoryMsg, NO_TICK, TICK,
 };
 use unstuck_trajectory::Plan;
 
-use crate::config::{ConfigError, InitialStateMode};
+use crate::config::{ConfigError, GoalUpdate, InitialStateMode};
 use crate::planner::{JointState, Planner};
 use crate::schedule::{Mpc, ReplanEvent};
 use crate::section::PlannerSection;
@@ -130,8 +130,16 @@ impl PlannerNode {
             });
         }
         let planner = Planner::new(limits, cfg.planner_config())?;
+        let mut mpc = Mpc::new(planner);
+        if cfg.goal_update == GoalUpdate::SelfMotion {
+            // The embedded model is validated at build time (unstuck-model's tests); were it
+            // unreadable, the goal would simply stay fixed.
+            if let Ok(panda) = Panda::from_embedded() {
+                mpc = mpc.with_kinematics(panda);
+            }
+        }
         Ok(PlannerNode {
-            mpc: Mpc::new(planner),
+            mpc,
             cfg,
             lockstep,
             goal: None,
@@ -167,6 +175,12 @@ impl PlannerNode {
     /// Messages refused so far.
     pub fn dropped(&self) -> Dropped {
         self.dropped
+    }
+
+    /// Closed-loop replans that moved the goal along its self-motion manifold, and those that
+    /// kept the goal in force because the moved one was refused ([`Mpc::goal_moves`]).
+    pub fn goal_moves(&self) -> (u64, u64) {
+        self.mpc.goal_moves()
     }
 
     /// States taken with [`PlannerNode::skip_state`] (realtime: a newer one was already queued).

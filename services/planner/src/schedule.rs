@@ -1,10 +1,11 @@
 //! The shrinking-horizon schedule (eq. 14), the initial-state estimates (DESIGN §3 "Initial
 //! state", paper Sec. II-B) and [`Mpc`], which runs both around a [`Planner`].
 
-use unstuck_model::NJ;
+use nalgebra::Isometry3;
+use unstuck_model::{JointVec, Panda, NJ};
 use unstuck_trajectory::{Plan, HORIZON as H};
 
-use crate::config::{InitialStateMode, PlannerConfig};
+use crate::config::{GoalUpdate, InitialStateMode, PlannerConfig};
 use crate::planner::{JointState, PlanError, Planner, SolveInfo, MIN_STEP};
 
 /// Times of the replans for one goal: `t_k = t_first + m·metaperiod`, `h = (T_F − t_k)/H`
@@ -96,6 +97,9 @@ pub struct ReplanEvent {
     pub t_k: f64,
     /// The initial state it planned from (the estimate at `t_k`).
     pub x0: JointState,
+    /// The goal configuration it planned to: the goal as given, or moved along its
+    /// self-motion manifold ([`GoalUpdate::SelfMotion`]).
+    pub q_f: [f64; NJ],
     /// The outcome; on `Ok` the new plan is [`Mpc::plan_in_force`], on `Err` the previous plan
     /// stays in force.
     pub result: Result<SolveInfo, PlanError>,
@@ -103,11 +107,19 @@ pub struct ReplanEvent {
 
 #[derive(Debug, Clone, Copy)]
 struct ActiveGoal {
+    /// The goal in force (moved by [`GoalUpdate::SelfMotion`]).
     q_f: [f64; NJ],
+    /// The end-effector pose of the goal as given, with [`GoalUpdate::SelfMotion`].
+    pose: Option<Isometry3<f64>>,
     schedule: Schedule,
     count: u32,
     next: u32,
 }
+
+/// Distance the moved goal keeps from the position limits (rad).
+pub const MOVED_GOAL_MARGIN: f64 = 0.05;
+/// Gauss–Newton steps allowed to put the moved goal back on its pose.
+const PROJECTION_STEPS: usize = 6;
 
 /// The shrinking-horizon MPC for one goal at a time: decides when to replan (eq. 14, every
 /// metaperiod, state read a planning delay δ before deployment), estimates the initial state
@@ -116,10 +128,13 @@ struct ActiveGoal {
 #[derive(Debug)]
 pub struct Mpc {
     planner: Planner,
+    kinematics: Option<Box<Panda>>,
     goal: Option<ActiveGoal>,
     plan: Option<Plan>,
     fresh: Plan,
     seq: u64,
+    goal_moves: u64,
+    goal_holds: u64,
 }
 
 impl Mpc {
@@ -129,11 +144,27 @@ impl Mpc {
     pub fn new(planner: Planner) -> Self {
         Mpc {
             planner,
+            kinematics: None,
             goal: None,
             plan: None,
             fresh: Plan::hold([0.0; NJ], 0.0),
             seq: 0,
+            goal_moves: 0,
+            goal_holds: 0,
         }
+    }
+
+    /// Gives the MPC the robot's kinematics, which [`GoalUpdate::SelfMotion`] needs (without
+    /// it the goal stays fixed).
+    pub fn with_kinematics(mut self, panda: Panda) -> Self {
+        self.kinematics = Some(Box::new(panda));
+        self
+    }
+
+    /// Closed-loop replans that moved the goal along its self-motion manifold, and those whose
+    /// moved goal was refused (no convergence or too near a limit: the goal in force stayed).
+    pub fn goal_moves(&self) -> (u64, u64) {
+        (self.goal_moves, self.goal_holds)
     }
 
     /// The planner.
@@ -175,8 +206,15 @@ impl Mpc {
             }
         }
         let schedule = Schedule::new(t_first, t_f, &cfg);
+        let pose = match (cfg.goal_update, cfg.initial_state, &self.kinematics) {
+            (GoalUpdate::SelfMotion, InitialStateMode::Closed, Some(k)) => {
+                Some(k.ee_pose(&JointVec::from(q_f)))
+            }
+            _ => None,
+        };
         self.goal = Some(ActiveGoal {
             q_f,
+            pose,
             schedule,
             count: schedule.count(),
             next: 0,
@@ -233,7 +271,25 @@ impl Mpc {
         }
         g.next += 1;
         let x0 = match &self.plan {
-            Some(p) => initial_state(mode, p, &measured.q, t, t_k),
+            Some(p) => {
+                let x0 = initial_state(mode, p, &measured.q, t, t_k);
+                if let (Some(pose), Some(k)) = (&g.pose, &self.kinematics) {
+                    // The deviation from the plan in force, carried to the goal that plan
+                    // ends at, put back on the goal's pose: the null-space part of it stays.
+                    let at_k = p.sample(t_k).q;
+                    let shifted =
+                        JointVec::from_fn(|i, _| p.q[i][H] + (x0.q[i] - at_k[i]));
+                    match k.project_to_pose(pose, &shifted, PROJECTION_STEPS, MOVED_GOAL_MARGIN)
+                    {
+                        Some(q) => {
+                            g.q_f = q.into();
+                            self.goal_moves += 1;
+                        }
+                        None => self.goal_holds += 1,
+                    }
+                }
+                x0
+            }
             // First plan: the measured state, carried to t_k with zero jerk (eq. 7, u = 0).
             None => {
                 let d = t_k - t;
@@ -259,6 +315,7 @@ impl Mpc {
             index,
             t_k,
             x0,
+            q_f: g.q_f,
             result,
         })
     }

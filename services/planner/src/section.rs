@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
 use unstuck_msgs::TICK;
 
-use crate::config::{InitialStateMode, PlannerConfig, SolverKind};
+use crate::config::{GoalUpdate, InitialStateMode, PlannerConfig, SolverKind};
 
 /// Largest velocity margin, as a fraction of the joint's `q̇_max`: the planning bound
 /// `q̇_max − dq_margin` must keep at least a quarter of the datasheet limit.
@@ -35,6 +35,9 @@ pub struct PlannerSection {
     pub jerk_scale: f64,
     /// `"closed"` (measured q carried over δ, default) or `"open"` (the plan in force).
     pub initial_state: InitialStateMode,
+    /// `"self-motion"` (default: a closed-loop replan moves the goal along the self-motion
+    /// manifold of its pose, so the null-space motion is not undone) or `"fixed"` (the paper).
+    pub goal_update: GoalUpdate,
     /// `"active-set"` (default) or `"clarabel"` (the reference).
     pub solver: SolverKind,
     /// Iteration limit per joint QP (Clarabel: interior-point iterations; active set: constraint
@@ -57,6 +60,7 @@ impl Default for PlannerSection {
             ddq_scale: lib.ddq_scale,
             jerk_scale: lib.jerk_scale,
             initial_state: lib.initial_state,
+            goal_update: lib.goal_update,
             solver: lib.solver,
             max_iter: lib.max_iter,
             rest_speed: 0.005,
@@ -81,6 +85,7 @@ impl PlannerSection {
             ddq_scale: self.ddq_scale,
             jerk_scale: self.jerk_scale,
             initial_state: self.initial_state,
+            goal_update: self.goal_update,
             solver: self.solver,
             max_iter: self.max_iter,
         }

@@ -41,6 +41,7 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
         min_remaining = cfg.min_remaining,
         dq_margin = ?cfg.dq_margin,
         initial_state = ?cfg.initial_state,
+        goal_update = cfg.goal_update.as_str(),
         "planner ready"
     );
     // Announce: a bridge started later gets it from the history.
@@ -51,7 +52,12 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
     let mut seen_state = false;
     loop {
         if stop.load(Ordering::Relaxed) || ipc.shutdown_requested() {
-            tracing::info!(dropped = ?node.dropped(), skipped = node.skipped(), "planner stopping");
+            tracing::info!(
+                dropped = ?node.dropped(),
+                skipped = node.skipped(),
+                goal_moves = ?node.goal_moves(),
+                "planner stopping"
+            );
             return Ok(());
         }
         // A signal ends the wait early; the check above sees SIGINT/SIGTERM next pass.

@@ -3,6 +3,8 @@
 use serde::{Deserialize, Serialize};
 use unstuck_msgs::{NJ, TICK};
 
+use crate::profile::SustainedSettings;
+
 /// The arbitrary joint velocity q̇_a of eq. (17): `"auto"` or 7 numbers.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "QaRaw", into = "QaRaw")]
@@ -49,6 +51,28 @@ impl From<Qa> for QaRaw {
     }
 }
 
+/// How the unit null-space vector is scaled over a goal's motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NullspaceProfile {
+    /// The paper's eq. (18): α sin(2π(t − t_start)/T), T = T_F − t_start by default.
+    Paper,
+    /// Chosen tick by tick to keep every movable joint above the stiction threshold
+    /// (`crate::profile`): fast, jerk-limited reversals, bounded excursion. The default.
+    #[default]
+    Sustained,
+}
+
+impl NullspaceProfile {
+    /// The name in config and scenario files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NullspaceProfile::Paper => "paper",
+            NullspaceProfile::Sustained => "sustained",
+        }
+    }
+}
+
 /// `[shaper]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -65,6 +89,19 @@ pub struct ShaperConfig {
     pub sine_period: Option<f64>,
     /// q̇_a of eq. (17).
     pub qa: Qa,
+    /// The scale of the null-space motion over time: `"paper"` (eq. 18) or `"sustained"`.
+    pub nullspace_profile: NullspaceProfile,
+    /// `"sustained"`: the speed every movable joint is kept at or above (rad/s), (0, 0.5]; a
+    /// few times the stiction threshold (0.01 rad/s) so that tracking and noise stay above it.
+    pub min_speed: f64,
+    /// `"sustained"`: a joint whose |q̇_nsu,i| is at least this is kept moving, [0.01, 1).
+    pub movable_component: f64,
+    /// `"sustained"`: bound on the null-space coordinate |∫ s dt| (rad), (0, 3].
+    pub excursion: f64,
+    /// `"sustained"`: largest rate of the scale |ṡ| (rad/s²), (0, 50].
+    pub max_scale_rate: f64,
+    /// `"sustained"`: largest |s̈| (rad/s³), (0, 10000].
+    pub max_scale_jerk: f64,
 }
 
 impl Default for ShaperConfig {
@@ -75,6 +112,12 @@ impl Default for ShaperConfig {
             nullspace_period: 0.001,
             sine_period: None,
             qa: Qa::Auto,
+            nullspace_profile: NullspaceProfile::Sustained,
+            min_speed: 0.03,
+            movable_component: 0.1,
+            excursion: 0.4,
+            max_scale_rate: 6.0,
+            max_scale_jerk: 500.0,
         }
     }
 }
@@ -112,7 +155,36 @@ impl ShaperConfig {
                 return Err("qa = all zeros: at least one entry must be non-zero".into());
             }
         }
+        for (field, v, lo, closed_lo, hi, unit) in [
+            ("min_speed", self.min_speed, 0.0, false, 0.5, " rad/s"),
+            ("movable_component", self.movable_component, 0.01, true, 1.0, ""),
+            ("excursion", self.excursion, 0.0, false, 3.0, " rad"),
+            ("max_scale_rate", self.max_scale_rate, 0.0, false, 50.0, " rad/s²"),
+            ("max_scale_jerk", self.max_scale_jerk, 0.0, false, 10000.0, " rad/s³"),
+        ] {
+            let above = if closed_lo { v >= lo } else { v > lo };
+            let below = if field == "movable_component" { v < hi } else { v <= hi };
+            if !(above && below) {
+                let (l, r) = (
+                    if closed_lo { "[" } else { "(" },
+                    if field == "movable_component" { ")" } else { "]" },
+                );
+                return Err(format!("{field} = {v}{unit} is outside {l}{lo}, {hi}{r}{unit}"));
+            }
+        }
         Ok(())
+    }
+
+    /// The `"sustained"` profile's settings.
+    pub fn sustained(&self) -> SustainedSettings {
+        SustainedSettings {
+            alpha: self.alpha,
+            min_speed: self.min_speed,
+            movable: self.movable_component,
+            excursion: self.excursion,
+            accel: self.max_scale_rate,
+            jerk: self.max_scale_jerk,
+        }
     }
 
     /// `nullspace_period` in ticks (≥ 1).
@@ -203,6 +275,24 @@ mod tests {
                 ..d()
             },
             "qa[4]",
+        );
+        bad(ShaperConfig { min_speed: 0.0, ..d() }, "min_speed = 0 rad/s is outside (0, 0.5]");
+        bad(
+            ShaperConfig {
+                movable_component: 1.0,
+                ..d()
+            },
+            "movable_component = 1 is outside [0.01, 1)",
+        );
+        bad(ShaperConfig { excursion: f64::NAN, ..d() }, "excursion");
+        bad(ShaperConfig { max_scale_rate: 51.0, ..d() }, "max_scale_rate");
+        bad(ShaperConfig { max_scale_jerk: -1.0, ..d() }, "max_scale_jerk");
+        assert!(parse("nullspace_profile = \"sine\"")
+            .unwrap_err()
+            .contains("unknown variant `sine`"));
+        assert_eq!(
+            parse("nullspace_profile = \"paper\"").expect("valid").nullspace_profile,
+            NullspaceProfile::Paper
         );
     }
 }

@@ -7,7 +7,8 @@ use unstuck_msgs::{
 };
 use unstuck_trajectory::{Plan, KNOTS};
 
-use crate::config::{Qa, ShaperConfig, STILL_JOINT};
+use crate::config::{NullspaceProfile, Qa, ShaperConfig, STILL_JOINT};
+use crate::profile::{Sustained, TickInput};
 
 /// Plans kept for later deployment ticks. The planner publishes one plan a planning delay ahead
 /// of its deployment, so one or two wait at a time; eight leave room for a burst.
@@ -28,6 +29,8 @@ pub struct ShaperStats {
     pub queue_overflows: u64,
     /// Goals whose motion started (first plan deployed).
     pub goals_started: u64,
+    /// Direction reversals of the `"sustained"` null-space profile, over all goals.
+    pub nullspace_reversals: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -37,16 +40,19 @@ struct InForce {
     plan: Plan,
 }
 
-/// The null-space motion of one goal (eq. 18).
+/// The null-space motion of one goal (eq. 18, or the `"sustained"` profile).
 #[derive(Debug, Clone, Copy)]
 struct GoalMotion {
     goal_id: u64,
     /// Deployment time of the goal's first plan (s).
     t_start: f64,
-    /// Period T of the sine (s); ≤ 0 means no null-space window.
+    /// Length of the window (s): the sine's period T for `"paper"`, T_F − t_start for
+    /// `"sustained"`; ≤ 0 means no null-space window.
     period: f64,
     /// q̇_a of eq. (17).
     qa: JointVec,
+    /// The `"sustained"` profile's state.
+    sustained: Sustained,
 }
 
 /// What the goal's first plan tells about it.
@@ -243,11 +249,12 @@ impl Shaper {
     /// The goal's null-space motion starts with its first plan (t_start = its deployment).
     fn start_goal(&mut self, msg: &PlanMsg) {
         let t_start = msg.deploy_tick as f64 * TICK;
-        let period = self
-            .config
-            .sine_period
-            .unwrap_or(msg.plan.t_f - t_start)
-            .max(0.0);
+        let to_t_f = msg.plan.t_f - t_start;
+        let period = match self.config.nullspace_profile {
+            NullspaceProfile::Paper => self.config.sine_period.unwrap_or(to_t_f),
+            NullspaceProfile::Sustained => to_t_f,
+        }
+        .max(0.0);
         let qa = match self.config.qa {
             Qa::Values(v) => JointVec::from(v),
             Qa::Auto => {
@@ -271,6 +278,7 @@ impl Shaper {
             t_start,
             period,
             qa,
+            sustained: Sustained::default(),
         });
         self.stats.goals_started += 1;
         self.last_goal_start = Some(GoalStart {
@@ -330,6 +338,7 @@ impl Shaper {
             goal_q: state.q,
             goal_t_f: 0.0,
         };
+        let mut jerk = [0.0; NJ];
         if let Some(f) = &self.in_force {
             out.goal_id = f.goal_id;
             out.plan_deploy_tick = f.deploy_tick;
@@ -341,10 +350,10 @@ impl Shaper {
                 out.q_mpc[i] = b.q;
                 out.dq_mpc[i] = (b.q - a.q) / TICK;
                 out.ddq_mpc[i] = b.ddq;
+                jerk[i] = b.jerk;
             }
         }
-        if let Some(scale) = self.nullspace_scale(t0) {
-            self.sample_nullspace(k, &q);
+        if let Some(scale) = self.nullspace_scale(k, &q, &out.dq_mpc, &out.ddq_mpc, &jerk) {
             out.ns_unit = self.ns_unit.into();
             out.jacobian_rank = self.rank;
             out.ns_scale = scale;
@@ -359,20 +368,52 @@ impl Shaper {
         Ok(out)
     }
 
-    /// α sin(2π(t − t_start)/T) (eq. 18) inside the goal's window, `None` outside it or when
+    /// Inside the goal's window (t = t_k): samples the null-space vector (when due) and returns
+    /// the scale of tick `k` — α sin(2π(t − t_start)/T) (eq. 18) for `"paper"`, the
+    /// [`Sustained`] profile's step for `"sustained"` — and `None` outside the window or when
     /// null-space motion is off.
-    fn nullspace_scale(&self, t: f64) -> Option<f64> {
+    fn nullspace_scale(
+        &mut self,
+        k: u64,
+        q: &JointVec,
+        dq: &[f64; NJ],
+        ddq: &[f64; NJ],
+        jerk: &[f64; NJ],
+    ) -> Option<f64> {
         if !self.config.nullspace {
             return None;
         }
         let g = self.goal.as_ref()?;
-        let s = t - g.t_start;
+        let s = k as f64 * TICK - g.t_start;
         // Half a tick of slack so that rounding of tick times does not drop the end points.
         if !(g.period > 0.0 && s >= -0.5 * TICK && s <= g.period + 0.5 * TICK) {
             return None;
         }
         let s = s.clamp(0.0, g.period);
-        Some(self.config.alpha * (std::f64::consts::TAU * s / g.period).sin())
+        self.sample_nullspace(k, q);
+        let limits = *self.panda.limits();
+        let settings = self.config.sustained();
+        let alpha = self.config.alpha;
+        let profile = self.config.nullspace_profile;
+        let unit = self.ns_unit;
+        let g = self.goal.as_mut()?;
+        Some(match profile {
+            NullspaceProfile::Paper => alpha * (std::f64::consts::TAU * s / g.period).sin(),
+            NullspaceProfile::Sustained => {
+                let before = g.sustained.reversals();
+                let input = TickInput {
+                    unit: &unit,
+                    q,
+                    dq,
+                    ddq,
+                    jerk,
+                    remaining: g.period - s,
+                };
+                let scale = g.sustained.step(&settings, &limits, &input);
+                self.stats.nullspace_reversals += g.sustained.reversals() - before;
+                scale
+            }
+        })
     }
 
     /// Resamples q̇_nsu = N q̇_a/‖N q̇_a‖ (eq. 17) at the measured q every `nullspace_period`,
@@ -412,6 +453,13 @@ mod tests {
 
     fn shaper(config: ShaperConfig) -> Shaper {
         Shaper::new(panda(), config).expect("valid config")
+    }
+
+    fn paper() -> ShaperConfig {
+        ShaperConfig {
+            nullspace_profile: NullspaceProfile::Paper,
+            ..ShaperConfig::default()
+        }
     }
 
     fn ns_off() -> ShaperConfig {
@@ -497,16 +545,24 @@ mod tests {
 
     #[test]
     fn nullspace_velocity_has_no_end_effector_twist_at_the_sample() {
+        for profile in [NullspaceProfile::Paper, NullspaceProfile::Sustained] {
+            twist_free(profile);
+        }
+    }
+
+    fn twist_free(profile: NullspaceProfile) {
         let p = panda();
         let mut s = shaper(ShaperConfig {
             alpha: 1.0,
+            nullspace_profile: profile,
             ..ShaperConfig::default()
         });
-        let plan = Plan::hold(Q0, 0.0);
-        s.on_plan(&msg(1, 0, NO_TICK, plan)).expect("valid");
+        // Zero jerk: a plan that holds Q0 until T_F = 0.96 s.
+        s.on_plan(&moving_plan(1, 0, NO_TICK, &Q0, 0.0))
+            .expect("valid");
         let mut q = JointVec::from(Q0);
         let mut seen = 0;
-        for k in 0..20u64 {
+        for k in 0..200u64 {
             let t = s.step(&state(k, &q.into())).expect("valid");
             assert_eq!(t.jacobian_rank, 6);
             let dq_ns = JointVec::from(t.dq_ns);
@@ -520,13 +576,13 @@ mod tests {
             }
             q += dq_ns * TICK;
         }
-        assert!(seen > 10);
+        assert!(seen > 150, "{profile:?}: {seen}");
     }
 
     #[test]
     fn sine_window_is_zero_at_both_ends() {
         // sine_period default: T_F − t_start of the goal's first plan.
-        let mut s = shaper(ShaperConfig::default());
+        let mut s = shaper(paper());
         let p = moving_plan(4, 100, NO_TICK, &Q0, 1.0); // h = 40 ms: T_F = 0.1 + 1.0 s
         s.on_plan(&p).expect("valid");
         let mut scale_at = |k: u64| s.step(&state(k, &Q0)).expect("valid").ns_scale;
@@ -722,7 +778,7 @@ mod tests {
                 nullspace_period: period,
                 sine_period: Some(1.0),
                 qa: Qa::Values([1.0; NJ]),
-                ..ShaperConfig::default()
+                ..paper()
             });
             s.on_plan(&msg(1, 0, NO_TICK, Plan::hold(Q0, 0.0)))
                 .expect("valid");

@@ -424,6 +424,16 @@ pub fn run_config(
         &["shaper", "nullspace_period"],
         toml::Value::Float(scenario.nullspace_period),
     );
+    set(
+        &mut t,
+        &["shaper", "nullspace_profile"],
+        toml::Value::String(scenario.nullspace_profile.as_str().into()),
+    );
+    set(
+        &mut t,
+        &["planner", "goal_update"],
+        toml::Value::String(scenario.goal_update.as_str().into()),
+    );
     if let Some(p) = scenario.nullspace_sine_period {
         set(&mut t, &["shaper", "sine_period"], toml::Value::Float(p));
     }

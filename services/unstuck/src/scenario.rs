@@ -7,7 +7,9 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_planner::GoalUpdate;
 use unstuck_runtime::ClockSetting;
+use unstuck_shaper::NullspaceProfile;
 use unstuck_sim::{Push, SimConfig};
 
 use crate::run_cmd::PROCESSES;
@@ -116,6 +118,15 @@ pub struct Scenario {
     /// Period of the null-space scaling sine of eq. (18) (s); default T_F.
     #[serde(default)]
     pub nullspace_sine_period: Option<f64>,
+    /// How the null-space vector is scaled over the motion: `"sustained"` (default, keeps
+    /// every movable joint moving) or `"paper"` (eq. 18's sine).
+    #[serde(default)]
+    pub nullspace_profile: NullspaceProfile,
+    /// What a closed-loop replan does with the goal: `"self-motion"` (default, the goal follows
+    /// the null-space displacement along its pose's self-motion manifold) or `"fixed"` (the
+    /// paper: the MPC undoes the displacement).
+    #[serde(default)]
+    pub goal_update: GoalUpdate,
     /// Sampling period of the null-space vector (s), a whole number of 1 ms ticks.
     #[serde(default = "default_ns_period")]
     pub nullspace_period: f64,

@@ -137,6 +137,40 @@ impl Panda {
         })
     }
 
+    /// The configuration nearest to `start` (to first order in the distance) whose end
+    /// effector is at `goal`: Gauss–Newton steps of least norm, q ← q + J⁺(q) e(q) with
+    /// J⁺ = Jᵀ(JJᵀ)⁻¹, so each step stays orthogonal to the self-motion manifold through q.
+    /// From a start a small null-space displacement away from a configuration at the goal pose
+    /// (the planner's moved goal) it converges quadratically in two or three steps. `None` when
+    /// it has not converged within `max_iterations` (to 1e-10 m and 1e-10 rad), a step is
+    /// singular, or the result leaves the joint limits less `margin` (rad).
+    pub fn project_to_pose(
+        &self,
+        goal: &Isometry3<f64>,
+        start: &JointVec,
+        max_iterations: usize,
+        margin: f64,
+    ) -> Option<JointVec> {
+        const TOL: f64 = 1e-10;
+        let l = self.limits();
+        let mut q = *start;
+        for _ in 0..=max_iterations {
+            let e = pose_error(goal, &self.ee_pose(&q));
+            if !e.iter().all(|x| x.is_finite()) {
+                return None;
+            }
+            if e.fixed_rows::<3>(3).norm() <= TOL && e.fixed_rows::<3>(0).norm() <= TOL {
+                let inside = (0..crate::NJ)
+                    .all(|i| q[i] >= l.q_min[i] + margin && q[i] <= l.q_max[i] - margin);
+                return inside.then_some(q);
+            }
+            let j = self.jacobian(&q);
+            let chol = (j * j.transpose()).cholesky()?;
+            q += j.transpose() * chol.solve(&e);
+        }
+        None
+    }
+
     fn ik_from(
         &self,
         goal: &Isometry3<f64>,

@@ -290,3 +290,62 @@ fn limits_come_from_the_urdf() {
     assert_eq!(p.limits().q_max[5], 3.7525);
     assert_eq!(p.joint_names()[0], "panda_joint1");
 }
+
+/// `project_to_pose` against the nearest point of the self-motion manifold found independently:
+/// the manifold through `q_goal` traced by integrating its null-space vector (RK4, sign kept
+/// continuous), every sample compared with the start.
+#[test]
+fn projection_to_a_pose_is_the_nearest_configuration_on_its_self_motion_manifold() {
+    let p = panda();
+    let mut rng = Rng(21);
+    let tangent = |q: &JointVec, prev: &JointVec| {
+        let mut n = NullSpace::of(&p.jacobian(q)).basis_vector;
+        if n.dot(prev) < 0.0 {
+            n = -n;
+        }
+        n
+    };
+    for _ in 0..6 {
+        let q_goal = rng.q(&p);
+        let goal = p.ee_pose(&q_goal);
+        let n0 = NullSpace::of(&p.jacobian(&q_goal)).basis_vector;
+        // A null-space displacement and a small range-space error, as the closed loop sees.
+        let start = q_goal + n0 * (0.4 * rng.next() - 0.2) + rng.v(0.01);
+        let Some(q) = p.project_to_pose(&goal, &start, 10, 0.0) else {
+            panic!("no projection from {start:?}");
+        };
+        let reached = p.ee_pose(&q);
+        assert!((reached.translation.vector - goal.translation.vector).norm() < 1e-9);
+        assert!((reached.rotation * goal.rotation.inverse()).angle() < 1e-9);
+        // Trace the manifold both ways from q_goal, 1e-4 rad steps, 0.4 rad each way.
+        let h = 1e-4;
+        let mut best = ((q_goal - start).norm(), q_goal);
+        for dir in [1.0, -1.0] {
+            let (mut x, mut prev) = (q_goal, n0 * dir);
+            for _ in 0..4000 {
+                let k1 = tangent(&x, &prev);
+                let k2 = tangent(&(x + k1 * (h / 2.0)), &k1);
+                let k3 = tangent(&(x + k2 * (h / 2.0)), &k2);
+                let k4 = tangent(&(x + k3 * h), &k3);
+                x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+                prev = k4;
+                let d = (x - start).norm();
+                if d < best.0 {
+                    best = (d, x);
+                }
+            }
+        }
+        let d_proj = (q - start).norm();
+        assert!(
+            d_proj <= best.0 + 1e-6,
+            "projection {d_proj} farther than the traced nearest {}",
+            best.0
+        );
+        assert!((q - best.1).norm() < 2e-3, "{:?} vs {:?}", q, best.1);
+    }
+    // Out of the margin: none.
+    let q_goal = JointVec::from([0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]);
+    assert!(p
+        .project_to_pose(&p.ee_pose(&q_goal), &q_goal, 10, 1.0)
+        .is_none());
+}
