@@ -44,6 +44,9 @@ use unstuck_msgs::TICK;
 pub const POSITION_MARGIN: f64 = 0.15;
 /// Shortest time between two reversals chosen only to avoid a cancelled joint (s).
 pub const MIN_DWELL: f64 = 0.5;
+/// A joint whose total velocity has to change sign is given CROSSING × `min_speed` on the far
+/// side.
+pub const CROSSING: f64 = 3.0;
 /// Time kept in hand when ending before T_F, on top of twice the stopping time (s).
 const END_MARGIN: f64 = 0.05;
 
@@ -73,6 +76,8 @@ pub struct TickInput<'a> {
     pub q: &'a JointVec,
     /// q̇_MPC over this tick (rad/s).
     pub dq: &'a [f64; NJ],
+    /// Measured joint velocities (rad/s).
+    pub measured: &'a [f64; NJ],
     /// q̈_MPC (rad/s²).
     pub ddq: &'a [f64; NJ],
     /// The plan's jerk (rad/s³).
@@ -181,21 +186,85 @@ impl Sustained {
         }
         let past_excursion = heading && sigma * self.phi + stop_dist >= set.excursion;
         let mut reverse = here || (past_excursion && !there);
-        let mut speed = speed_for(set, inp, sigma, s_cap);
-        if !reverse && speed.is_none() && self.since_reversal >= MIN_DWELL && !there {
-            reverse = speed_for(set, inp, -sigma, s_cap).is_some();
+        let speed = |d: f64| speed_for(set, inp, d, s_cap);
+        let mut found = speed(sigma);
+        if !reverse && found.is_none() && self.since_reversal >= MIN_DWELL && !there {
+            // Reversing to free a cancelled joint must not make another one cross 0: each
+            // crossing costs tens of ms of stiction.
+            reverse = speed(-sigma).is_some_and(|x| !crosses(set, inp, -sigma * x));
         }
         if reverse {
+            tracing::debug!(
+                here,
+                past_excursion,
+                phi = self.phi,
+                s = self.s,
+                cancelled = found.is_none(),
+                "null-space reversal"
+            );
             // The first choice at s = 0 is not a reversal of a motion.
             if self.s != 0.0 || self.reversals > 0 || self.phi != 0.0 {
                 self.reversals += 1;
             }
             self.sigma = -sigma;
             self.since_reversal = 0.0;
-            speed = speed_for(set, inp, self.sigma, s_cap);
+            found = speed(self.sigma);
         }
-        self.sigma * speed.unwrap_or(s_cap)
+        self.sigma * found.unwrap_or_else(|| best_effort(set, inp, self.sigma, s_cap))
     }
+}
+
+/// When no S in [S_base, s_cap] keeps every joint out of its band: of 0, s_cap and the band
+/// edges, the S that leaves the slowest movable joint fastest, a joint that has to cross 0 (from
+/// its measured direction) or break away counting at a third of its speed.
+fn best_effort(set: &SustainedSettings, inp: &TickInput, sigma: f64, s_cap: f64) -> f64 {
+    let u = inp.unit;
+    let ms = set.min_speed;
+    let slowest = |s: f64| {
+        (0..NJ)
+            .filter(|&i| u[i].abs() >= 0.5 * set.movable)
+            .map(|i| {
+                let x = inp.dq[i] + sigma * s * u[i];
+                let m = inp.measured[i];
+                if (m >= ms && x > 0.0) || (m <= -ms && x < 0.0) {
+                    x.abs()
+                } else {
+                    x.abs() / CROSSING
+                }
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut best = (slowest(s_cap), s_cap);
+    for i in 0..NJ {
+        let w = sigma * u[i];
+        if w == 0.0 {
+            continue;
+        }
+        for edge in [-CROSSING * ms, -ms, ms, CROSSING * ms] {
+            let s = ((edge - inp.dq[i]) / w).clamp(0.0, s_cap);
+            let v = slowest(s);
+            if v > best.0 {
+                best = (v, s);
+            }
+        }
+    }
+    best.1
+}
+
+/// Whether the signed scale `s` makes a movable joint run against its measured direction.
+fn crosses(set: &SustainedSettings, inp: &TickInput, s: f64) -> bool {
+    (0..NJ).any(|i| {
+        let x = inp.dq[i] + s * inp.unit[i];
+        let m = inp.measured[i];
+        inp.unit[i].abs() >= 0.5 * set.movable
+            && ((m >= set.min_speed && x < 0.0) || (m <= -set.min_speed && x > 0.0))
+    })
+}
+
+/// Whether joint `i` (signed null-space component `w`) constrains the choice of S: it is
+/// movable (at least half of `movable`), or the MPC moves it at `min_speed` or faster.
+fn counted(set: &SustainedSettings, inp: &TickInput, w: f64, i: usize) -> bool {
+    w.abs() >= 0.5 * set.movable || (inp.dq[i].abs() >= set.min_speed && w != 0.0)
 }
 
 /// Whether moving along σ·q̇_nsu for `dist` (rad of φ) more brings a joint within
@@ -209,28 +278,49 @@ fn blocked(limits: &Limits, inp: &TickInput, sigma: f64, dist: f64) -> bool {
     })
 }
 
-/// The smallest magnitude S in [S_base, s_cap] at which every movable joint moves at
-/// `min_speed` or faster in direction σ, if there is one.
+/// The smallest magnitude S in [S_base, s_cap] at which, in direction σ, every movable joint
+/// moves at `min_speed` or faster and no joint the MPC moves is slowed below it, if there is
+/// one.
+///
+/// S_base = maxᵢ wᵢ `min_speed`/|q̇_nsu,i| with a weight wᵢ rising linearly from 0 at half of
+/// `movable` to 1 at `movable`, so that S_base does not jump when a joint's component crosses
+/// the threshold. Each joint i then rules out the S at which its total velocity x = vᵢ + σ S
+/// q̇_nsu,i falls in a band around 0: |x| < `min_speed` for a movable joint or one the MPC moves
+/// at `min_speed` or faster (the null-space motion must not cancel it), widened to CROSSING ×
+/// `min_speed` on the far side of 0 from where the joint runs now (measured), and on both
+/// sides when it is measured slower than `min_speed` (stuck, or starting): a joint that has to
+/// change direction, or break away, is given a speed that overcomes its static friction fast
+/// (landing just above the threshold, a simulated joint with stiction stays stuck for tens of
+/// ms).
 fn speed_for(set: &SustainedSettings, inp: &TickInput, sigma: f64, s_cap: f64) -> Option<f64> {
     let u = inp.unit;
-    let mut lowest = f64::INFINITY;
-    // The interval of S ruled out by each movable joint (empty for the others).
+    let ms = set.min_speed;
+    let mut base: f64 = 0.0;
     let mut bad = [(0.0, 0.0); NJ];
     for i in 0..NJ {
         let w = sigma * u[i];
-        if w.abs() < set.movable {
+        if !counted(set, inp, w, i) {
             continue;
         }
-        lowest = lowest.min(w.abs());
-        let a = (-set.min_speed - inp.dq[i]) / w;
-        let b = (set.min_speed - inp.dq[i]) / w;
+        let movable = w.abs() >= 0.5 * set.movable;
+        if movable {
+            let weight = ((w.abs() / set.movable - 0.5) * 2.0).min(1.0);
+            base = base.max(weight * ms / w.abs());
+        }
+        let m = inp.measured[i];
+        let (below, above) = if !movable {
+            (ms, ms)
+        } else if m >= ms {
+            (CROSSING * ms, ms)
+        } else if m <= -ms {
+            (ms, CROSSING * ms)
+        } else {
+            (CROSSING * ms, CROSSING * ms)
+        };
+        let a = (-below - inp.dq[i]) / w;
+        let b = (above - inp.dq[i]) / w;
         bad[i] = (a.min(b), a.max(b));
     }
-    let base = if lowest.is_finite() {
-        set.min_speed / lowest
-    } else {
-        0.0
-    };
     let free = |s: f64| bad.iter().all(|&(lo, hi)| !(s > lo && s < hi));
     let mut best: Option<f64> = None;
     for s in std::iter::once(base).chain(bad.iter().map(|&(_, hi)| hi)) {
@@ -268,6 +358,7 @@ mod tests {
         let limits = Limits::panda();
         let mut p = Sustained::default();
         let mut q = q0;
+        let mut measured = [0.0; NJ];
         (0..ticks)
             .map(|k| {
                 let remaining = (ticks - k) as f64 * TICK;
@@ -275,12 +366,14 @@ mod tests {
                     unit: &u,
                     q: &q,
                     dq: &ZERO,
+                    measured: &measured,
                     ddq: &ZERO,
                     jerk: &ZERO,
                     remaining,
                 };
                 let s = p.step(set, &limits, &inp);
                 q += u * s * TICK;
+                measured = (u * s).into();
                 s
             })
             .collect()
@@ -290,33 +383,63 @@ mod tests {
     fn interval_elimination_finds_the_smallest_speed_that_moves_every_joint() {
         let set = settings();
         let u = unit();
-        // At rest: S_base = min_speed / the smallest movable component.
-        let lowest = u.iter().map(|x| x.abs()).filter(|&x| x >= 0.1).fold(1.0, f64::min);
-        let inp = |dq: &'static [f64; NJ]| TickInput {
+        let ms = set.min_speed;
+        let inp = |dq: &'static [f64; NJ], measured: &'static [f64; NJ]| TickInput {
             unit: &u,
             q: &u,
             dq,
+            measured,
             ddq: &ZERO,
             jerk: &ZERO,
             remaining: 10.0,
         };
-        let s = speed_for(&set, &inp(&ZERO), 1.0, 0.5).expect("free");
-        assert!((s - 0.03 / lowest).abs() < 1e-12, "{s}");
-        // Brute force over a fine grid, independently: the smallest S where every movable
-        // joint's |v + S u| >= min_speed.
-        static DQ: [f64; NJ] = [-0.05, 0.0, 0.02, 0.0, 0.0, -0.03, 0.0];
-        let found = speed_for(&set, &inp(&DQ), 1.0, 0.5).expect("free");
-        let ok = |s: f64| {
-            (0..NJ).all(|i| u[i].abs() < 0.1 || (DQ[i] + s * u[i]).abs() >= 0.03 - 1e-12)
+        // The rule of `speed_for`'s docs, checked by brute force over a fine grid of S.
+        let ok = |dq: &[f64; NJ], measured: &[f64; NJ], s: f64| {
+            let base = (0..NJ)
+                .filter(|&i| u[i].abs() >= 0.05)
+                .map(|i| ((u[i].abs() / 0.1 - 0.5) * 2.0).min(1.0) * ms / u[i].abs())
+                .fold(0.0, f64::max);
+            s >= base
+                && (0..NJ).all(|i| {
+                    let x = dq[i] + s * u[i];
+                    let counted = u[i].abs() >= 0.05 || (dq[i].abs() >= ms && u[i] != 0.0);
+                    let (below, above) = if u[i].abs() < 0.05 {
+                        (ms, ms)
+                    } else if measured[i] >= ms {
+                        (CROSSING * ms, ms)
+                    } else if measured[i] <= -ms {
+                        (ms, CROSSING * ms)
+                    } else {
+                        (CROSSING * ms, CROSSING * ms)
+                    };
+                    !counted || x >= above - 1e-12 || x <= -below + 1e-12
+                })
         };
-        let grid = (0..=500_000)
-            .map(|n| n as f64 * 1e-6)
-            .find(|&s| s >= 0.03 / lowest && ok(s))
-            .expect("a grid point");
-        assert!(ok(found), "{found}");
-        assert!((found - grid).abs() < 2e-6, "{found} vs grid {grid}");
-        // No speed within the cap: none.
-        assert!(speed_for(&set, &inp(&DQ), 1.0, 0.05).is_none());
+        static DQ: [f64; NJ] = [-0.05, 0.0, 0.02, 0.0, 0.0, -0.03, 0.0];
+        static MOVING: [f64; NJ] = [0.1, -0.1, 0.1, 0.1, -0.1, 0.1, 0.1];
+        let mut solved = 0;
+        for (dq, measured) in [(&ZERO, &MOVING), (&DQ, &MOVING), (&DQ, &DQ), (&ZERO, &ZERO)] {
+            let found = speed_for(&set, &inp(dq, measured), 1.0, 0.5);
+            let grid = (0..=500_000)
+                .map(|n| n as f64 * 1e-6)
+                .find(|&s| ok(dq, measured, s));
+            match (found, grid) {
+                (Some(f), Some(g)) => {
+                    assert!(ok(dq, measured, f), "{f}");
+                    assert!((f - g).abs() < 2e-6, "{f} vs grid {g}");
+                    solved += 1;
+                }
+                (None, None) => {}
+                other => panic!("{other:?}"),
+            }
+        }
+        assert!(solved >= 2);
+        // At rest and moving: S_base = min_speed / the smallest movable component.
+        let lowest = u.iter().map(|x| x.abs()).filter(|&x| x >= 0.1).fold(1.0, f64::min);
+        let s = speed_for(&set, &inp(&ZERO, &MOVING), 1.0, 0.5).expect("free");
+        assert!((s - ms / lowest).abs() < 1e-12, "{s}");
+        // No speed within a small cap: none.
+        assert!(speed_for(&set, &inp(&DQ, &MOVING), 1.0, 0.05).is_none());
     }
 
     #[test]

@@ -353,7 +353,7 @@ impl Shaper {
                 jerk[i] = b.jerk;
             }
         }
-        if let Some(scale) = self.nullspace_scale(k, &q, &out.dq_mpc, &out.ddq_mpc, &jerk) {
+        if let Some(scale) = self.nullspace_scale(k, &q, &state.dq, &out.dq_mpc, &out.ddq_mpc, &jerk) {
             out.ns_unit = self.ns_unit.into();
             out.jacobian_rank = self.rank;
             out.ns_scale = scale;
@@ -376,6 +376,7 @@ impl Shaper {
         &mut self,
         k: u64,
         q: &JointVec,
+        measured: &[f64; NJ],
         dq: &[f64; NJ],
         ddq: &[f64; NJ],
         jerk: &[f64; NJ],
@@ -405,6 +406,7 @@ impl Shaper {
                     unit: &unit,
                     q,
                     dq,
+                    measured,
                     ddq,
                     jerk,
                     remaining: g.period - s,

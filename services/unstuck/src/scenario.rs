@@ -77,6 +77,8 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../scenarios/fault-shaper-kill.toml"),
     ),
     ("bench-60s", include_str!("../scenarios/bench-60s.toml")),
+    ("hold-pose", include_str!("../scenarios/hold-pose.toml")),
+    ("reach-3s", include_str!("../scenarios/reach-3s.toml")),
 ];
 
 /// The scenario `unstuck run` runs with no arguments.

@@ -1,0 +1,439 @@
+//! `unstuck bench nullspace [--scenario NAME]… [--out DIR] [--json]`: what the null-space
+//! motion buys and costs, per scenario, for the paper's profile and the `"sustained"` one, open
+//! and closed loop, with the goal fixed (the paper) or following the self-motion manifold.
+//!
+//! Every case is a real run of the stack (`unstuck run` in lockstep, a process per role, its own
+//! namespace), so the numbers are those a user gets. Each scenario also runs without null-space
+//! motion, open and closed loop: the reference path. Per case:
+//!
+//! - `stiction_exposure`: the share of the motion's interior ([0.1, 0.9] T_F) in which each
+//!   joint's measured |q̇| is below 0.01 rad/s (the run summary's own figure);
+//! - `still_while_movable`: the same share counted only over the interior ticks at which the
+//!   joint's null-space component |n_i(q)| (the unit basis vector of ker J at the measured q,
+//!   from the model, independently of the shaper) is at least [`MOVABLE`]; `null` for a joint
+//!   that never is;
+//! - `max_ee_deviation_mm` / `_deg`: the largest distance (rotation angle) between the end
+//!   effector and where it is at the same tick in the reference run of the same loop;
+//! - `peak_dq_mpc_diff`: the largest |q̇_MPC − q̇_MPC of the reference| over joints and ticks:
+//!   how much the MPC changes its motion because of the null-space motion;
+//! - the final error (eq. 23), the run's status, limit violations, safe stops and reflexes.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+use nalgebra::Rotation3;
+use serde::Serialize;
+use unstuck_model::{JointVec, NullSpace, Panda, NJ};
+use unstuck_planner::GoalUpdate;
+use unstuck_shaper::NullspaceProfile;
+
+use crate::scenario::{LoopMode, Scenario};
+use crate::summary::STILL_VELOCITY;
+
+/// The scenarios run by default: short motions (3 and 5 s), a long one (60 s), a pose held 8 s.
+pub const DEFAULT_SCENARIOS: [&str; 4] =
+    ["reach-3s", "exp3-joint3-still", "hold-pose", "bench-60s"];
+/// A joint counts as movable by the null space at a tick when its component is at least this.
+pub const MOVABLE: f64 = 0.1;
+
+/// Arguments of `unstuck bench nullspace`.
+#[derive(Debug, clap::Args)]
+pub struct NullspaceBenchArgs {
+    /// A shipped scenario's name or a scenario file; repeat for several (default: reach-3s,
+    /// exp3-joint3-still, hold-pose, bench-60s).
+    #[arg(long = "scenario", value_name = "NAME")]
+    scenarios: Vec<String>,
+    /// Directory for the runs (default: runs/bench-nullspace-<unix time>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print the results as JSON instead of tables.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One case of a scenario.
+#[derive(Debug, Clone, Copy)]
+struct Case {
+    name: &'static str,
+    loop_mode: LoopMode,
+    nullspace: bool,
+    profile: NullspaceProfile,
+    goal_update: GoalUpdate,
+}
+
+const fn case(
+    name: &'static str,
+    loop_mode: LoopMode,
+    nullspace: bool,
+    profile: NullspaceProfile,
+    goal_update: GoalUpdate,
+) -> Case {
+    Case {
+        name,
+        loop_mode,
+        nullspace,
+        profile,
+        goal_update,
+    }
+}
+
+use GoalUpdate::{Fixed, SelfMotion};
+use LoopMode::{Closed, Open};
+use NullspaceProfile::{Paper, Sustained};
+
+/// The references first (one per loop), then the cases compared with them.
+const CASES: [Case; 8] = [
+    case("reference open", Open, false, Paper, Fixed),
+    case("reference closed", Closed, false, Paper, Fixed),
+    case("open paper", Open, true, Paper, Fixed),
+    case("open sustained", Open, true, Sustained, Fixed),
+    case("closed paper fixed", Closed, true, Paper, Fixed),
+    case("closed paper self-motion", Closed, true, Paper, SelfMotion),
+    case("closed sustained fixed", Closed, true, Sustained, Fixed),
+    case(
+        "closed sustained self-motion",
+        Closed,
+        true,
+        Sustained,
+        SelfMotion,
+    ),
+];
+
+/// What one case measured.
+#[derive(Debug, Clone, Serialize)]
+struct CaseReport {
+    case: &'static str,
+    #[serde(rename = "loop")]
+    loop_mode: &'static str,
+    nullspace: bool,
+    profile: &'static str,
+    goal_update: &'static str,
+    status: String,
+    stiction_exposure: Vec<f64>,
+    still_while_movable: Vec<Option<f64>>,
+    /// Share of the interior in which each joint is movable (|n_i| ≥ [`MOVABLE`]).
+    movable_share: Vec<f64>,
+    max_ee_deviation_mm: f64,
+    max_ee_deviation_deg: f64,
+    peak_dq_mpc_diff: f64,
+    final_error_mm: f64,
+    final_error_deg: f64,
+    limit_violations: u64,
+    safe_stops: u64,
+    reflexes: u64,
+    run_dir: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct ScenarioReport {
+    scenario: String,
+    tf: f64,
+    cases: Vec<CaseReport>,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    scenarios: Vec<ScenarioReport>,
+}
+
+/// The per-tick series of a run (`series.csv`), the columns used here.
+struct Series {
+    tick: Vec<u64>,
+    q: Vec<[f64; NJ]>,
+    dq: Vec<[f64; NJ]>,
+    dq_mpc: Vec<[f64; NJ]>,
+    ee: Vec<[f64; 6]>,
+}
+
+impl Series {
+    fn read(path: &Path) -> Result<Series> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines
+            .next()
+            .context("series.csv is empty")?
+            .split(',')
+            .collect();
+        let col = |name: &str| {
+            header
+                .iter()
+                .position(|h| *h == name)
+                .with_context(|| format!("series.csv has no column {name}"))
+        };
+        let cols = |prefix: &str| -> Result<[usize; NJ]> {
+            let mut c = [0; NJ];
+            for (i, x) in c.iter_mut().enumerate() {
+                *x = col(&format!("{prefix}{}", i + 1))?;
+            }
+            Ok(c)
+        };
+        let (tick, q, dq, dq_mpc) = (col("tick")?, cols("q")?, cols("dq")?, cols("dq_mpc")?);
+        let ee = ["ee_x", "ee_y", "ee_z", "ee_rz", "ee_ry", "ee_rx"]
+            .map(|n| col(n))
+            .into_iter()
+            .collect::<Result<Vec<_>>>()?;
+        let mut s = Series {
+            tick: vec![],
+            q: vec![],
+            dq: vec![],
+            dq_mpc: vec![],
+            ee: vec![],
+        };
+        for (n, line) in lines.enumerate() {
+            let f: Vec<&str> = line.split(',').collect();
+            let num = |c: usize| -> Result<f64> {
+                f.get(c)
+                    .and_then(|x| x.parse().ok())
+                    .with_context(|| format!("series.csv line {}: column {c}", n + 2))
+            };
+            let row = |c: &[usize; NJ]| -> Result<[f64; NJ]> {
+                let mut r = [0.0; NJ];
+                for (x, &c) in r.iter_mut().zip(c) {
+                    *x = num(c)?;
+                }
+                Ok(r)
+            };
+            s.tick.push(num(tick)? as u64);
+            s.q.push(row(&q)?);
+            s.dq.push(row(&dq)?);
+            s.dq_mpc.push(row(&dq_mpc)?);
+            let mut e = [0.0; 6];
+            for (x, &c) in e.iter_mut().zip(&ee) {
+                *x = num(c)?;
+            }
+            s.ee.push(e);
+        }
+        Ok(s)
+    }
+}
+
+fn rotation(ee: &[f64; 6]) -> Rotation3<f64> {
+    // ZYX angles: R = Rz(rz) Ry(ry) Rx(rx).
+    Rotation3::from_euler_angles(ee[5], ee[4], ee[3])
+}
+
+/// Runs one case: a scenario file of its own, `unstuck run` in lockstep, no recording.
+fn run_case(base: &Scenario, c: &Case, dir: &Path, namespace: &str) -> Result<PathBuf> {
+    let mut s = base.clone();
+    s.loop_mode = c.loop_mode;
+    s.nullspace = c.nullspace;
+    s.nullspace_profile = c.profile;
+    s.goal_update = c.goal_update;
+    s.clock = None;
+    s.faults.clear();
+    std::fs::create_dir_all(dir)?;
+    let file = dir.join("scenario.toml");
+    std::fs::write(&file, toml::to_string(&s)?)?;
+    let run_dir = dir.join("run");
+    let exe = std::env::current_exe().context("the unstuck executable")?;
+    let out = Command::new(exe)
+        .arg("run")
+        .arg("--scenario")
+        .arg(&file)
+        .args([
+            "--clock",
+            "lockstep",
+            "--no-record",
+            "--namespace",
+            namespace,
+        ])
+        .arg("--out")
+        .arg(&run_dir)
+        .output()
+        .context("starting unstuck run")?;
+    if !run_dir.join("summary.json").exists() {
+        bail!(
+            "{}: unstuck run wrote no summary ({}): {}",
+            c.name,
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        );
+    }
+    Ok(run_dir)
+}
+
+fn measure(
+    panda: &Panda,
+    c: &Case,
+    run_dir: &Path,
+    tf: f64,
+    reference: Option<&Series>,
+) -> Result<(CaseReport, Series)> {
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
+    let series = Series::read(&run_dir.join("series.csv"))?;
+    let num = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
+    let count = |k: &str| summary[k].as_u64().unwrap_or(0);
+    let (lo, hi) = (0.1 * tf, 0.9 * tf);
+    let mut still = [0u64; NJ];
+    let mut movable = [0u64; NJ];
+    let mut interior = 0u64;
+    for (n, &tick) in series.tick.iter().enumerate() {
+        let t = tick as f64 * 1e-3;
+        if t < lo || t > hi {
+            continue;
+        }
+        interior += 1;
+        let q = JointVec::from(series.q[n]);
+        let basis = NullSpace::of(&panda.jacobian(&q)).basis_vector;
+        for i in 0..NJ {
+            if basis[i].abs() >= MOVABLE {
+                movable[i] += 1;
+                if series.dq[n][i].abs() < STILL_VELOCITY {
+                    still[i] += 1;
+                }
+            }
+        }
+    }
+    let (mut dev_mm, mut dev_deg, mut dq_diff) = (0.0f64, 0.0f64, 0.0f64);
+    if let Some(r) = reference {
+        let at: HashMap<u64, usize> = r.tick.iter().enumerate().map(|(n, &k)| (k, n)).collect();
+        for (n, tick) in series.tick.iter().enumerate() {
+            let Some(&m) = at.get(tick) else { continue };
+            let (a, b) = (&series.ee[n], &r.ee[m]);
+            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            dev_mm = dev_mm.max(d * 1e3);
+            dev_deg = dev_deg.max((rotation(a) * rotation(b).inverse()).angle().to_degrees());
+            for i in 0..NJ {
+                dq_diff = dq_diff.max((series.dq_mpc[n][i] - r.dq_mpc[m][i]).abs());
+            }
+        }
+    }
+    let exposure = summary["stiction_exposure"]
+        .as_array()
+        .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default();
+    let report = CaseReport {
+        case: c.name,
+        loop_mode: match c.loop_mode {
+            Closed => "closed",
+            Open => "open",
+        },
+        nullspace: c.nullspace,
+        profile: c.profile.as_str(),
+        goal_update: c.goal_update.as_str(),
+        status: summary["status"].as_str().unwrap_or("?").to_string(),
+        stiction_exposure: exposure,
+        still_while_movable: (0..NJ)
+            .map(|i| (movable[i] > 0).then(|| still[i] as f64 / movable[i] as f64))
+            .collect(),
+        movable_share: (0..NJ)
+            .map(|i| movable[i] as f64 / interior.max(1) as f64)
+            .collect(),
+        max_ee_deviation_mm: dev_mm,
+        max_ee_deviation_deg: dev_deg,
+        peak_dq_mpc_diff: dq_diff,
+        final_error_mm: num("final_position_error_mm"),
+        final_error_deg: num("final_orientation_error_deg"),
+        limit_violations: count("limit_violations"),
+        safe_stops: count("safe_stops"),
+        reflexes: count("reflexes"),
+        run_dir: run_dir.display().to_string(),
+    };
+    Ok((report, series))
+}
+
+fn print_human(r: &Report) {
+    for s in &r.scenarios {
+        println!("\n{}  (T_F {} s)", s.scenario, s.tf);
+        println!(
+            "  {:<30} {:>18} {:>18} {:>10} {:>9} {:>10}  status",
+            "case", "still % worst (j)", "still-movable %", "EE dev mm", "Δq̇_MPC", "final mm"
+        );
+        for c in &s.cases {
+            let worst = c
+                .stiction_exposure
+                .iter()
+                .enumerate()
+                .fold((0, 0.0f64), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
+            let worst_movable = c
+                .still_while_movable
+                .iter()
+                .enumerate()
+                .filter_map(|(i, x)| x.map(|x| (i, x)))
+                .fold(None, |b: Option<(usize, f64)>, (i, x)| match b {
+                    Some((_, y)) if y >= x => b,
+                    _ => Some((i, x)),
+                });
+            let movable = worst_movable
+                .map(|(i, x)| format!("{:.2} ({})", 100.0 * x, i + 1))
+                .unwrap_or_else(|| "-".into());
+            println!(
+                "  {:<30} {:>18} {:>18} {:>10.3} {:>9.3} {:>10.3}  {}",
+                c.case,
+                format!("{:.2} ({})", 100.0 * worst.1, worst.0 + 1),
+                movable,
+                c.max_ee_deviation_mm,
+                c.peak_dq_mpc_diff,
+                c.final_error_mm,
+                c.status
+            );
+        }
+    }
+}
+
+/// Runs the bench.
+pub fn run(args: &NullspaceBenchArgs) -> Result<()> {
+    let panda = Panda::from_embedded()?;
+    let names: Vec<String> = if args.scenarios.is_empty() {
+        DEFAULT_SCENARIOS.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.scenarios.clone()
+    };
+    let scenarios = names
+        .iter()
+        .map(|n| Scenario::load(n, panda.limits()).with_context(|| format!("--scenario {n}")))
+        .collect::<Result<Vec<_>>>()?;
+    let out = match &args.out {
+        Some(d) => d.clone(),
+        None => PathBuf::from(format!(
+            "runs/bench-nullspace-{}",
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0)
+        )),
+    };
+    let mut report = Report { scenarios: vec![] };
+    for (k, s) in scenarios.iter().enumerate() {
+        let mut cases = vec![];
+        let mut refs: [Option<Series>; 2] = [None, None];
+        for (n, c) in CASES.iter().enumerate() {
+            let dir = out
+                .join(format!("{k}-{}", s.name))
+                .join(c.name.replace(' ', "-"));
+            let namespace = format!("nsbench{}x{k}x{n}", std::process::id());
+            eprintln!("bench nullspace: {} / {}", s.name, c.name);
+            let run_dir = run_case(s, c, &dir, &namespace)?;
+            let slot = usize::from(c.loop_mode == Closed);
+            let reference = if c.nullspace {
+                refs[slot].as_ref()
+            } else {
+                None
+            };
+            let (r, series) = measure(&panda, c, &run_dir, s.tf, reference)?;
+            if !c.nullspace {
+                refs[slot] = Some(series);
+            }
+            cases.push(r);
+        }
+        report.scenarios.push(ScenarioReport {
+            scenario: s.name.clone(),
+            tf: s.tf,
+            cases,
+        });
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_human(&report);
+        println!("\nruns in {}", out.display());
+    }
+    Ok(())
+}
