@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use unstuck_bridge::BridgeConfig;
-use unstuck_runtime::ProcessArgs;
+use unstuck_runtime::{LoopStage, ProcessArgs};
 
 /// The bridge: owns the robot (the simulator) and the clock; publishes state at 1 kHz and
 /// applies commands.
@@ -18,7 +18,12 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match unstuck_runtime::start_loop("bridge", "bridge", &args.process, BridgeConfig::validate) {
+    match unstuck_runtime::start_loop(
+        LoopStage::Bridge,
+        "bridge",
+        &args.process,
+        BridgeConfig::validate,
+    ) {
         Ok((ipc, stack, config)) => match unstuck_bridge::run(&ipc, &stack, &config) {
             Ok(outcome) => ExitCode::from(outcome.exit_code()),
             Err(e) => {

@@ -3,8 +3,8 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use unstuck_runtime::ProcessArgs;
-use unstuck_shaper::{ShaperConfig, PROCESS};
+use unstuck_runtime::{LoopStage, ProcessArgs};
+use unstuck_shaper::ShaperConfig;
 
 /// The shaper: the 1 kHz reference q̇_ref = q̇_MPC + q̇_NS (eqs. 16–19).
 #[derive(Debug, Parser)]
@@ -16,7 +16,12 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match unstuck_runtime::start_loop(PROCESS, "shaper", &args.process, ShaperConfig::validate) {
+    match unstuck_runtime::start_loop(
+        LoopStage::Shaper,
+        "shaper",
+        &args.process,
+        ShaperConfig::validate,
+    ) {
         Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_shaper::run(&ipc, config)),
         Err(code) => code,
     }

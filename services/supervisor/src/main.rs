@@ -3,8 +3,8 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use unstuck_runtime::ProcessArgs;
-use unstuck_supervisor::{SupervisorConfig, PROCESS};
+use unstuck_runtime::{LoopStage, ProcessArgs};
+use unstuck_supervisor::SupervisorConfig;
 
 /// The supervisor: Algorithm 1 (trajectory vs admittance mode) and the safety gate.
 #[derive(Debug, Parser)]
@@ -17,7 +17,7 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     match unstuck_runtime::start_loop(
-        PROCESS,
+        LoopStage::Supervisor,
         "supervisor",
         &args.process,
         SupervisorConfig::validate,

@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::config::{
     default_section_toml, load_config, ClockSetting, ConfigError, ConfigFile, StackSection,
 };
-use crate::realtime::RuntimeSection;
+use crate::realtime::{LoopStage, RuntimeSection};
 use crate::Ipc;
 
 /// Reads and checks `[runtime]` (absent: the defaults).
@@ -49,21 +49,22 @@ pub fn start<T: Serialize + DeserializeOwned + Default>(
     args: &ProcessArgs,
     validate: impl FnOnce(&T) -> Result<(), String>,
 ) -> Result<(Ipc, StackSection, T), ExitCode> {
-    start_with(process, section, args, validate, false)
+    start_with(process, section, args, validate, None)
 }
 
-/// [`start`] for a process of the 1 kHz loop (the bridge, the shaper, the supervisor): it also
-/// reads `[runtime]` (printed with the defaults, checked by `--check-config`) and, in a
-/// realtime run with `realtime_priority` not 0, asks for `SCHED_FIFO` at that priority and
-/// locked memory ([`crate::realtime::request`]) before it joins the stack. One log line says
-/// whether the system granted it; a refusal is a warning, not an error: the process runs on.
+/// [`start`] for a process of the 1 kHz loop (the bridge, the shaper, the supervisor; the
+/// process is named after its stage): it also reads `[runtime]` (printed with the defaults,
+/// checked by `--check-config`) and, in a realtime run with `realtime_priority` not 0, asks
+/// for `SCHED_FIFO` at the stage's priority on `realtime_cpu`, with its memory locked
+/// ([`crate::realtime::request`]), before it joins the stack. One log line says whether the
+/// system granted it; a refusal is a warning, not an error: the process runs on.
 pub fn start_loop<T: Serialize + DeserializeOwned + Default>(
-    process: &'static str,
+    stage: LoopStage,
     section: &'static str,
     args: &ProcessArgs,
     validate: impl FnOnce(&T) -> Result<(), String>,
 ) -> Result<(Ipc, StackSection, T), ExitCode> {
-    start_with(process, section, args, validate, true)
+    start_with(stage.name(), section, args, validate, Some(stage))
 }
 
 fn start_with<T: Serialize + DeserializeOwned + Default>(
@@ -71,7 +72,7 @@ fn start_with<T: Serialize + DeserializeOwned + Default>(
     section: &'static str,
     args: &ProcessArgs,
     validate: impl FnOnce(&T) -> Result<(), String>,
-    in_loop: bool,
+    stage: Option<LoopStage>,
 ) -> Result<(Ipc, StackSection, T), ExitCode> {
     if args.print_default_config {
         print!(
@@ -79,7 +80,7 @@ fn start_with<T: Serialize + DeserializeOwned + Default>(
             default_section_toml::<StackSection>("stack"),
             default_section_toml::<T>(section)
         );
-        if in_loop {
+        if stage.is_some() {
             print!("\n{}", default_section_toml::<RuntimeSection>("runtime"));
         }
         return Err(ExitCode::SUCCESS);
@@ -90,10 +91,9 @@ fn start_with<T: Serialize + DeserializeOwned + Default>(
     };
     let (mut stack, config) =
         load_config::<T>(args.config.as_deref(), section, validate).map_err(bad)?;
-    let runtime = if in_loop {
-        Some(load_runtime(args.config.as_deref()).map_err(bad)?)
-    } else {
-        None
+    let runtime = match stage {
+        Some(s) => Some((s, load_runtime(args.config.as_deref()).map_err(bad)?)),
+        None => None,
     };
     if let Some(ns) = &args.namespace {
         stack.namespace = ns.clone();
@@ -108,8 +108,8 @@ fn start_with<T: Serialize + DeserializeOwned + Default>(
     }
     crate::logging::init(process);
     match (&runtime, stack.clock) {
-        (Some(r), ClockSetting::Realtime) => match r.priority() {
-            Some(p) => crate::realtime::request(p).log(),
+        (Some((stage, r)), ClockSetting::Realtime) => match r.priority(*stage) {
+            Some(p) => crate::realtime::request(p, r.realtime_cpu).log(),
             None => tracing::info!("realtime priority off ([runtime] realtime_priority = 0)"),
         },
         (Some(_), ClockSetting::Lockstep) => {

@@ -14,4 +14,4 @@ pub use config::{load_config, ClockSetting, ConfigFile, StackSection};
 pub use iceoryx2::prelude::ZeroCopySend;
 pub use ipc::{GoalClient, GoalServer, Ipc, Publisher, Subscriber, Topic, POLL_PERIOD};
 pub use ratelimit::{InputWatch, RateLimited, WAITING_LOG, WAIT_SLICE};
-pub use realtime::RuntimeSection;
+pub use realtime::{LoopStage, RuntimeSection};

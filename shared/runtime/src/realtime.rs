@@ -1,8 +1,15 @@
 //! Realtime scheduling for the processes of the 1 kHz loop (the bridge, the shaper, the
-//! supervisor): `SCHED_FIFO` at `[runtime] realtime_priority` for every thread of the process,
-//! and its memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`), as libfranka does for its
-//! control thread. Asked for in realtime runs only ([`crate::start_loop`]); where the system
-//! refuses, the process says so once ([`Grant::log`]) and runs on at normal priority.
+//! supervisor): `SCHED_FIFO` for every thread of the process, one CPU that the three share,
+//! and the process's memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`), as libfranka does
+//! for its control thread. Asked for in realtime runs only ([`crate::start_loop`]); where the
+//! system refuses, the process says so once ([`Grant::log`]) and runs on without it.
+//!
+//! A tick passes bridge → shaper → supervisor → bridge, each hop a wake-up. On one CPU, with
+//! each stage one priority above the one that wakes it (bridge P, shaper P + 1, supervisor
+//! P + 2), every hop is a preemption on the CPU that is already running: no other CPU has to
+//! be woken (an inter-processor interrupt, and on a virtual machine an idle virtual CPU the
+//! host must schedule again: 20-40 µs a hop measured here) and the supervisor's command is
+//! there before the bridge looks for it.
 
 use std::fmt;
 
@@ -16,26 +23,131 @@ pub const DEFAULT_PRIORITY: i64 = 80;
 /// The highest `SCHED_FIFO` priority on Linux.
 pub const MAX_PRIORITY: i64 = 99;
 
+/// The highest `realtime_priority` (the supervisor runs two above it).
+pub const MAX_SETTING: i64 = MAX_PRIORITY - LoopStage::Supervisor.offset() as i64;
+
 /// What a process logs when everything was granted (`unstuck bench loop` looks for it).
 pub const GRANTED_LOG: &str = "realtime priority granted";
 
 /// What a process logs when something was refused.
 pub const REFUSED_LOG: &str = "realtime priority refused";
 
+/// A process of the 1 kHz loop, in the order a tick passes through them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopStage {
+    /// Publishes state k, applies command k.
+    Bridge,
+    /// Answers state k with reference k.
+    Shaper,
+    /// Answers reference k with command k.
+    Supervisor,
+}
+
+impl LoopStage {
+    /// The process's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            LoopStage::Bridge => "bridge",
+            LoopStage::Shaper => "shaper",
+            LoopStage::Supervisor => "supervisor",
+        }
+    }
+
+    /// Its priority above `realtime_priority`: each stage preempts the one that wakes it.
+    pub const fn offset(self) -> u8 {
+        match self {
+            LoopStage::Bridge => 0,
+            LoopStage::Shaper => 1,
+            LoopStage::Supervisor => 2,
+        }
+    }
+}
+
+/// `[runtime] realtime_cpu`: where the loop's processes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CpuSetting {
+    /// `"last"`: the highest-numbered CPU the process may run on (the default).
+    #[default]
+    Last,
+    /// `"none"`: wherever the kernel puts them.
+    Unpinned,
+    /// That CPU.
+    Cpu(usize),
+}
+
+/// `CPU_SETSIZE`: the CPUs an affinity mask can name.
+const MAX_CPUS: usize = 1024;
+
+impl fmt::Display for CpuSetting {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CpuSetting::Last => write!(f, "\"last\""),
+            CpuSetting::Unpinned => write!(f, "\"none\""),
+            CpuSetting::Cpu(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+impl Serialize for CpuSetting {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            CpuSetting::Last => s.serialize_str("last"),
+            CpuSetting::Unpinned => s.serialize_str("none"),
+            CpuSetting::Cpu(n) => s.serialize_u64(*n as u64),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for CpuSetting {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        const EXPECTED: &str = "realtime_cpu: expected a CPU number in [0, 1023], \"last\" or \
+                                \"none\"";
+        impl serde::de::Visitor<'_> for V {
+            type Value = CpuSetting;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "a CPU number in [0, 1023], \"last\" or \"none\"")
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<CpuSetting, E> {
+                match usize::try_from(v) {
+                    Ok(n) if n < MAX_CPUS => Ok(CpuSetting::Cpu(n)),
+                    _ => Err(E::custom(format!("{EXPECTED}, got {v}"))),
+                }
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<CpuSetting, E> {
+                self.visit_i64(i64::try_from(v).unwrap_or(i64::MAX))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<CpuSetting, E> {
+                match v {
+                    "last" => Ok(CpuSetting::Last),
+                    "none" => Ok(CpuSetting::Unpinned),
+                    _ => Err(E::custom(format!("{EXPECTED}, got {v:?}"))),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
 /// `[runtime]`: how the processes of the 1 kHz loop (bridge, shaper, supervisor) run in a
 /// realtime run. Lockstep runs do not use it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RuntimeSection {
-    /// `SCHED_FIFO` priority (1–99) of the bridge, shaper and supervisor in a realtime run,
-    /// with their memory locked; 0 turns it off (normal scheduling, nothing locked).
+    /// `SCHED_FIFO` priority (1–97) of the bridge in a realtime run (the shaper runs one
+    /// above it, the supervisor two), with their memory locked; 0 turns it off (normal
+    /// scheduling, nothing locked, nothing pinned).
     pub realtime_priority: i64,
+    /// With the priority on: the CPU the three share, `"last"` (the highest-numbered one the
+    /// process may run on), a CPU number, or `"none"` (not pinned).
+    pub realtime_cpu: CpuSetting,
 }
 
 impl Default for RuntimeSection {
     fn default() -> Self {
         RuntimeSection {
             realtime_priority: DEFAULT_PRIORITY,
+            realtime_cpu: CpuSetting::Last,
         }
     }
 }
@@ -43,21 +155,23 @@ impl Default for RuntimeSection {
 impl RuntimeSection {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), String> {
-        if !(0..=MAX_PRIORITY).contains(&self.realtime_priority) {
+        if !(0..=MAX_SETTING).contains(&self.realtime_priority) {
             return Err(format!(
-                "realtime_priority = {} is outside [0, {MAX_PRIORITY}] (1-{MAX_PRIORITY}: the \
-                 SCHED_FIFO priority; 0: off)",
+                "realtime_priority = {} is outside [0, {MAX_SETTING}] (1-{MAX_SETTING}: the \
+                 bridge's SCHED_FIFO priority, the shaper's one above it, the supervisor's two \
+                 above; 0: off)",
                 self.realtime_priority
             ));
         }
         Ok(())
     }
 
-    /// The priority to ask for, `None` when off.
-    pub fn priority(&self) -> Option<u8> {
+    /// The priority `stage` asks for, `None` when off.
+    pub fn priority(&self, stage: LoopStage) -> Option<u8> {
         u8::try_from(self.realtime_priority)
             .ok()
-            .filter(|p| (1..=MAX_PRIORITY as u8).contains(p))
+            .filter(|p| (1..=MAX_SETTING as u8).contains(p))
+            .map(|p| p + stage.offset())
     }
 }
 
@@ -81,6 +195,8 @@ impl fmt::Display for Refusal {
 pub struct Grant {
     /// The priority asked for.
     pub priority: u8,
+    /// Every thread pinned to this CPU (`None`: not asked).
+    pub cpu: Result<Option<usize>, Refusal>,
     /// `SCHED_FIFO` for every thread of the process.
     pub scheduler: Result<(), Refusal>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
@@ -88,18 +204,42 @@ pub struct Grant {
 }
 
 impl Grant {
-    /// Both granted.
+    /// Everything asked for granted.
     pub fn granted(&self) -> bool {
-        self.scheduler.is_ok() && self.memory.is_ok()
+        self.cpu.is_ok() && self.scheduler.is_ok() && self.memory.is_ok()
     }
 
     /// The refusals, `; `-separated (empty when granted).
     pub fn refusals(&self) -> String {
-        [&self.scheduler, &self.memory]
-            .into_iter()
-            .filter_map(|r| r.as_ref().err().map(ToString::to_string))
-            .collect::<Vec<_>>()
-            .join("; ")
+        [
+            self.cpu.as_ref().err(),
+            self.scheduler.as_ref().err(),
+            self.memory.as_ref().err(),
+        ]
+        .into_iter()
+        .flatten()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("; ")
+    }
+
+    /// What was granted, e.g. `SCHED_FIFO 80 on CPU 1, memory locked`.
+    pub fn granted_text(&self) -> String {
+        let mut parts = vec![];
+        if self.scheduler.is_ok() {
+            let on = match &self.cpu {
+                Ok(Some(c)) => format!(" on CPU {c}"),
+                Ok(None) => " (not pinned)".into(),
+                Err(_) => String::new(),
+            };
+            parts.push(format!("SCHED_FIFO {}{on}", self.priority));
+        } else if let Ok(Some(c)) = &self.cpu {
+            parts.push(format!("on CPU {c}"));
+        }
+        if self.memory.is_ok() {
+            parts.push("memory locked".into());
+        }
+        parts.join(", ")
     }
 
     /// One log line: `info` when granted, else one `warn` that names what was refused, how to
@@ -108,54 +248,90 @@ impl Grant {
         if self.granted() {
             tracing::info!(
                 priority = self.priority,
-                "{GRANTED_LOG}: SCHED_FIFO {}, memory locked",
-                self.priority
+                "{GRANTED_LOG}: {}",
+                self.granted_text()
             );
         } else {
-            let kept = match (&self.scheduler, &self.memory) {
-                (Ok(()), _) => format!(" (SCHED_FIFO {} granted)", self.priority),
-                (_, Ok(())) => " (memory locked)".to_string(),
-                _ => String::new(),
+            let kept = self.granted_text();
+            let kept = if kept.is_empty() {
+                String::new()
+            } else {
+                format!(" (granted: {kept})")
             };
             tracing::warn!(
                 priority = self.priority,
                 "{REFUSED_LOG}: {}{kept}; this process runs on without it and may miss \
                  deadlines when the machine is busy. To grant it: run as root, or give the \
                  binary CAP_SYS_NICE and CAP_IPC_LOCK (setcap cap_sys_nice,cap_ipc_lock=ep), or \
-                 raise the limits (`ulimit -r {} -l unlimited`; `rtprio {}` and `memlock \
+                 raise the limits (`ulimit -r 99 -l unlimited`; `rtprio 99` and `memlock \
                  unlimited` in /etc/security/limits.conf; in a container --cap-add SYS_NICE \
-                 --ulimit rtprio={}). To turn it off: [runtime] realtime_priority = 0 (unstuck run \
-                 --no-realtime-priority)",
+                 --ulimit rtprio=99). To turn it off: [runtime] realtime_priority = 0 (unstuck \
+                 run --no-realtime-priority)",
                 self.refusals(),
-                self.priority,
-                self.priority,
-                self.priority,
             );
         }
     }
 }
 
-/// Asks for `SCHED_FIFO` at `priority` (1–99) for every thread of this process (threads made
-/// later inherit it) and for all its memory to stay locked. Never fails: what the system
-/// refused is in the [`Grant`].
-pub fn request(priority: u8) -> Grant {
-    let scheduler = if (1..=MAX_PRIORITY as u8).contains(&priority) {
-        sys::fifo_all_threads(i32::from(priority)).map_err(|why| Refusal {
-            what: format!("SCHED_FIFO {priority}"),
-            why,
-        })
-    } else {
-        Err(Refusal {
-            what: format!("SCHED_FIFO {priority}"),
-            why: format!("the priority must be in [1, {MAX_PRIORITY}]"),
-        })
+/// Asks for every thread of this process (threads made later inherit it) to run
+/// `SCHED_FIFO` at `priority` (1–99), pinned to `cpu`, and for all its memory to stay locked.
+/// Never fails: what the system refused is in the [`Grant`].
+pub fn request(priority: u8, cpu: CpuSetting) -> Grant {
+    if !(1..=MAX_PRIORITY as u8).contains(&priority) {
+        let not_asked = |what: &str| Refusal {
+            what: what.into(),
+            why: format!("not asked: the priority must be in [1, {MAX_PRIORITY}]"),
+        };
+        return Grant {
+            priority,
+            cpu: Err(not_asked("pinning")),
+            scheduler: Err(Refusal {
+                what: format!("SCHED_FIFO {priority}"),
+                why: format!("the priority must be in [1, {MAX_PRIORITY}]"),
+            }),
+            memory: Err(not_asked("mlockall")),
+        };
+    }
+    let cpu = match cpu {
+        CpuSetting::Unpinned => Ok(None),
+        CpuSetting::Last => sys::allowed_cpus()
+            .and_then(|cpus| {
+                cpus.last()
+                    .copied()
+                    .ok_or_else(|| "the process may run on no CPU".to_string())
+            })
+            .and_then(|c| sys::pin_all_threads(c).map(|()| Some(c)))
+            .map_err(|why| Refusal {
+                what: "pinning to the last CPU".into(),
+                why,
+            }),
+        CpuSetting::Cpu(c) => sys::allowed_cpus()
+            .and_then(|cpus| {
+                if cpus.contains(&c) {
+                    Ok(())
+                } else {
+                    Err(format!(
+                        "this process may run on CPUs {cpus:?} only ([runtime] realtime_cpu)"
+                    ))
+                }
+            })
+            .and_then(|()| sys::pin_all_threads(c).map(|()| Some(c)))
+            .map_err(|why| Refusal {
+                what: format!("pinning to CPU {c}"),
+                why,
+            }),
     };
+    let scheduler = sys::fifo_all_threads(i32::from(priority)).map_err(|why| Refusal {
+        what: format!("SCHED_FIFO {priority}"),
+        why,
+    });
     let memory = sys::lock_all_memory().map_err(|why| Refusal {
         what: "mlockall(MCL_CURRENT | MCL_FUTURE)".into(),
         why,
     });
     Grant {
         priority,
+        cpu,
         scheduler,
         memory,
     }
@@ -165,6 +341,11 @@ pub fn request(priority: u8) -> Grant {
 /// and reports.
 pub fn current_policy() -> (i32, i32) {
     sys::current_policy()
+}
+
+/// The CPUs the calling thread may run on.
+pub fn current_cpus() -> Vec<usize> {
+    sys::allowed_cpus().unwrap_or_default()
 }
 
 /// Whether the calling process's effective capabilities include `cap` (a `CAP_*` number),
@@ -218,42 +399,80 @@ mod sys {
         format!("{text}{name}")
     }
 
-    pub(super) fn fifo_all_threads(priority: i32) -> Result<(), String> {
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
+    /// The threads of this process, the calling one first (as 0).
+    fn threads() -> Vec<i32> {
         let mut tids: Vec<i32> = std::fs::read_dir("/proc/self/task")
             .map(|d| {
                 d.filter_map(|e| e.ok()?.file_name().to_str()?.parse().ok())
                     .collect()
             })
             .unwrap_or_default();
-        // The calling thread first (0 is it): a refusal then leaves every thread as it was.
         tids.insert(0, 0);
-        for (i, tid) in tids.into_iter().enumerate() {
-            // SAFETY: sched_setscheduler reads the sched_param it is given; a tid is a number.
-            let rc = unsafe { libc::sched_setscheduler(tid, libc::SCHED_FIFO, &param) };
-            if rc != 0 {
+        tids
+    }
+
+    /// Applies `f` to every thread, the calling one first: a refusal there leaves every
+    /// thread as it was; a thread that ended meanwhile is skipped.
+    fn all_threads(f: impl Fn(i32) -> i32) -> Result<(), std::io::Error> {
+        for (i, tid) in threads().into_iter().enumerate() {
+            if f(tid) != 0 {
                 let e = std::io::Error::last_os_error();
                 if i > 0 && e.raw_os_error() == Some(libc::ESRCH) {
-                    continue; // a thread that ended meanwhile
+                    continue;
                 }
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn fifo_all_threads(priority: i32) -> Result<(), String> {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: sched_setscheduler reads the sched_param it is given; a tid is a number.
+        all_threads(|tid| unsafe { libc::sched_setscheduler(tid, libc::SCHED_FIFO, &param) })
+            .map_err(|e| {
                 let mut why = describe(e);
-                if i == 0 && !has_capability(CAP_SYS_NICE) {
+                if !has_capability(CAP_SYS_NICE) {
                     let limit = rlimit(libc::RLIMIT_RTPRIO).unwrap_or(0);
                     why.push_str(&format!(
                         ": no CAP_SYS_NICE and RLIMIT_RTPRIO is {limit} (< {priority})"
                     ));
-                } else if i == 0 {
+                } else {
                     why.push_str(
                         ": CAP_SYS_NICE is there, so the realtime bandwidth of this cgroup \
                          (cpu.rt_runtime_us) is likely 0",
                     );
                 }
-                return Err(why);
-            }
+                why
+            })
+    }
+
+    /// The CPUs this process may run on, in increasing order.
+    pub(super) fn allowed_cpus() -> Result<Vec<usize>, String> {
+        // SAFETY: an all-zero cpu_set_t is a valid empty set.
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: sched_getaffinity writes at most size_of::<cpu_set_t>() bytes into `set`.
+        let rc =
+            unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+        if rc != 0 {
+            return Err(describe(std::io::Error::last_os_error()));
         }
-        Ok(())
+        // SAFETY: CPU_ISSET reads the set; the index is below CPU_SETSIZE.
+        Ok((0..super::MAX_CPUS)
+            .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+            .collect())
+    }
+
+    pub(super) fn pin_all_threads(cpu: usize) -> Result<(), String> {
+        // SAFETY: an all-zero cpu_set_t is a valid empty set; CPU_SET writes inside it
+        // (cpu < CPU_SETSIZE, checked by the caller's allowed set).
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        // SAFETY: sched_setaffinity reads `size` bytes of `set`.
+        all_threads(|tid| unsafe { libc::sched_setaffinity(tid, size, &set) }).map_err(describe)
     }
 
     pub(super) fn lock_all_memory() -> Result<(), String> {
@@ -290,82 +509,121 @@ mod tests {
     use super::*;
     use crate::config::ConfigFile;
 
+    fn section(text: &str) -> Result<RuntimeSection, String> {
+        let f = ConfigFile::parse(text, None).map_err(|e| e.to_string())?;
+        let r: RuntimeSection = f.section("runtime").map_err(|e| e.to_string())?;
+        r.validate()
+            .map_err(|d| f.invalid("runtime", d).to_string())?;
+        Ok(r)
+    }
+
     #[test]
     fn the_section_parses_and_is_checked() {
-        let f = ConfigFile::parse("[runtime]\nrealtime_priority = 42\n", None).expect("parses");
-        let r: RuntimeSection = f.section("runtime").expect("section");
-        assert_eq!(r.realtime_priority, 42);
-        assert_eq!(r.priority(), Some(42));
-        let d: RuntimeSection = ConfigFile::default().section("runtime").expect("default");
+        let r = section("[runtime]\nrealtime_priority = 42\nrealtime_cpu = 0\n").expect("ok");
+        assert_eq!(
+            (r.realtime_priority, r.realtime_cpu),
+            (42, CpuSetting::Cpu(0))
+        );
+        assert_eq!(r.priority(LoopStage::Bridge), Some(42));
+        assert_eq!(r.priority(LoopStage::Shaper), Some(43));
+        assert_eq!(r.priority(LoopStage::Supervisor), Some(44));
+        let d = section("").expect("default");
+        assert_eq!(d, RuntimeSection::default());
         assert_eq!(d.realtime_priority, DEFAULT_PRIORITY);
-        assert!(d.validate().is_ok());
-        let off = RuntimeSection {
-            realtime_priority: 0,
-        };
-        assert!(off.validate().is_ok());
-        assert_eq!(off.priority(), None);
-        for bad in [-1, 100, 1000] {
-            let e = RuntimeSection {
-                realtime_priority: bad,
-            }
-            .validate()
-            .unwrap_err();
+        assert_eq!(d.realtime_cpu, CpuSetting::Last);
+        assert_eq!(
+            section("[runtime]\nrealtime_cpu = \"none\"\n")
+                .expect("none")
+                .realtime_cpu,
+            CpuSetting::Unpinned
+        );
+        let off = section("[runtime]\nrealtime_priority = 0\n").expect("off");
+        assert_eq!(off.priority(LoopStage::Supervisor), None);
+        assert_eq!(
+            section("[runtime]\nrealtime_priority = 97\n")
+                .map(|r| r.priority(LoopStage::Supervisor)),
+            Ok(Some(99))
+        );
+        for bad in [-1, 98, 1000] {
+            let e = section(&format!("[runtime]\nrealtime_priority = {bad}\n")).unwrap_err();
             assert_eq!(
                 e,
                 format!(
-                    "realtime_priority = {bad} is outside [0, 99] (1-99: the SCHED_FIFO \
-                     priority; 0: off)"
+                    "config <default>: [runtime] realtime_priority = {bad} is outside [0, 97] \
+                     (1-97: the bridge's SCHED_FIFO priority, the shaper's one above it, the \
+                     supervisor's two above; 0: off)"
                 )
             );
         }
-        let f = ConfigFile::parse("[runtime]\nrealtime_prio = 1\n", None).expect("top level");
-        let e = f.section::<RuntimeSection>("runtime").unwrap_err();
+        for (bad, shown) in [("-1", "-1"), ("1024", "1024"), ("\"first\"", "\"first\"")] {
+            let e = section(&format!("[runtime]\nrealtime_cpu = {bad}\n")).unwrap_err();
+            assert!(
+                e.contains(&format!(
+                    "[runtime] realtime_cpu: expected a CPU number in [0, 1023], \"last\" or \
+                     \"none\", got {shown}"
+                )),
+                "{e}"
+            );
+        }
+        let e = section("[runtime]\nrealtime_prio = 1\n").unwrap_err();
+        assert!(e.contains("[runtime] unknown field `realtime_prio`"), "{e}");
+        assert!(section("[runtime]\nrealtime_priority = true\n").is_err());
+        // The default renders as a config file would spell it, and reads back.
+        let text = crate::config::default_section_toml::<RuntimeSection>("runtime");
         assert!(
-            e.to_string()
-                .contains("[runtime] unknown field `realtime_prio`"),
-            "{e}"
+            text.contains("realtime_priority = 80") && text.contains("realtime_cpu = \"last\""),
+            "{text}"
         );
-        let f = ConfigFile::parse("[runtime]\nrealtime_priority = true\n", None).expect("toml");
-        assert!(f.section::<RuntimeSection>("runtime").is_err());
+        assert_eq!(section(&text), Ok(RuntimeSection::default()));
+        let pinned = RuntimeSection {
+            realtime_priority: 5,
+            realtime_cpu: CpuSetting::Cpu(3),
+        };
+        let text = toml::to_string(&pinned).expect("toml");
+        assert!(text.contains("realtime_cpu = 3"), "{text}");
     }
 
     #[test]
     fn an_invalid_priority_is_refused_without_a_system_call() {
-        let g = request(0);
+        let g = request(0, CpuSetting::Last);
         assert!(!g.granted());
-        let e = g.scheduler.as_ref().unwrap_err();
         assert_eq!(
-            e.to_string(),
-            "SCHED_FIFO 0: the priority must be in [1, 99]"
+            g.refusals(),
+            "pinning: not asked: the priority must be in [1, 99]; SCHED_FIFO 0: the priority \
+             must be in [1, 99]; mlockall: not asked: the priority must be in [1, 99]"
         );
-        assert!(
-            g.refusals().starts_with("SCHED_FIFO 0: "),
-            "{}",
-            g.refusals()
-        );
+        assert_eq!(g.granted_text(), "");
     }
 
     /// Set by the tests below for the copy of this test binary they start.
     const CHILD_ENV: &str = "UNSTUCK_REALTIME_TEST_CHILD";
 
-    /// In a copy of this test binary started by the tests below: asks for priority 7, prints
-    /// the outcome and the thread's policy. Does nothing in a normal test run.
+    /// In a copy of this test binary started by the tests below: asks for priority 7 on the
+    /// last CPU, prints the outcome and the thread's policy and CPUs. Does nothing in a normal
+    /// test run.
     #[test]
     fn child_requests_priority() {
         if std::env::var_os(CHILD_ENV).is_none() {
             return;
         }
         let before = current_policy();
-        let g = request(7);
+        let cpus = current_cpus();
+        let g = request(7, CpuSetting::Last);
         let after = current_policy();
-        // A thread made after the grant inherits the policy.
-        let thread = std::thread::spawn(current_policy).join().expect("thread");
+        // A thread made after the grant inherits the policy and the CPU.
+        let thread = std::thread::spawn(|| (current_policy(), current_cpus()))
+            .join()
+            .expect("thread");
         println!(
             "CHILD granted={} sched_ok={} mem_ok={} before={before:?} after={after:?} \
-             thread={thread:?} refusals={}",
+             thread={:?} cpus={cpus:?} pinned={:?} thread_cpus={:?} text={} refusals={}",
             g.granted(),
             g.scheduler.is_ok(),
             g.memory.is_ok(),
+            thread.0,
+            g.cpu.as_ref().ok().copied().flatten(),
+            thread.1,
+            g.granted_text(),
             g.refusals()
         );
     }
@@ -405,13 +663,22 @@ mod tests {
     #[test]
     fn granted_where_the_system_allows_it() {
         let line = child(None).expect("the child reports");
+        let last = *current_cpus().last().expect("a CPU");
+        // Pinning needs no privilege: the last CPU the process may use.
+        assert!(line.contains(&format!("pinned=Some({last})")), "{line}");
+        assert!(line.contains(&format!("thread_cpus=[{last}]")), "{line}");
         if has_capability(23) && has_capability(14) {
-            // Root here (CAP_SYS_NICE, CAP_IPC_LOCK): both granted, the thread and the ones
+            // Root here (CAP_SYS_NICE, CAP_IPC_LOCK): all granted; the thread and the ones
             // made later run SCHED_FIFO 7 (policy 1).
             assert!(line.contains("granted=true"), "{line}");
-            assert!(line.contains("after=(1, 7)"), "{line}");
-            assert!(line.contains("thread=(1, 7)"), "{line}");
-            assert!(line.contains("before=(0, 0)"), "{line}");
+            assert!(
+                line.contains("before=(0, 0) after=(1, 7) thread=(1, 7)"),
+                "{line}"
+            );
+            assert!(
+                line.contains(&format!("text=SCHED_FIFO 7 on CPU {last}, memory locked ")),
+                "{line}"
+            );
         } else {
             // Elsewhere either may be refused, each with its reason.
             assert!(
@@ -426,8 +693,8 @@ mod tests {
     #[test]
     fn refused_for_an_unprivileged_user() {
         // As root, a copy running as `nobody` (no capabilities, RLIMIT_RTPRIO 0 unless this
-        // machine raises it, RLIMIT_MEMLOCK finite) is refused both, each with its reason,
-        // and keeps its normal policy.
+        // machine raises it, RLIMIT_MEMLOCK finite) is refused the priority and the locked
+        // memory, each with its reason, keeps its normal policy, and is still pinned.
         if !is_root() {
             return;
         }
@@ -440,20 +707,36 @@ mod tests {
             assert!(line.contains("after=(0, 0)"), "{line}");
             assert!(
                 line.contains(
-                    "SCHED_FIFO 7: Operation not permitted (EPERM): no \
-                               CAP_SYS_NICE and RLIMIT_RTPRIO is 0 (< 7)"
+                    "SCHED_FIFO 7: Operation not permitted (EPERM): no CAP_SYS_NICE and \
+                     RLIMIT_RTPRIO is 0 (< 7)"
                 ),
                 "{line}"
             );
         }
+        if memlock_limited() {
+            assert!(
+                line.contains("mlockall(MCL_CURRENT | MCL_FUTURE): not asked: no CAP_IPC_LOCK"),
+                "{line}"
+            );
+        }
         assert!(line.contains("granted=false"), "{line}");
+        assert!(line.contains("pinned=Some("), "{line}");
+    }
+
+    fn limit(name: &str) -> Option<String> {
+        let s = std::fs::read_to_string("/proc/self/limits").unwrap_or_default();
+        s.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l[name.len()..].split_whitespace().next().map(String::from))
     }
 
     fn rlimit_rtprio() -> u64 {
-        let s = std::fs::read_to_string("/proc/self/limits").unwrap_or_default();
-        s.lines()
-            .find(|l| l.starts_with("Max realtime priority"))
-            .and_then(|l| l.split_whitespace().nth(3)?.parse().ok())
+        limit("Max realtime priority")
+            .and_then(|v| v.parse().ok())
             .unwrap_or(0)
+    }
+
+    fn memlock_limited() -> bool {
+        limit("Max locked memory").is_some_and(|v| v != "unlimited")
     }
 }
