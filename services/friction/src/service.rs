@@ -21,7 +21,7 @@ pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
     let estimates = ipc.publisher::<FrictionMsg>(Topic::Friction)?;
     let stats = ipc.publisher::<FrictionStatsMsg>(Topic::FrictionStats)?;
     // Last: a launcher counts `state` subscribers to see that the observers are connected.
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let states = ipc.subscriber_polled::<StateMsg>(Topic::State)?;
     let c = node.config();
     info!(
         namespace = ipc.namespace(),
