@@ -9,9 +9,7 @@ pub mod schedule;
 pub mod section;
 pub mod service;
 
-pub use config::{
-    ConfigError, GoalUpdate, InitialStateMode, PlannerConfig, SolverKind, R_WEIGHT,
-};
+pub use config::{ConfigError, GoalUpdate, InitialStateMode, PlannerConfig, SolverKind, R_WEIGHT};
 pub use node::{Dropped, Output, PlannerNode};
 pub use planner::{JointState, PlanError, Planner, PlanningLimits, SolveInfo, MIN_STEP};
 pub use qp::SolverFailure;

@@ -277,10 +277,8 @@ impl Mpc {
                     // The deviation from the plan in force, carried to the goal that plan
                     // ends at, put back on the goal's pose: the null-space part of it stays.
                     let at_k = p.sample(t_k).q;
-                    let shifted =
-                        JointVec::from_fn(|i, _| p.q[i][H] + (x0.q[i] - at_k[i]));
-                    match k.project_to_pose(pose, &shifted, PROJECTION_STEPS, MOVED_GOAL_MARGIN)
-                    {
+                    let shifted = JointVec::from_fn(|i, _| p.q[i][H] + (x0.q[i] - at_k[i]));
+                    match k.project_to_pose(pose, &shifted, PROJECTION_STEPS, MOVED_GOAL_MARGIN) {
                         Some(q) => {
                             g.q_f = q.into();
                             self.goal_moves += 1;

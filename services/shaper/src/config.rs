@@ -157,19 +157,50 @@ impl ShaperConfig {
         }
         for (field, v, lo, closed_lo, hi, unit) in [
             ("min_speed", self.min_speed, 0.0, false, 0.5, " rad/s"),
-            ("movable_component", self.movable_component, 0.01, true, 1.0, ""),
+            (
+                "movable_component",
+                self.movable_component,
+                0.01,
+                true,
+                1.0,
+                "",
+            ),
             ("excursion", self.excursion, 0.0, false, 3.0, " rad"),
-            ("max_scale_rate", self.max_scale_rate, 0.0, false, 50.0, " rad/s²"),
-            ("max_scale_jerk", self.max_scale_jerk, 0.0, false, 10000.0, " rad/s³"),
+            (
+                "max_scale_rate",
+                self.max_scale_rate,
+                0.0,
+                false,
+                50.0,
+                " rad/s²",
+            ),
+            (
+                "max_scale_jerk",
+                self.max_scale_jerk,
+                0.0,
+                false,
+                10000.0,
+                " rad/s³",
+            ),
         ] {
             let above = if closed_lo { v >= lo } else { v > lo };
-            let below = if field == "movable_component" { v < hi } else { v <= hi };
+            let below = if field == "movable_component" {
+                v < hi
+            } else {
+                v <= hi
+            };
             if !(above && below) {
                 let (l, r) = (
                     if closed_lo { "[" } else { "(" },
-                    if field == "movable_component" { ")" } else { "]" },
+                    if field == "movable_component" {
+                        ")"
+                    } else {
+                        "]"
+                    },
                 );
-                return Err(format!("{field} = {v}{unit} is outside {l}{lo}, {hi}{r}{unit}"));
+                return Err(format!(
+                    "{field} = {v}{unit} is outside {l}{lo}, {hi}{r}{unit}"
+                ));
             }
         }
         Ok(())
@@ -276,7 +307,13 @@ mod tests {
             },
             "qa[4]",
         );
-        bad(ShaperConfig { min_speed: 0.0, ..d() }, "min_speed = 0 rad/s is outside (0, 0.5]");
+        bad(
+            ShaperConfig {
+                min_speed: 0.0,
+                ..d()
+            },
+            "min_speed = 0 rad/s is outside (0, 0.5]",
+        );
         bad(
             ShaperConfig {
                 movable_component: 1.0,
@@ -284,14 +321,34 @@ mod tests {
             },
             "movable_component = 1 is outside [0.01, 1)",
         );
-        bad(ShaperConfig { excursion: f64::NAN, ..d() }, "excursion");
-        bad(ShaperConfig { max_scale_rate: 51.0, ..d() }, "max_scale_rate");
-        bad(ShaperConfig { max_scale_jerk: -1.0, ..d() }, "max_scale_jerk");
+        bad(
+            ShaperConfig {
+                excursion: f64::NAN,
+                ..d()
+            },
+            "excursion",
+        );
+        bad(
+            ShaperConfig {
+                max_scale_rate: 51.0,
+                ..d()
+            },
+            "max_scale_rate",
+        );
+        bad(
+            ShaperConfig {
+                max_scale_jerk: -1.0,
+                ..d()
+            },
+            "max_scale_jerk",
+        );
         assert!(parse("nullspace_profile = \"sine\"")
             .unwrap_err()
             .contains("unknown variant `sine`"));
         assert_eq!(
-            parse("nullspace_profile = \"paper\"").expect("valid").nullspace_profile,
+            parse("nullspace_profile = \"paper\"")
+                .expect("valid")
+                .nullspace_profile,
             NullspaceProfile::Paper
         );
     }

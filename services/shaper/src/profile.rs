@@ -158,7 +158,10 @@ impl Sustained {
 
         // 6. Jerk-limited tracking of the target.
         let e = target - self.s;
-        let ds_goal = e.signum() * a_cap.min((2.0 * j_cap * e.abs()).sqrt()).min(e.abs() / TICK);
+        let ds_goal = e.signum()
+            * a_cap
+                .min((2.0 * j_cap * e.abs()).sqrt())
+                .min(e.abs() / TICK);
         let dds = ((ds_goal - self.ds) / TICK).clamp(-j_cap, j_cap);
         self.ds = (self.ds + dds * TICK).clamp(-set.accel, set.accel);
         self.s += self.ds * TICK;
@@ -435,7 +438,11 @@ mod tests {
         }
         assert!(solved >= 2);
         // At rest and moving: S_base = min_speed / the smallest movable component.
-        let lowest = u.iter().map(|x| x.abs()).filter(|&x| x >= 0.1).fold(1.0, f64::min);
+        let lowest = u
+            .iter()
+            .map(|x| x.abs())
+            .filter(|&x| x >= 0.1)
+            .fold(1.0, f64::min);
         let s = speed_for(&set, &inp(&ZERO, &MOVING), 1.0, 0.5).expect("free");
         assert!((s - ms / lowest).abs() < 1e-12, "{s}");
         // No speed within a small cap: none.
@@ -454,9 +461,17 @@ mod tests {
             if u[i].abs() < 0.1 {
                 continue;
             }
-            let still = s[lo..hi].iter().filter(|&&x| (x * u[i]).abs() < 0.01).count();
+            let still = s[lo..hi]
+                .iter()
+                .filter(|&&x| (x * u[i]).abs() < 0.01)
+                .count();
             let share = still as f64 / (hi - lo) as f64;
-            assert!(share <= 0.02, "joint {} still {:.1} %", i + 1, 100.0 * share);
+            assert!(
+                share <= 0.02,
+                "joint {} still {:.1} %",
+                i + 1,
+                100.0 * share
+            );
         }
         // It starts and ends at 0, and |s| <= alpha; φ stays within the excursion (plus the
         // braking distance overshoot of a discrete step).
@@ -473,7 +488,12 @@ mod tests {
     #[test]
     fn rate_and_jerk_stay_inside_the_settings() {
         let set = settings();
-        let s = hold(&set, 6000, JointVec::from([0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]), unit());
+        let s = hold(
+            &set,
+            6000,
+            JointVec::from([0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]),
+            unit(),
+        );
         let s: Vec<f64> = std::iter::once(0.0).chain(s).collect();
         let mut prev_rate = 0.0;
         for w in s.windows(2) {
@@ -496,7 +516,11 @@ mod tests {
         let mut q = q0;
         for x in hold(&set, 5000, q0, u) {
             q += u * x * TICK;
-            assert!(q[0] <= limits.q_max[0] - POSITION_MARGIN + 1e-3, "q1 {}", q[0]);
+            assert!(
+                q[0] <= limits.q_max[0] - POSITION_MARGIN + 1e-3,
+                "q1 {}",
+                q[0]
+            );
         }
     }
 }

@@ -353,7 +353,9 @@ impl Shaper {
                 jerk[i] = b.jerk;
             }
         }
-        if let Some(scale) = self.nullspace_scale(k, &q, &state.dq, &out.dq_mpc, &out.ddq_mpc, &jerk) {
+        if let Some(scale) =
+            self.nullspace_scale(k, &q, &state.dq, &out.dq_mpc, &out.ddq_mpc, &jerk)
+        {
             out.ns_unit = self.ns_unit.into();
             out.jacobian_rank = self.rank;
             out.ns_scale = scale;

@@ -339,18 +339,23 @@ fn measure(
     Ok((report, series))
 }
 
+/// Tables: per case the worst stiction exposure of the joints movable at least half of the
+/// interior (and which joint), the worst share over the ticks a joint is movable, the largest
+/// end-effector deviation from the reference, the peak |Δq̇_MPC| and the final error.
 fn print_human(r: &Report) {
     for s in &r.scenarios {
         println!("\n{}  (T_F {} s)", s.scenario, s.tf);
         println!(
             "  {:<30} {:>18} {:>18} {:>10} {:>9} {:>10}  status",
-            "case", "still % worst (j)", "still-movable %", "EE dev mm", "Δq̇_MPC", "final mm"
+            "case", "still % (movable)", "still-movable %", "EE dev mm", "Δq̇_MPC", "final mm"
         );
         for c in &s.cases {
+            // Of the joints the null space can move most of the time.
             let worst = c
                 .stiction_exposure
                 .iter()
                 .enumerate()
+                .filter(|&(i, _)| c.movable_share[i] >= 0.5)
                 .fold((0, 0.0f64), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
             let worst_movable = c
                 .still_while_movable
