@@ -47,6 +47,9 @@ enum BenchWhat {
     /// Both QP solvers (the default active-set one and Clarabel) on the same shrinking-horizon
     /// replans: p50/p99/max µs per 7-joint replan and their ratio.
     Plan(PlanBenchArgs),
+    /// The realtime stack's state → command latency p50/p99/max and missed commands, idle and
+    /// beside two CPU hogs, with and without realtime priority: four runs of the stack.
+    Loop(crate::bench_loop::LoopBenchArgs),
 }
 
 /// Arguments of `unstuck bench plan`.
@@ -410,6 +413,7 @@ fn print_human(r: &BenchReport) {
 pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.what {
         BenchWhat::Plan(a) => plan(a),
+        BenchWhat::Loop(a) => crate::bench_loop::run(a),
     }
 }
 

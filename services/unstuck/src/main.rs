@@ -17,6 +17,7 @@ macro_rules! out {
 
 mod args;
 mod bench_cmd;
+mod bench_loop;
 mod figures_cmd;
 mod goal_cmd;
 mod model_cmd;
@@ -48,7 +49,8 @@ enum Command {
     Status(status_cmd::StatusArgs),
     /// The paper-style figures of a run directory as PNG (Figs. 3-8).
     Figures(figures_cmd::FiguresArgs),
-    /// Benchmarks: `bench plan` times both QP solvers on the same shrinking-horizon replans.
+    /// Benchmarks: `bench plan` times both QP solvers on the same shrinking-horizon replans;
+    /// `bench loop` the realtime stack's latency, idle and loaded, with and without priority.
     Bench(bench_cmd::BenchArgs),
 }
 

@@ -207,6 +207,61 @@ pub struct RunArgs {
     /// libfranka's realtime config (default: enforce for panda, ignore for emulator).
     #[arg(long, value_enum)]
     realtime_config: Option<RealtimeArg>,
+    /// Realtime runs: do not ask for SCHED_FIFO and locked memory for the bridge, shaper and
+    /// supervisor (sets `[runtime] realtime_priority = 0`; on by default where the system
+    /// grants it).
+    #[arg(long)]
+    no_realtime_priority: bool,
+}
+
+/// The processes of the 1 kHz loop, which ask for `[runtime] realtime_priority` in realtime.
+pub const LOOP_PROCESSES: [&str; 3] = ["bridge", "shaper", "supervisor"];
+
+/// What a process's log says of its realtime priority: `Some(true)` granted, `Some(false)`
+/// refused, `None` not asked (lockstep, or `realtime_priority = 0`). The last word counts (a
+/// restarted process appends to its log).
+pub fn priority_in_log(text: &str) -> Option<bool> {
+    use unstuck_runtime::realtime::{GRANTED_LOG, REFUSED_LOG};
+    text.lines().rev().find_map(|l| {
+        if l.contains(GRANTED_LOG) {
+            Some(true)
+        } else if l.contains(REFUSED_LOG) {
+            Some(false)
+        } else {
+            None
+        }
+    })
+}
+
+/// The summary's `priority` line of a realtime run: which loop processes the system granted
+/// `SCHED_FIFO` (and locked memory), which it refused.
+fn priority_line(procs: &[Proc], off: bool) -> String {
+    if off {
+        return "off ([runtime] realtime_priority = 0)".into();
+    }
+    let (mut granted, mut refused, mut unknown) = (vec![], vec![], vec![]);
+    for p in procs.iter().filter(|p| LOOP_PROCESSES.contains(&p.name)) {
+        let text = std::fs::read_to_string(&p.log).unwrap_or_default();
+        match priority_in_log(&text) {
+            Some(true) => granted.push(p.name),
+            Some(false) => refused.push(p.name),
+            None => unknown.push(p.name),
+        }
+    }
+    let mut parts = vec![];
+    if !granted.is_empty() {
+        parts.push(format!("SCHED_FIFO granted: {}", granted.join(", ")));
+    }
+    if !refused.is_empty() {
+        parts.push(format!(
+            "refused: {} (their logs say why)",
+            refused.join(", ")
+        ));
+    }
+    if !unknown.is_empty() {
+        parts.push(format!("not reported: {}", unknown.join(", ")));
+    }
+    parts.join("; ")
 }
 
 /// Where the service binaries are: beside this executable (as cargo builds them), or in
@@ -842,6 +897,18 @@ pub fn run(args: &RunArgs) -> Result<()> {
         .with_context(|| format!("run directory {}", run_dir.display()))?;
     let config_path = run_dir.join("config.toml");
     let mut table = run_config(&user_table, &scenario, &panda, &namespace, clock, &robot)?;
+    if args.no_realtime_priority {
+        set(
+            &mut table,
+            &["runtime", "realtime_priority"],
+            toml::Value::Integer(0),
+        );
+    }
+    let priority_off = table
+        .get("runtime")
+        .and_then(|r| r.get("realtime_priority"))
+        .and_then(toml::Value::as_integer)
+        == Some(0);
     let record = match (&args.record, args.no_record) {
         (_, true) => None,
         (Some(f), false) => Some(f.clone()),
@@ -1060,6 +1127,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let summary = Summary::new(&panda, &report, ctx);
     summary.print_human();
+    if clock == ClockArg::Realtime {
+        out!("priority        {}", priority_line(&procs, priority_off));
+    }
     // The time series of the run and the paper-style figures drawn from it.
     if let Some(f) = outcome.friction {
         series.on_friction_stats(&f);
@@ -1483,6 +1553,25 @@ mod tests {
             Some(0.8)
         );
         assert_eq!(panda(&t, "gap_tolerant"), Some(toml::Value::Boolean(false)));
+    }
+
+    #[test]
+    fn the_priority_a_log_reports() {
+        use unstuck_runtime::realtime::{GRANTED_LOG, REFUSED_LOG};
+        assert_eq!(priority_in_log(""), None);
+        let granted = format!("t  INFO {GRANTED_LOG}: SCHED_FIFO 80 on CPU 1, memory locked");
+        let refused = format!("t  WARN {REFUSED_LOG}: SCHED_FIFO 80: Operation not permitted");
+        assert_eq!(priority_in_log(&granted), Some(true));
+        assert_eq!(priority_in_log(&refused), Some(false));
+        // A restarted process appends to its log: its last word counts.
+        assert_eq!(
+            priority_in_log(&format!("{refused}\nx\n{granted}\ny")),
+            Some(true)
+        );
+        assert_eq!(
+            priority_in_log("t  INFO realtime priority off ([runtime] realtime_priority = 0)"),
+            None
+        );
     }
 
     #[test]
