@@ -50,6 +50,9 @@ enum BenchWhat {
     /// The realtime stack's state → command latency p50/p99/max and missed commands, idle and
     /// beside two CPU hogs, with and without realtime priority: four runs of the stack.
     Loop(crate::bench_loop::LoopBenchArgs),
+    /// Null-space motion, the paper's profile against the sustained one, open and closed loop:
+    /// stiction exposure, end-effector deviation from the motion without it, MPC changes.
+    Nullspace(crate::bench_nullspace::NullspaceBenchArgs),
 }
 
 /// Arguments of `unstuck bench plan`.
@@ -414,6 +417,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.what {
         BenchWhat::Plan(a) => plan(a),
         BenchWhat::Loop(a) => crate::bench_loop::run(a),
+        BenchWhat::Nullspace(a) => crate::bench_nullspace::run(a),
     }
 }
 

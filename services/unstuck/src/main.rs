@@ -18,6 +18,7 @@ macro_rules! out {
 mod args;
 mod bench_cmd;
 mod bench_loop;
+mod bench_nullspace;
 mod figures_cmd;
 mod goal_cmd;
 mod model_cmd;
