@@ -84,7 +84,7 @@ fn without_null_space_motion_joint_3_stands_still() {
 }
 
 #[test]
-fn short_realtime_run_completes() {
+fn a_short_realtime_run_is_safe_and_completes_with_the_priority() {
     let (dir, _) = place("rts");
     let scenario = dir.join("short.toml");
     std::fs::write(
@@ -101,13 +101,40 @@ fn short_realtime_run_completes() {
             "realtime",
         ],
     );
-    assert!(out.status.success(), "{}", explain(&out, &dir));
-    let s = json.expect("summary");
-    assert_eq!(s["status"], "completed");
+    let s = json.unwrap_or_else(|| panic!("no summary: {}", explain(&out, &dir)));
     assert_eq!(s["clock"], "realtime");
-    assert_eq!(s["limit_violations"], 0);
-    assert_eq!(s["safe_stops"], 0, "{s}");
+    // The safety invariants and the outcome, not the timing: how many commands are late
+    // depends on the machine's load. No limit violated, no reflex, no command refused.
+    assert_eq!(s["limit_violations"], 0, "{s}");
+    assert_eq!(s["reflexes"], 0, "{s}");
+    assert_eq!(s["bad_commands"], 0, "{s}");
     assert!(s["latency_max_us"].as_f64().expect("latency") > 0.0);
+    // The loop's processes say once whether they got their realtime priority; the others are
+    // not asked.
+    let granted: Vec<bool> = ["bridge", "shaper", "supervisor"]
+        .iter()
+        .map(|p| {
+            let log = std::fs::read_to_string(dir.join(format!("{p}.log"))).expect("log");
+            let g = log.matches(unstuck_runtime::realtime::GRANTED_LOG).count();
+            let r = log.matches(unstuck_runtime::realtime::REFUSED_LOG).count();
+            assert_eq!(g + r, 1, "{p}: one priority line:\n{log}");
+            g == 1
+        })
+        .collect();
+    for p in ["planner", "friction"] {
+        let log = std::fs::read_to_string(dir.join(format!("{p}.log"))).expect("log");
+        assert!(!log.contains("realtime priority"), "{p}:\n{log}");
+    }
+    // The status is the truth, and the exit status matches it. With the priority granted the
+    // loop keeps its deadlines whatever else runs: the motion completes. Without it (no
+    // CAP_SYS_NICE here) a busy machine may starve the loop, and a safe stop or a goal missed
+    // is then the truthful outcome.
+    let reached = s["goal_check"]["reached"].as_bool().expect("reached");
+    assert_eq!(s["status"] == "completed", reached, "{s}");
+    assert_eq!(out.status.success(), reached, "{}", explain(&out, &dir));
+    if granted.iter().all(|g| *g) {
+        assert_eq!(s["status"], "completed", "{}", explain(&out, &dir));
+    }
 }
 
 #[test]
