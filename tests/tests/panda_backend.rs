@@ -421,7 +421,9 @@ fn a_robot_that_does_not_answer_or_speaks_another_version_is_one_clear_line() {
         err.contains("the robot speaks FCI protocol version 4, this bridge (libfranka-rs 0.9) needs version 5"),
         "{err}"
     );
-    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    // One error line; the log's INFO lines (e.g. the realtime priority granted) aside.
+    let errors = err.trim().lines().filter(|l| !l.contains("INFO")).count();
+    assert_eq!(errors, 1, "one line: {err}");
     let _ = old.join();
     let _silent = fake_robot("127.0.3.6", None);
     let (code, err) = run_bridge("silent", "127.0.3.6");
