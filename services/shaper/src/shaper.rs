@@ -344,13 +344,13 @@ impl Shaper {
             out.plan_deploy_tick = f.deploy_tick;
             out.goal_q = std::array::from_fn(|i| f.plan.q[i][KNOTS - 1]);
             out.goal_t_f = f.plan.t_f;
-            for i in 0..NJ {
+            for (i, jerk_i) in jerk.iter_mut().enumerate() {
                 let a = f.plan.sample_joint(i, t0);
                 let b = f.plan.sample_joint(i, t1);
                 out.q_mpc[i] = b.q;
                 out.dq_mpc[i] = (b.q - a.q) / TICK;
                 out.ddq_mpc[i] = b.ddq;
-                jerk[i] = b.jerk;
+                *jerk_i = b.jerk;
             }
         }
         if let Some(scale) =

@@ -172,7 +172,7 @@ impl Series {
         };
         let (tick, q, dq, dq_mpc) = (col("tick")?, cols("q")?, cols("dq")?, cols("dq_mpc")?);
         let ee = ["ee_x", "ee_y", "ee_z", "ee_rz", "ee_ry", "ee_rx"]
-            .map(|n| col(n))
+            .map(col)
             .into_iter()
             .collect::<Result<Vec<_>>>()?;
         let mut s = Series {
