@@ -21,7 +21,9 @@ pub use state::{ClockMode, RobotModeCode, StateMsg};
 pub use text::Text;
 pub use trajectory::TrajectoryMsg;
 pub use unstuck_trajectory::{Plan, HORIZON, KNOTS};
-pub use validate::{check_finite, check_range, MsgError, TickOrder};
+pub use validate::{
+    check_finite, check_range, MsgError, TickOrder, MAX_TICK, MAX_TICKS_PER_MS, MAX_TICK_JUMP,
+};
 
 /// Number of arm joints.
 pub const NJ: usize = 7;

@@ -1,5 +1,7 @@
 //! Checks applied to every message read from shared memory.
 
+use std::time::Instant;
+
 use crate::NJ;
 
 /// Why a message was refused. Names the message and field; joints are 1-based.
@@ -82,17 +84,40 @@ pub fn check_range(
     Ok(())
 }
 
+/// The largest tick a stream accepts: 2^40 ticks, 35 years of 1 ms ticks. A tick beyond it is
+/// garbage (a corrupt or rogue message), and arithmetic on an accepted tick (`k + 1`, `k` plus
+/// a period) cannot overflow.
+pub const MAX_TICK: u64 = 1 << 40;
+
+/// A tick may run ahead of the last accepted one by this many ticks (10 s of stack time) at
+/// any moment, …
+pub const MAX_TICK_JUMP: u64 = 10_000;
+
+/// … plus this many ticks per millisecond of wall time since the last accepted tick: ten
+/// times as fast as the fastest lockstep run. A reader that stalled (stopped, or fell behind)
+/// takes up the stream again however far it moved meanwhile; a lone tick from the far future
+/// (a rogue or corrupt message) is refused, so it cannot make the reader refuse every real
+/// tick after it.
+pub const MAX_TICKS_PER_MS: u64 = 20;
+
 /// Rejects stale and out-of-order ticks of one topic: each accepted tick must be newer than the
-/// last accepted one (or equal, when `allow_repeat`, for topics that may resend a tick).
+/// last accepted one (or equal, when `allow_repeat`, for topics that may resend a tick), at
+/// most [`MAX_TICK`], and no further ahead of the last accepted one than the stream can have
+/// moved since ([`MAX_TICK_JUMP`], [`MAX_TICKS_PER_MS`]).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TickOrder {
     last: Option<u64>,
+    /// When `last` was accepted.
+    at: Option<Instant>,
 }
 
 impl TickOrder {
     /// No tick seen yet.
     pub fn new() -> Self {
-        TickOrder { last: None }
+        TickOrder {
+            last: None,
+            at: None,
+        }
     }
 
     /// The last accepted tick.
@@ -100,24 +125,46 @@ impl TickOrder {
         self.last
     }
 
-    /// Accepts `tick` if it is newer than the last accepted one.
+    /// Accepts `tick` if it is newer than the last accepted one, at most [`MAX_TICK`], and not
+    /// further ahead than the stream can have moved since the last accepted tick.
     pub fn accept(&mut self, msg: &'static str, tick: u64) -> Result<(), MsgError> {
+        let invalid = |detail: String| MsgError::Invalid {
+            msg,
+            field: "tick",
+            detail,
+        };
+        if tick > MAX_TICK {
+            return Err(invalid(format!(
+                "tick {tick} is beyond the largest tick {MAX_TICK}"
+            )));
+        }
+        let now = Instant::now();
         if let Some(last) = self.last {
             if tick <= last {
-                return Err(MsgError::Invalid {
-                    msg,
-                    field: "tick",
-                    detail: format!("tick {tick} is not newer than the last accepted tick {last}"),
-                });
+                return Err(invalid(format!(
+                    "tick {tick} is not newer than the last accepted tick {last}"
+                )));
+            }
+            let ms = self.at.map_or(0, |t| now.duration_since(t).as_millis());
+            let ms = u64::try_from(ms).unwrap_or(u64::MAX);
+            let reach = MAX_TICK_JUMP.saturating_add(ms.saturating_mul(MAX_TICKS_PER_MS));
+            if tick - last > reach {
+                return Err(invalid(format!(
+                    "tick {tick} is {} ticks ahead of the last accepted tick {last}, {ms} ms ago \
+                     (at most {reach})",
+                    tick - last
+                )));
             }
         }
         self.last = Some(tick);
+        self.at = Some(now);
         Ok(())
     }
 
     /// Forgets the last tick (after the publisher restarted its clock).
     pub fn reset(&mut self) {
         self.last = None;
+        self.at = None;
     }
 }
 
@@ -153,6 +200,39 @@ mod tests {
         assert_eq!(t.last(), Some(6));
         t.reset();
         assert!(t.accept("state", 0).is_ok());
+    }
+
+    #[test]
+    fn tick_order_rejects_ticks_from_the_far_future() {
+        let mut t = TickOrder::new();
+        assert!(t.accept("state", 100).is_ok());
+        // A tick no stream reaches, then one just out of reach: refused, nothing changes.
+        let e = t.accept("state", u64::MAX - 1).unwrap_err().to_string();
+        assert!(
+            e.starts_with("state.tick: tick 18446744073709551614 is beyond"),
+            "{e}"
+        );
+        let e = t
+            .accept("state", 100 + 1_000_000_000)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("ticks ahead of the last accepted tick 100"),
+            "{e}"
+        );
+        assert_eq!(t.last(), Some(100));
+        // The real stream goes on, and may jump as far as it can have moved meanwhile.
+        assert!(t.accept("state", 101).is_ok());
+        assert!(t.accept("state", 101 + MAX_TICK_JUMP).is_ok());
+        t.at = Some(Instant::now() - std::time::Duration::from_secs(60));
+        assert!(
+            t.accept("state", 1_000_000).is_ok(),
+            "a reader stalled for a minute"
+        );
+        // The first tick of a stream may be anything up to MAX_TICK.
+        let mut t = TickOrder::new();
+        assert!(t.accept("state", MAX_TICK).is_ok());
+        assert!(t.accept("state", MAX_TICK + 1).is_err());
     }
 
     #[test]
