@@ -92,8 +92,11 @@ impl FrictionNode {
         }
         if let Err(e) = self.order.accept("state", s.tick) {
             self.counters.dropped += 1;
+            // Only a run of older ticks is a clock restart: a run of ticks too far ahead (or
+            // beyond `MAX_TICK`) is garbage, and taking it would overflow the tick arithmetic.
+            let older = self.order.last().is_some_and(|l| s.tick <= l);
             let run = match self.stale {
-                Some((t, n)) if s.tick == t.wrapping_add(1) => n + 1,
+                Some((t, n)) if older && s.tick == t.wrapping_add(1) => n + 1,
                 _ => 1,
             };
             self.stale = Some((s.tick, run));
@@ -215,6 +218,25 @@ mod tests {
         assert_eq!(n.last_tick(), Some(RESTART_TICKS as u64 - 1));
         // A single stale state after the restart is still refused.
         assert!(n.on_state(&state(3)).is_err());
+    }
+
+    #[test]
+    fn a_run_of_ticks_from_the_far_future_is_no_restart() {
+        let mut n = node();
+        for k in 1000..1010 {
+            n.on_state(&state(k)).expect("valid");
+        }
+        // Consecutive ticks near the end of the tick range (they used to restart the filter
+        // and then overflow `tick + stats period`), and far ahead of the stream.
+        for start in [u64::MAX - 2 * RESTART_TICKS as u64, 1 << 39] {
+            for k in start..start + 2 * RESTART_TICKS as u64 {
+                assert!(n.on_state(&state(k)).is_err(), "tick {k}");
+                assert!(n.stats_due().is_none());
+            }
+        }
+        assert_eq!(n.counters().restarts, 0);
+        assert_eq!(n.counters().dropped, 4 * RESTART_TICKS as u64);
+        n.on_state(&state(1010)).expect("the real stream goes on");
     }
 
     #[test]
