@@ -101,6 +101,7 @@ pub struct PlannerNode {
     skipped: u64,
     warn_state: Throttle,
     warn_mode: Throttle,
+    warn_goal: Throttle,
     trial: Plan,
     /// The (goal id, T_F) of the last reference a goal was sought in (tried once each).
     reference_tried: Option<(u64, u64)>,
@@ -162,6 +163,7 @@ impl PlannerNode {
             skipped: 0,
             warn_state: Throttle::default(),
             warn_mode: Throttle::default(),
+            warn_goal: Throttle::default(),
             trial: Plan::hold([0.0; NJ], 0.0),
             reference_tried: None,
         })
@@ -261,7 +263,17 @@ impl PlannerNode {
             None => (GoalStatus::Accepted, Text::empty()),
             Some(r) => {
                 self.dropped.goals += 1;
-                tracing::warn!(goal_id = req.id, reason = %r, "goal rejected");
+                // Every rejection is answered with its reason and counted; the log gets one a
+                // second, so that a client sending garbage in a loop cannot flood it.
+                if let Some(n) = self.warn_goal.ready() {
+                    tracing::warn!(
+                        goal_id = req.id,
+                        reason = %r,
+                        suppressed = n,
+                        dropped = self.dropped.goals,
+                        "goal rejected"
+                    );
+                }
                 (GoalStatus::Rejected, Text::new(&r))
             }
         };
@@ -786,6 +798,20 @@ mod tests {
             .plan
             .expect("plan of the new goal");
         assert_eq!((p.goal_id, p.deploy_tick), (9, 22));
+    }
+
+    #[test]
+    fn a_flood_of_bad_goals_is_answered_and_counted_and_logged_once_a_second() {
+        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        n.on_state(&at(5, Q0)).unwrap();
+        let mut bad = goal(1, QF, 4.0);
+        bad.q_f[2] = f64::NAN;
+        for _ in 0..1000 {
+            assert!(reject(&mut n, bad).contains("goal.q_f[3]: NaN"));
+        }
+        assert_eq!(n.dropped().goals, 1000);
+        // One warning went out; the other 999 wait for the next one's `suppressed`.
+        assert_eq!(n.warn_goal.suppressed, 999);
     }
 
     #[test]
