@@ -5,7 +5,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use unstuck_trajectory::Plan;
 
 use crate::validate::decode;
-use crate::{MsgError, Text, NJ};
+use crate::{MsgError, Text, MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_JERK, MAX_ABS_Q, NJ};
 
 /// What a plan message carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,7 +58,9 @@ impl PlanMsg {
         decode("plan", "status", self.status, PlanStatus::from_code)
     }
 
-    /// Checks the status code and the plan (finite knots, h > 0, …).
+    /// Checks the status code and the plan (finite knots, h > 0, …), and that every knot is
+    /// within what a robot can move ([`MAX_ABS_Q`], [`MAX_ABS_DQ`], [`MAX_ABS_DDQ`],
+    /// [`MAX_ABS_JERK`]): the robot's own limits are the shaper's and the supervisor's to keep.
     pub fn validate(&self) -> Result<(), MsgError> {
         self.status()?;
         if self.next_deploy_tick != crate::NO_TICK && self.next_deploy_tick <= self.deploy_tick {
@@ -75,7 +77,27 @@ impl PlanMsg {
             msg: "plan",
             field: "plan",
             detail: e.to_string(),
-        })
+        })?;
+        let p = &self.plan;
+        for (field, knots, bound) in [
+            ("plan.q", &p.q, MAX_ABS_Q),
+            ("plan.dq", &p.dq, MAX_ABS_DQ),
+            ("plan.ddq", &p.ddq, MAX_ABS_DDQ),
+            ("plan.jerk", &p.jerk, MAX_ABS_JERK),
+        ] {
+            for (i, row) in knots.iter().enumerate() {
+                if let Some(j) = row.iter().position(|x| x.abs() > bound) {
+                    return Err(MsgError::OutOfRange {
+                        msg: "plan",
+                        field: format!("{field}[{}] knot {j}", i + 1),
+                        value: row[j],
+                        lower: -bound,
+                        upper: bound,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -180,6 +202,12 @@ mod tests {
         m.plan.dq[2][3] = f64::NAN;
         assert!(m.validate().is_err());
         m.plan.dq[2][3] = 0.0;
+        m.plan.q[6][4] = 100.0;
+        assert_eq!(
+            m.validate().unwrap_err().to_string(),
+            "plan.plan.q[7] knot 4: 100 is outside [-10, 10]"
+        );
+        m.plan.q[6][4] = 0.0;
         m.status = 7;
         assert_eq!(
             m.validate().unwrap_err().to_string(),

@@ -5,8 +5,8 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::validate::{check_finite, check_range, decode};
-use crate::{MsgError, NJ, PROTOCOL_VERSION, TICK};
+use crate::validate::{check_joints, check_range, decode};
+use crate::{MsgError, MAX_ABS_DQ, MAX_ABS_Q, MAX_ABS_TAU, NJ, PROTOCOL_VERSION, TICK};
 
 /// How the bridge's clock runs (DESIGN §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -134,7 +134,9 @@ impl StateMsg {
         decode("state", "clock", self.clock, ClockMode::from_code)
     }
 
-    /// Checks protocol, enums, finiteness and that `time` matches `tick`.
+    /// Checks protocol, enums, that `time` matches `tick`, and that every joint value is
+    /// finite and within what a robot can measure ([`MAX_ABS_Q`], [`MAX_ABS_DQ`],
+    /// [`MAX_ABS_TAU`]).
     pub fn validate(&self) -> Result<(), MsgError> {
         if self.protocol != PROTOCOL_VERSION {
             return Err(MsgError::Invalid {
@@ -150,14 +152,14 @@ impl StateMsg {
         self.clock_mode()?;
         let t = self.tick as f64 * TICK;
         check_range("state", "time", self.time, t - 1e-9, t + 1e-9)?;
-        check_finite("state", "q", &self.q)?;
-        check_finite("state", "dq", &self.dq)?;
-        check_finite("state", "tau_j", &self.tau_j)?;
-        check_finite("state", "tau_ext_hat", &self.tau_ext_hat)?;
-        check_finite("state", "q_d", &self.q_d)?;
-        check_finite("state", "dq_d", &self.dq_d)?;
-        check_finite("state", "tau_d", &self.tau_d)?;
-        check_finite("state", "gravity", &self.gravity)?;
+        check_joints("state", "q", &self.q, MAX_ABS_Q)?;
+        check_joints("state", "dq", &self.dq, MAX_ABS_DQ)?;
+        check_joints("state", "tau_j", &self.tau_j, MAX_ABS_TAU)?;
+        check_joints("state", "tau_ext_hat", &self.tau_ext_hat, MAX_ABS_TAU)?;
+        check_joints("state", "q_d", &self.q_d, MAX_ABS_Q)?;
+        check_joints("state", "dq_d", &self.dq_d, MAX_ABS_DQ)?;
+        check_joints("state", "tau_d", &self.tau_d, MAX_ABS_TAU)?;
+        check_joints("state", "gravity", &self.gravity, MAX_ABS_TAU)?;
         Ok(())
     }
 }
@@ -200,5 +202,19 @@ mod tests {
         let mut s = StateMsg::zeroed(10);
         s.protocol = 0;
         assert!(s.validate().is_err());
+        // Finite but beyond any robot: garbage.
+        let mut s = StateMsg::zeroed(10);
+        s.q[0] = 1e6;
+        assert_eq!(
+            s.validate().unwrap_err().to_string(),
+            "state.q[1]: 1000000 is outside [-10, 10]"
+        );
+        let mut s = StateMsg::zeroed(10);
+        s.tau_ext_hat[6] = -1e9;
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("state.tau_ext_hat[7]: -1000000000 is outside"));
     }
 }

@@ -3,8 +3,8 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::validate::check_finite;
-use crate::{MsgError, NJ};
+use crate::validate::check_joints;
+use crate::{MsgError, MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_Q, NJ};
 
 /// One tick's reference.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -67,15 +67,16 @@ impl TrajectoryMsg {
         }
     }
 
-    /// Checks that every vector is finite.
+    /// Checks that every vector is finite and within what a robot can move ([`MAX_ABS_Q`],
+    /// [`MAX_ABS_DQ`], [`MAX_ABS_DDQ`]; the robot's own limits are the supervisor's gate's).
     pub fn validate(&self) -> Result<(), MsgError> {
-        check_finite("trajectory", "q_mpc", &self.q_mpc)?;
-        check_finite("trajectory", "dq_mpc", &self.dq_mpc)?;
-        check_finite("trajectory", "ddq_mpc", &self.ddq_mpc)?;
-        check_finite("trajectory", "dq_ns", &self.dq_ns)?;
-        check_finite("trajectory", "dq_ref", &self.dq_ref)?;
-        check_finite("trajectory", "ns_unit", &self.ns_unit)?;
-        check_finite("trajectory", "goal_q", &self.goal_q)?;
+        check_joints("trajectory", "q_mpc", &self.q_mpc, MAX_ABS_Q)?;
+        check_joints("trajectory", "dq_mpc", &self.dq_mpc, MAX_ABS_DQ)?;
+        check_joints("trajectory", "ddq_mpc", &self.ddq_mpc, MAX_ABS_DDQ)?;
+        check_joints("trajectory", "dq_ns", &self.dq_ns, MAX_ABS_DQ)?;
+        check_joints("trajectory", "dq_ref", &self.dq_ref, MAX_ABS_DQ)?;
+        check_joints("trajectory", "ns_unit", &self.ns_unit, MAX_ABS_DQ)?;
+        check_joints("trajectory", "goal_q", &self.goal_q, MAX_ABS_Q)?;
         crate::check_range("trajectory", "goal_t_f", self.goal_t_f, 0.0, 1e9)?;
         crate::check_range("trajectory", "ns_scale", self.ns_scale, -1e3, 1e3)?;
         if self.jacobian_rank > 6 {
@@ -86,5 +87,33 @@ impl TrajectoryMsg {
             });
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut t = TrajectoryMsg::zeroed(3);
+        assert!(t.validate().is_ok());
+        t.dq_ref[3] = 1e6;
+        assert_eq!(
+            t.validate().unwrap_err().to_string(),
+            "trajectory.dq_ref[4]: 1000000 is outside [-100, 100]"
+        );
+        t.dq_ref[3] = f64::NAN;
+        assert_eq!(
+            t.validate().unwrap_err().to_string(),
+            "trajectory.dq_ref[4]: NaN is not a finite number"
+        );
+        let mut t = TrajectoryMsg::zeroed(3);
+        t.jacobian_rank = 9;
+        assert!(t
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("jacobian_rank"));
     }
 }

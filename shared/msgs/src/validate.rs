@@ -57,6 +57,39 @@ pub fn check_finite(msg: &'static str, field: &'static str, v: &[f64; NJ]) -> Re
     Ok(())
 }
 
+/// The largest |q| (rad) a message may carry for a joint, …
+pub const MAX_ABS_Q: f64 = 10.0;
+/// … |q̇| (rad/s), …
+pub const MAX_ABS_DQ: f64 = 100.0;
+/// … |q̈| (rad/s²), …
+pub const MAX_ABS_DDQ: f64 = 1e4;
+/// … |jerk| (rad/s³) …
+pub const MAX_ABS_JERK: f64 = 1e6;
+/// … and |τ| (Nm): far beyond any arm this stack drives (the Panda's limits are at most
+/// 2.9 rad, 2.6 rad/s, 20 rad/s², 7500 rad/s³, 87 Nm), so that only garbage is refused (a
+/// corrupt or rogue message), never a measurement slightly past a limit.
+pub const MAX_ABS_TAU: f64 = 1e4;
+
+/// Every entry of a joint vector is finite and within ±`bound`.
+pub fn check_joints(
+    msg: &'static str,
+    field: &'static str,
+    v: &[f64; NJ],
+    bound: f64,
+) -> Result<(), MsgError> {
+    check_finite(msg, field, v)?;
+    match v.iter().position(|x| x.abs() > bound) {
+        None => Ok(()),
+        Some(i) => Err(MsgError::OutOfRange {
+            msg,
+            field: format!("{field}[{}]", i + 1),
+            value: v[i],
+            lower: -bound,
+            upper: bound,
+        }),
+    }
+}
+
 /// A scalar is finite and in `[lower, upper]`.
 pub fn check_range(
     msg: &'static str,
@@ -244,5 +277,21 @@ mod tests {
             .to_string();
         assert_eq!(e, "command.values[3]: NaN is not a finite number");
         assert!(check_range("goal", "tf", -1.0, 0.0, 10.0).is_err());
+    }
+
+    #[test]
+    fn joint_range_check_names_joint_and_range() {
+        let mut v = [0.0; NJ];
+        assert!(check_joints("state", "q", &v, MAX_ABS_Q).is_ok());
+        v[1] = -1e6;
+        let e = check_joints("state", "q", &v, MAX_ABS_Q)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "state.q[2]: -1000000 is outside [-10, 10]");
+        v[1] = f64::INFINITY;
+        let e = check_joints("state", "q", &v, MAX_ABS_Q)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "state.q[2]: inf is not a finite number");
     }
 }
