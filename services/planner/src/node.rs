@@ -29,6 +29,8 @@ pub struct Dropped {
     pub modes: u64,
     /// Goals rejected.
     pub goals: u64,
+    /// References from the shaper (`trajectory`) that failed their checks.
+    pub references: u64,
 }
 
 /// At most one warning a second per kind of bad input.
@@ -102,6 +104,7 @@ pub struct PlannerNode {
     warn_state: Throttle,
     warn_mode: Throttle,
     warn_goal: Throttle,
+    warn_reference: Throttle,
     trial: Plan,
     /// The (goal id, T_F) of the last reference a goal was sought in (tried once each).
     reference_tried: Option<(u64, u64)>,
@@ -164,6 +167,7 @@ impl PlannerNode {
             warn_state: Throttle::default(),
             warn_mode: Throttle::default(),
             warn_goal: Throttle::default(),
+            warn_reference: Throttle::default(),
             trial: Plan::hold([0.0; NJ], 0.0),
             reference_tried: None,
         })
@@ -336,7 +340,14 @@ impl PlannerNode {
     /// once; one that can no longer be met (T_F too close) is left alone. Returns whether it
     /// took the goal.
     pub fn on_reference(&mut self, t: &TrajectoryMsg) -> bool {
-        if self.goal.is_some() || self.latest.is_none() || t.goal_id == 0 || t.validate().is_err() {
+        if let Err(e) = t.validate() {
+            self.dropped.references += 1;
+            if let Some(n) = self.warn_reference.ready() {
+                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.references, "reference dropped");
+            }
+            return false;
+        }
+        if self.goal.is_some() || self.latest.is_none() || t.goal_id == 0 {
             return false;
         }
         let key = (t.goal_id, t.goal_t_f.to_bits());
@@ -1050,5 +1061,25 @@ mod tests {
         assert!(!n.on_reference(&reference(3991, 7, QF, 4.0)));
         assert_eq!(n.state(), PlannerState::Idle);
         assert_eq!(n.dropped().goals, 0, "not a client's goal: nothing refused");
+    }
+
+    #[test]
+    fn bad_references_are_counted_and_change_nothing() {
+        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        let mut s = at(1500, Q0);
+        s.time = 1.5;
+        n.on_state(&s).unwrap();
+        let mut bad = reference(1500, 7, QF, 4.0);
+        bad.goal_q[2] = f64::NAN;
+        assert!(!n.on_reference(&bad));
+        bad.goal_q[2] = 0.0;
+        bad.dq_ref[0] = 1e6;
+        assert!(!n.on_reference(&bad));
+        assert_eq!(n.dropped().references, 2);
+        assert_eq!(n.state(), PlannerState::Idle);
+        // With a goal in force a bad one is counted too (it is read all the same).
+        assert!(n.on_reference(&reference(1500, 7, QF, 4.0)));
+        assert!(!n.on_reference(&bad));
+        assert_eq!(n.dropped().references, 3);
     }
 }
