@@ -15,6 +15,11 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// The default motion (6 s, closed loop, null space) with `faults` (TOML `[[faults]]` tables)
 /// on `clock`.
 fn run(tag: &str, clock: &str, faults: &str) -> (Output, Value, PathBuf) {
+    run_on(tag, clock, faults, &[])
+}
+
+/// [`run`] with more `unstuck run` arguments (e.g. the backend).
+fn run_on(tag: &str, clock: &str, faults: &str, extra: &[&str]) -> (Output, Value, PathBuf) {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, _) = unstuck_e2e::place("f", &format!("{tag}-scenario"));
     let scenario = dir.join("scenario.toml");
@@ -26,8 +31,9 @@ fn run(tag: &str, clock: &str, faults: &str) -> (Output, Value, PathBuf) {
         ),
     )
     .expect("scenario");
-    let (out, json, dir) =
-        unstuck_e2e::run_unstuck("f", tag, &["--scenario", scenario.to_str().expect("utf-8")]);
+    let mut args = vec!["--scenario", scenario.to_str().expect("utf-8")];
+    args.extend_from_slice(extra);
+    let (out, json, dir) = unstuck_e2e::run_unstuck("f", tag, &args);
     let s = json.unwrap_or_else(|| panic!("no summary: {}", explain(&out, &dir)));
     (out, s, dir)
 }
@@ -125,4 +131,51 @@ fn a_planner_killed_and_started_again_takes_up_the_goal_and_the_motion_completes
         "{log}"
     );
     assert!(s["replans"].as_u64().expect("replans") > 0, "{s}");
+}
+
+/// The bridge killed mid-motion and started again, with a robot that outlives it (the emulated
+/// Panda, unstuck-fci): the new bridge starts a new session and continues the stack's clock; the
+/// robot's reflex left by the missing commands is recovered; every other process drops what
+/// belonged to the old session and picks up the new one without a restart; the motion completes.
+#[test]
+fn a_bridge_killed_and_started_again_reconnects_in_a_new_session_and_the_motion_completes() {
+    let (out, s, dir) = run_on(
+        "bridge",
+        "realtime",
+        "[[faults]]\nat = 2.0\nkill = \"bridge\"\nrestart_after = 0.3\n",
+        &["--backend", "emulator", "--robot-ip", "127.0.4.1"],
+    );
+    assert_safe_and_truthful(&out, &s);
+    assert!(out.status.success(), "{}", explain(&out, &dir));
+    let events = s["events"].to_string();
+    assert!(events.contains("restarted the bridge"), "{events}");
+    assert!(events.contains("left by the bridge before"), "{events}");
+    let log = std::fs::read_to_string(dir.join("bridge.log")).expect("bridge log");
+    assert!(log.contains("session started at tick 0"), "{log}");
+    assert!(log.contains("the stack's clock continues"), "{log}");
+    // Nobody else was restarted.
+    for p in s["processes"].as_array().expect("processes") {
+        let expected = u64::from(p["name"] == "bridge");
+        assert_eq!(p["restarts"], expected, "{p}");
+    }
+    let planner = std::fs::read_to_string(dir.join("planner.log")).expect("planner log");
+    assert!(planner.contains("a new bridge session"), "{planner}");
+}
+
+/// With the simulator inside the bridge the robot goes with it: the bridge is not started again
+/// and the run says so.
+#[test]
+fn a_bridge_killed_with_the_simulator_inside_aborts_the_run_and_says_why() {
+    let (out, s, _) = run(
+        "bridge-sim",
+        "realtime",
+        "[[faults]]\nat = 2.0\nkill = \"bridge\"\nrestart_after = 0.3\n",
+    );
+    assert_safe_and_truthful(&out, &s);
+    let status = s["status"].as_str().expect("status");
+    assert!(
+        status.starts_with("aborted: bridge") && status.contains("simulated robot ran inside it"),
+        "{status}"
+    );
+    assert!(s["events"].to_string().contains("not started again"), "{s}");
 }

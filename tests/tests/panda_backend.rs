@@ -156,7 +156,9 @@ impl Fake {
                 if seen.states.last().is_some_and(|l| l.tick >= s.tick) {
                     continue;
                 }
-                if let Some(c) = answer(&s) {
+                if let Some(mut c) = answer(&s) {
+                    // A supervisor answers in the session of the state.
+                    c.session = s.session;
                     self.commands.send(&c).expect("send");
                 }
                 seen.states.push(s);

@@ -96,6 +96,11 @@ pub struct Policy {
     stats: RunStats,
     counts: [u64; 7],
     events: [Option<BridgeEvent>; EVENT_QUEUE],
+    /// This bridge's session ([`StateMsg::session`]); 0 until [`Policy::start_session`].
+    session: u64,
+    /// The robot was found in a reflex left by the bridge before (its commands stopped): it is
+    /// recovered once, whatever `auto_recover` says.
+    recover_left_over: bool,
 }
 
 impl<B: Backend> Bridge<B> {
@@ -172,6 +177,8 @@ impl Policy {
             stats: RunStats::new(limits, config.exposure_window),
             counts: [0; 7],
             events: [None; EVENT_QUEUE],
+            session: 0,
+            recover_left_over: false,
         };
         b.state = b.state_msg(s0, 0, NO_TICK);
         b.stats.on_state(&b.state);
@@ -180,12 +187,40 @@ impl Policy {
             // stopped): reported, and recovered like one that happens in this run.
             b.reflex_at = Some(0);
             let what = s0.error.unwrap_or_default();
+            b.recover_left_over = what.as_str().contains("CommunicationConstraintsViolation");
             b.push_event(
                 BridgeEventKind::Reflex,
-                &format!("the robot is in a reflex at the start and holds: {what}"),
+                &if b.recover_left_over {
+                    format!(
+                        "the robot is in a reflex at the start, left by the bridge before (its \
+                     commands stopped): recovering it: {what}"
+                    )
+                } else {
+                    format!("the robot is in a reflex at the start and holds: {what}")
+                },
             );
         }
         b
+    }
+
+    /// Starts this bridge's session `session` at stack tick `tick`, before the first step: a
+    /// bridge started again continues the stack's clock, and everything stamped with another
+    /// session (commands of the bridge before) is refused.
+    pub fn start_session(&mut self, session: u64, tick: u64) {
+        self.session = session;
+        self.state = self.state_msg(&self.robot, tick, NO_TICK);
+        self.stats.on_state(&self.state);
+        if self.reflex_at.is_some() {
+            self.reflex_at = Some(tick);
+            for e in self.events.iter_mut().flatten() {
+                e.tick = tick;
+            }
+        }
+    }
+
+    /// This bridge's session.
+    pub fn session(&self) -> u64 {
+        self.session
     }
 
     /// The current tick k (the state last produced).
@@ -302,6 +337,16 @@ impl Policy {
 
     fn check_command(&self, c: &CommandMsg) -> Result<(), MsgError> {
         c.validate()?;
+        if c.session != self.session {
+            return Err(MsgError::Invalid {
+                msg: "command",
+                field: "session",
+                detail: format!(
+                    "{} is not this bridge's session {} (a command for a bridge before)",
+                    c.session, self.session
+                ),
+            });
+        }
         let k = self.state.tick;
         let invalid = |detail: String| MsgError::Invalid {
             msg: "command",
@@ -553,8 +598,14 @@ impl Policy {
                 &format!("the robot refused a command and holds: {what}"),
             );
         }
-        if let (true, Some(at)) = (self.auto_recover, self.reflex_at) {
-            if ns.mode == BackendMode::Reflex && k1 - at >= self.recover_delay_ticks {
+        if let (true, Some(at)) = (self.auto_recover || self.recover_left_over, self.reflex_at) {
+            let delay = if self.auto_recover {
+                self.recover_delay_ticks
+            } else {
+                0
+            };
+            if ns.mode == BackendMode::Reflex && k1 - at >= delay {
+                self.recover_left_over = false;
                 self.state.tick = k1;
                 return Advance::Recover;
             }
@@ -637,6 +688,7 @@ impl Policy {
         StateMsg {
             protocol: PROTOCOL_VERSION,
             clock: self.clock as u32,
+            session: self.session,
             tick,
             time: tick as f64 * TICK,
             q: a(&s.q),

@@ -8,7 +8,7 @@ use tracing::{debug, error, info, warn};
 use unstuck_model::Panda;
 use unstuck_msgs::{
     service as names, BridgeEvent, BridgeEventKind, ClockMode, CommandMsg, MsgError, PlannerStatus,
-    RunReport, StateMsg,
+    RunReport, StateMsg, NO_TICK,
 };
 use unstuck_runtime::{ClockSetting, Ipc, Publisher, StackSection, Subscriber, TickClock, Topic};
 use unstuck_sim::Sim;
@@ -50,6 +50,10 @@ const SIGNAL_CHECK_TICKS: u64 = 128;
 const REPORT_TICKS: u64 = 1000;
 /// After the last messages, the bridge stays this long so that slow readers get them.
 const LINGER: Duration = Duration::from_millis(100);
+/// How long a starting bridge listens for the planner's status to learn whether the stack's
+/// clock already runs (a bridge started again): the planner re-announces every 50 ms while no
+/// state flows.
+const CLOCK_WAIT: Duration = Duration::from_millis(300);
 
 /// Builds the configured backend and runs the bridge until the end of the run.
 pub fn run(ipc: &Ipc, stack: &StackSection, config: &BridgeConfig) -> Result<Outcome> {
@@ -91,6 +95,7 @@ pub fn run_with<B: Backend>(
     let mut io = Io::new(ipc)?;
     let name = backend.name();
     let mut b = Bridge::new(backend, config, clock);
+    io.start_session(&mut b)?;
     io.start(ipc, config, &mut b, &format!("{name} backend"))?;
     let outcome = match clock {
         ClockMode::Lockstep => lockstep(ipc, stack, &mut io, &mut b)?,
@@ -130,6 +135,44 @@ impl Io {
             published_at: None,
             last_refusal: None,
         })
+    }
+
+    /// Starts this bridge's session: a fresh id, and the stack's clock where it is. A planner
+    /// that has seen states (its status carries the newest tick it saw) means a bridge ran
+    /// before this one: the clock continues after that tick (the time without a bridge does
+    /// not count, as while a bridge is stopped), so goals keep their T_F. Otherwise tick 0.
+    /// The statuses read here are offered to the bridge as usual.
+    fn start_session(&mut self, b: &mut Policy) -> Result<()> {
+        let session = new_session_id();
+        let deadline = Instant::now() + CLOCK_WAIT;
+        let mut seen = vec![];
+        while seen.is_empty() && Instant::now() < deadline {
+            self.statuses.wait(Duration::from_millis(20))?;
+            while let Some(st) = self.statuses.receive()? {
+                seen.push(st);
+            }
+        }
+        let last = seen
+            .iter()
+            .filter(|st| st.tick != NO_TICK && st.planner_state().is_ok())
+            .map(|st| st.tick)
+            .max();
+        let tick = last.map_or(0, |t| t + 1);
+        b.start_session(session, tick);
+        if let Some(t) = last {
+            info!(
+                session,
+                tick, "a bridge ran before (the planner saw tick {t}): the stack's clock continues"
+            );
+        } else {
+            info!(session, "session started at tick 0");
+        }
+        for st in &seen {
+            if let Err(e) = b.offer_planner_status(st) {
+                self.bad_input(b, "planner_status", &e)?;
+            }
+        }
+        Ok(())
     }
 
     /// The start of a run: `bridge ready` in the log, the `Started` event ("`robot`, `clock`
@@ -261,6 +304,19 @@ impl Io {
         );
         Ok(())
     }
+}
+
+/// A session id: non-zero, different for every bridge started (wall-clock nanoseconds and the
+/// process id, mixed by splitmix64).
+fn new_session_id() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mut z = nanos ^ (u64::from(std::process::id()) << 32);
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (z ^ (z >> 31)).max(1)
 }
 
 fn finished(io: &mut Io, b: &mut Policy) -> Result<Outcome> {
@@ -651,6 +707,7 @@ mod panda_loop {
             "panda backend (robot {}, libfranka-rs 0.9, FCI protocol 5)",
             pc.robot_ip
         );
+        cy.io.start_session(&mut cy.p)?;
         cy.io.start(ipc, config, &mut cy.p, &robot_name)?;
         if clock == ClockMode::Realtime {
             cy.io.published_at = Some(Instant::now());

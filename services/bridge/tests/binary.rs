@@ -71,7 +71,9 @@ fn drive(ns: &str, body: &str, mut answer: impl FnMut(&StateMsg) -> Option<Comma
             if run.states.last().is_some_and(|l| l.tick >= s.tick) {
                 continue;
             }
-            if let Some(c) = answer(&s) {
+            if let Some(mut c) = answer(&s) {
+                // A supervisor answers in the session of the state.
+                c.session = s.session;
                 commands.send(&c).expect("send");
             }
             run.states.push(s);
@@ -133,7 +135,19 @@ fn lockstep_states_are_bit_identical_across_runs() {
         301,
         "every state 0..=300 reaches the supervisor"
     );
-    assert_eq!(a.states, b.states);
+    // Identical but for the session, which every bridge draws anew (non-zero, one per run).
+    let unsessioned = |run: &Run| -> Vec<StateMsg> {
+        run.states
+            .iter()
+            .map(|s| StateMsg { session: 0, ..*s })
+            .collect()
+    };
+    assert_eq!(unsessioned(&a), unsessioned(&b));
+    assert_ne!(a.states[0].session, b.states[0].session);
+    assert!(a
+        .states
+        .iter()
+        .all(|s| s.session == a.states[0].session && s.session != 0));
     assert!(a.states.iter().all(|s| s.validate().is_ok()));
     assert!(a.states[1..]
         .iter()

@@ -38,6 +38,8 @@ pub struct FrictionNode {
     stale: Option<(u64, u32)>,
     next_stats: Option<u64>,
     counters: NodeCounters,
+    /// The session of the states taken.
+    session: Option<u64>,
 }
 
 impl FrictionNode {
@@ -54,6 +56,7 @@ impl FrictionNode {
             stale: None,
             next_stats: None,
             counters: NodeCounters::default(),
+            session: None,
         })
     }
 
@@ -90,6 +93,15 @@ impl FrictionNode {
             self.counters.dropped += 1;
             return Err(e);
         }
+        if self.session.is_some_and(|x| x != s.session) {
+            // A bridge started again (another session): the filter window and the tick order
+            // belong to the one before.
+            self.counters.restarts += 1;
+            self.order.reset();
+            self.estimator.reset();
+            self.next_stats = None;
+        }
+        self.session = Some(s.session);
         if let Err(e) = self.order.accept("state", s.tick) {
             self.counters.dropped += 1;
             // Only a run of older ticks is a clock restart: a run of ticks too far ahead (or

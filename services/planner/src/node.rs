@@ -578,11 +578,17 @@ impl PlannerNode {
 
     fn accept_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
         s.validate()?;
-        if s.tick == 0 && self.state_order.last().is_some_and(|t| t > 0) {
-            // The bridge restarted its clock: time starts again; so does the goal.
+        let new_session = self.latest.is_some_and(|l| l.session != s.session);
+        let clock_restart = s.tick == 0 && self.state_order.last().is_some_and(|t| t > 0);
+        if new_session || clock_restart {
+            // A bridge started again (a new session; its clock continues, or starts at 0):
+            // nothing planned for the old one applies; the goal restarts from the measured
+            // state, as after an intervention.
             tracing::info!(
                 last = self.state_order.last(),
-                "state tick 0: the bridge restarted"
+                tick = s.tick,
+                session = s.session,
+                "a new bridge session: restarting the goal from the measured state"
             );
             self.state_order.reset();
             if self.goal.is_some() && self.phase != PlannerState::Idle {
@@ -619,6 +625,7 @@ impl PlannerNode {
             hold.state_tick = s.tick;
             self.last_plan = Some(hold);
             return Some(PlanMsg {
+                session: s.session,
                 goal_id: g.id,
                 deploy_tick: s.tick + self.cfg.delay_ticks() as u64,
                 next_deploy_tick: NO_TICK,
@@ -663,6 +670,7 @@ impl PlannerNode {
                     "replan"
                 );
                 Some(PlanMsg {
+                    session: s.session,
                     goal_id,
                     deploy_tick: deploy,
                     next_deploy_tick,
@@ -684,13 +692,14 @@ impl PlannerNode {
                     failures = self.failures,
                     "replan failed; the plan in force stays"
                 );
-                self.kept_previous(goal_id, deploy, next_deploy_tick, closed_loop)
+                self.kept_previous(s.session, goal_id, deploy, next_deploy_tick, closed_loop)
             }
         }
     }
 
     fn kept_previous(
         &self,
+        session: u64,
         goal_id: u64,
         deploy_tick: u64,
         next_deploy_tick: u64,
@@ -698,6 +707,7 @@ impl PlannerNode {
     ) -> Option<PlanMsg> {
         let plan = self.last_plan?;
         Some(PlanMsg {
+            session,
             goal_id,
             deploy_tick,
             next_deploy_tick,

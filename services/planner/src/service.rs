@@ -19,6 +19,8 @@ pub const POLL: Duration = Duration::from_millis(20);
 /// flows (so that a subscriber that joined late gets the history sample: iceoryx2 delivers
 /// history when the publisher next updates its connections, i.e. on a send).
 pub const IDLE_PERIOD: Duration = Duration::from_secs(2);
+/// Without states for this long, the status is re-announced this often.
+pub const RESEND_PERIOD: Duration = Duration::from_millis(50);
 
 /// Runs the planner until SIGINT/SIGTERM or until `stop` is set. Errors are the shared-memory
 /// layer's (a port that cannot be created or a send that fails).
@@ -49,6 +51,7 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
 
     let mut last_state = Instant::now();
     let mut last_idle = Instant::now();
+    let mut last_resend = Instant::now();
     let mut seen_state = false;
     loop {
         if stop.load(Ordering::Relaxed) || ipc.shutdown_requested() {
@@ -114,14 +117,20 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
                 last_idle = Instant::now();
                 tracing::info!(state = ?node.state(), "waiting for state on {}", names::STATE);
             }
-        } else if last_state.elapsed() >= IDLE_PERIOD && last_idle.elapsed() >= IDLE_PERIOD {
-            last_idle = Instant::now();
-            tracing::info!(
-                state = ?node.state(),
-                "waiting for state on {}",
-                names::STATE
-            );
+        } else if last_state.elapsed() >= RESEND_PERIOD && last_resend.elapsed() >= RESEND_PERIOD {
+            // States stopped (the bridge died or stalls): re-announce, so that a bridge started
+            // again learns the newest tick this planner saw (the status's `tick`) from the
+            // history and continues the stack's clock.
+            last_resend = Instant::now();
             statuses.send(&node.status())?;
+            if last_idle.elapsed() >= IDLE_PERIOD {
+                last_idle = Instant::now();
+                tracing::info!(
+                    state = ?node.state(),
+                    "waiting for state on {}",
+                    names::STATE
+                );
+            }
         }
     }
 }

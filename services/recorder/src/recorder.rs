@@ -999,6 +999,7 @@ mod tests {
             let mut p = unstuck_msgs::Plan::hold(state(k).q, k as f64 * 1e-3);
             p.seq = k + 1;
             PlanMsg {
+                session: 0,
                 goal_id: 1,
                 deploy_tick: k,
                 next_deploy_tick: k + 1,

@@ -63,6 +63,7 @@ impl FakeBridge {
             ..TrajectoryMsg::zeroed(k)
         };
         let c = CommandMsg {
+            session: 0,
             tick: k,
             kind: 0,
             mode: 0,

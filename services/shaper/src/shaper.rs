@@ -93,6 +93,8 @@ pub struct Shaper {
     admittance: bool,
     last_goal_start: Option<GoalStart>,
     stats: ShaperStats,
+    /// The session of the states answered ([`StateMsg::session`]).
+    session: Option<u64>,
 }
 
 impl Shaper {
@@ -118,6 +120,7 @@ impl Shaper {
             admittance: false,
             last_goal_start: None,
             stats: ShaperStats::default(),
+            session: None,
         })
     }
 
@@ -151,6 +154,17 @@ impl Shaper {
     /// A refused plan changes nothing.
     pub fn on_plan(&mut self, msg: &PlanMsg) -> Result<(), MsgError> {
         msg.validate()?;
+        if let Some(session) = self.session.filter(|&s| s != msg.session) {
+            return Err(MsgError::Invalid {
+                msg: "plan",
+                field: "session",
+                detail: format!(
+                    "{} is not the session {session} of the states answered (a plan for a \
+                     bridge before)",
+                    msg.session
+                ),
+            });
+        }
         if msg.goal_id == 0 {
             return Err(MsgError::Invalid {
                 msg: "plan",
@@ -293,8 +307,30 @@ impl Shaper {
     /// newer than the last state answered.
     pub fn check_state(&self, state: &StateMsg) -> Result<(), MsgError> {
         state.validate()?;
+        if self.session.is_some_and(|s| s != state.session) {
+            return Ok(());
+        }
         let mut order = self.state_order;
         order.accept("state", state.tick)
+    }
+
+    /// A state of another session (a bridge started again): what belongs to the bridge before
+    /// goes — the queued plans, the plan in force, the deadline expectation, the goal's
+    /// null-space motion (the robot stopped) — and the tick orders start over. Until the
+    /// planner's first plan for the new session arrives, the reference holds still.
+    fn new_session(&mut self, session: u64) {
+        if self.session.is_some_and(|s| s != session) {
+            self.queue = [None; PLAN_QUEUE];
+            self.plan_order = TickOrder::new();
+            self.state_order = TickOrder::new();
+            self.in_force = None;
+            self.expected = None;
+            self.missed = None;
+            self.goal = None;
+            self.ns_sampled = false;
+            self.last_sample_tick = None;
+        }
+        self.session = Some(session);
     }
 
     /// Answers state `k` with trajectory `k` (protocol step 2): adopts the plan due, counts a
@@ -307,7 +343,13 @@ impl Shaper {
     /// ddq_mpc = q̈_plan(t_{k+1}). With no plan: zero velocity (hold), q_mpc = the measured q.
     pub fn step(&mut self, state: &StateMsg) -> Result<TrajectoryMsg, MsgError> {
         state.validate()?;
-        self.state_order.accept("state", state.tick)?;
+        let mut order = self.state_order;
+        if self.session.is_some_and(|s| s != state.session) {
+            order = TickOrder::new();
+        }
+        order.accept("state", state.tick)?;
+        self.new_session(state.session);
+        self.state_order = order;
         let k = state.tick;
         let t0 = k as f64 * TICK;
         let t1 = (k + 1) as f64 * TICK;
@@ -322,6 +364,7 @@ impl Shaper {
 
         let q = JointVec::from(state.q);
         let mut out = TrajectoryMsg {
+            session: state.session,
             tick: k,
             goal_id: 0,
             plan_deploy_tick: NO_TICK,
@@ -500,6 +543,7 @@ mod tests {
 
     fn msg(goal: u64, deploy: u64, next: u64, plan: Plan) -> PlanMsg {
         PlanMsg {
+            session: 0,
             goal_id: goal,
             deploy_tick: deploy,
             next_deploy_tick: next,

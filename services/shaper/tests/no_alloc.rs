@@ -26,6 +26,7 @@ fn the_tick_path_does_not_allocate() {
         .expect("config"),
     );
     let plan = |deploy: u64, next: u64| PlanMsg {
+        session: 0,
         goal_id: 1,
         deploy_tick: deploy,
         next_deploy_tick: next,

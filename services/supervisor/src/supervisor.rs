@@ -63,25 +63,28 @@ pub struct Supervisor {
 impl Supervisor {
     /// A supervisor for the robot's `limits` with a validated config.
     pub fn new(panda: Panda, config: SupervisorConfig) -> Result<Self, String> {
-        let limits = *panda.limits();
         config.validate()?;
         Ok(Supervisor {
             modes: ModeMachine::new(&config),
-            gate: Gate::new(
-                limits,
-                GateSettings {
-                    margin: config.gate_margin,
-                    position_margin: config.position_margin,
-                    brake_zone: config.brake_zone,
-                    torque_velocity_limit: config.admittance_max_velocity,
-                },
-            ),
+            gate: Self::gate(&panda, &config),
             config,
             state_order: TickOrder::new(),
             traj_order: TickOrder::new(),
             latest: None,
             panda,
         })
+    }
+
+    fn gate(panda: &Panda, config: &SupervisorConfig) -> Gate {
+        Gate::new(
+            *panda.limits(),
+            GateSettings {
+                margin: config.gate_margin,
+                position_margin: config.position_margin,
+                brake_zone: config.brake_zone,
+                torque_velocity_limit: config.admittance_max_velocity,
+            },
+        )
     }
 
     /// The config in use.
@@ -106,8 +109,16 @@ impl Supervisor {
 
     /// Accepts a state read from shared memory (`validate()`, ticks strictly increasing); a
     /// refused one changes nothing.
+    ///
+    /// A state of another session (a bridge started again) starts over: the tick orders and
+    /// the gate's memory of what the robot applied belong to the bridge before; the mode stays.
     pub fn on_state(&mut self, state: &StateMsg) -> Result<(), MsgError> {
         state.validate()?;
+        if self.latest.is_some_and(|l| l.session != state.session) {
+            self.state_order = TickOrder::new();
+            self.traj_order = TickOrder::new();
+            self.gate = Self::gate(&self.panda, &self.config);
+        }
         self.state_order.accept("state", state.tick)?;
         self.gate.observe(state);
         self.latest = Some(*state);
@@ -135,6 +146,16 @@ impl Supervisor {
         t.validate().map_err(StepError::Bad)?;
         let latest = self.latest.map(|s| s.tick);
         let state = match self.latest {
+            Some(s) if s.tick == t.tick && s.session != t.session => {
+                return Err(StepError::Bad(MsgError::Invalid {
+                    msg: "trajectory",
+                    field: "session",
+                    detail: format!(
+                        "{} is not the state's session {} (a reference for a bridge before)",
+                        t.session, s.session
+                    ),
+                }))
+            }
             Some(s) if s.tick == t.tick => s,
             _ => {
                 return Err(StepError::NoState {
@@ -161,6 +182,7 @@ impl Supervisor {
         Ok(Output {
             event,
             command: CommandMsg {
+                session: state.session,
                 tick: t.tick,
                 kind: kind as u32,
                 mode: mode as u32,

@@ -734,6 +734,9 @@ struct FaultState {
     restart_at: Option<f64>,
     /// Wall time at which a stopped process continues.
     cont_at: Option<Instant>,
+    /// Wall time at which a killed bridge starts again (the stack's time stands still without
+    /// a bridge).
+    bridge_restart_at: Option<Instant>,
 }
 
 /// The processes between the plan and the robot: without one of them the arm cannot reach its
@@ -1000,6 +1003,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let outcome = drive(
         &scenario,
         args.restart,
+        robot.backend != BackendArg::Sim,
         &mut procs,
         &ipc,
         &goals,
@@ -1228,9 +1232,14 @@ fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
     Ok(())
 }
 
+/// `robot_outlives_bridge`: the robot is a process of its own (a Panda, unstuck-fci), so a bridge
+/// killed by a fault can be started again and reconnect; with the simulator inside the bridge
+/// the robot goes with it.
+#[allow(clippy::too_many_arguments)]
 fn drive(
     scenario: &Scenario,
     restart: Restart,
+    robot_outlives_bridge: bool,
     procs: &mut [Proc],
     ipc: &Ipc,
     goals: &unstuck_runtime::GoalClient,
@@ -1271,6 +1280,7 @@ fn drive(
             started: false,
             restart_at: None,
             cont_at: None,
+            bridge_restart_at: None,
         })
         .collect();
     let mut now = 0.0f64;
@@ -1342,9 +1352,25 @@ fn drive(
                 if f.kill.is_some() {
                     p.killed_by_fault = true;
                     p.signal(rustix::process::Signal::KILL);
-                    fs.restart_at = f.restart_after.map(|d| now + d);
                     out.events
                         .push(format!("t={now:.3} s fault: killed {} (SIGKILL)", p.name));
+                    if p.name == "bridge" {
+                        match f.restart_after {
+                            Some(d) if robot_outlives_bridge => {
+                                fs.bridge_restart_at =
+                                    Some(Instant::now() + Duration::from_secs_f64(d));
+                            }
+                            Some(_) => out.events.push(format!(
+                                "t={now:.3} s fault: the bridge is not started again: the \
+                                 simulated robot ran inside it (a new bridge would start a new \
+                                 robot); run with --backend emulator for a robot that outlives \
+                                 its bridge"
+                            )),
+                            None => {}
+                        }
+                    } else {
+                        fs.restart_at = f.restart_after.map(|d| now + d);
+                    }
                 } else if let Some(d) = f.stop_for {
                     p.signal(rustix::process::Signal::STOP);
                     fs.cont_at = Some(Instant::now() + Duration::from_secs_f64(d));
@@ -1361,6 +1387,13 @@ fn drive(
                     "t={now:.3} s fault: restarted {}{}",
                     p.name,
                     recording_note(file.as_deref())
+                ));
+            }
+            if fs.bridge_restart_at.is_some_and(|at| Instant::now() >= at) && p.child.is_none() {
+                p.restart()?;
+                fs.bridge_restart_at = None;
+                out.events.push(format!(
+                    "t={now:.3} s fault: restarted the bridge (a new session; the clock continues)"
                 ));
             }
             if fs.cont_at.is_some_and(|at| Instant::now() >= at) {
@@ -1392,7 +1425,12 @@ fn drive(
                 }
             }
         }
-        if let Some(status) = bridge.poll() {
+        let bridge_restart_due = faults.iter().any(|f| f.bridge_restart_at.is_some());
+        if bridge_restart_due && bridge.child.is_some() {
+            // Reap the killed bridge; it starts again when its restart is due.
+            let _ = bridge.poll();
+        }
+        if let Some(status) = bridge.poll().filter(|_| !bridge_restart_due) {
             out.run_wall_s = run_start.elapsed().as_secs_f64();
             // Last reports and events.
             std::thread::sleep(Duration::from_millis(20));
@@ -1418,6 +1456,15 @@ fn drive(
                 (Some(3), _) => {
                     "stopped: a participant did not answer in lockstep (see events)".into()
                 }
+                _ if bridge.killed_by_fault => format!(
+                    "aborted: bridge ({}): killed by a fault{}",
+                    describe(status),
+                    if robot_outlives_bridge {
+                        ""
+                    } else {
+                        "; the simulated robot ran inside it"
+                    }
+                ),
                 _ => format!(
                     "the bridge exited with status {}; its log ({}):\n{}",
                     describe(status),

@@ -32,6 +32,8 @@ impl CommandKind {
 #[repr(C)]
 #[type_name("unstuck::CommandMsg")]
 pub struct CommandMsg {
+    /// The session of the state it answers ([`crate::StateMsg::session`]).
+    pub session: u64,
     /// The state tick this command answers; the bridge applies it in the step that follows.
     pub tick: u64,
     /// [`CommandKind`].
@@ -47,9 +49,10 @@ pub struct CommandMsg {
 }
 
 impl CommandMsg {
-    /// A trajectory-mode joint-velocity command for tick `tick` (no joint gated).
+    /// A trajectory-mode joint-velocity command for tick `tick` of session 0 (no joint gated).
     pub fn velocity(tick: u64, values: [f64; NJ]) -> CommandMsg {
         CommandMsg {
+            session: 0,
             tick,
             kind: CommandKind::Velocity as u32,
             mode: Mode::Trajectory as u32,
@@ -79,6 +82,7 @@ mod tests {
     #[test]
     fn command_validation() {
         let mut c = CommandMsg {
+            session: 0,
             tick: 1,
             kind: 0,
             mode: 0,

@@ -34,6 +34,8 @@ impl PlanStatus {
 #[repr(C)]
 #[type_name("unstuck::PlanMsg")]
 pub struct PlanMsg {
+    /// The session of the state it was planned from ([`crate::StateMsg::session`]).
+    pub session: u64,
     /// Goal this plan serves.
     pub goal_id: u64,
     /// Tick at which the plan is deployed (t_k / 1 ms).
@@ -182,6 +184,7 @@ mod tests {
     #[test]
     fn plan_message_validation() {
         let mut m = PlanMsg {
+            session: 0,
             goal_id: 1,
             deploy_tick: 10,
             next_deploy_tick: 110,

@@ -65,7 +65,12 @@ pub struct StateMsg {
     pub protocol: u32,
     /// [`ClockMode`] code.
     pub clock: u32,
-    /// Tick number since the bridge started (1 ms each).
+    /// The bridge's session: drawn anew (non-zero) each time a bridge starts. Every plan,
+    /// reference and command carries the session of the state it answers; a consumer drops
+    /// what belongs to another one, and restarts its own state when the session changes.
+    pub session: u64,
+    /// Tick number of the stack's clock (1 ms each): from 0 when the stack starts; a bridge
+    /// started again continues after the newest tick it finds in the stack's topics.
     pub tick: u64,
     /// Time (s) = tick · 1 ms.
     pub time: f64,
@@ -102,6 +107,7 @@ impl StateMsg {
         StateMsg {
             protocol: PROTOCOL_VERSION,
             clock: ClockMode::Lockstep as u32,
+            session: 0,
             tick,
             time: tick as f64 * TICK,
             q: [0.0; NJ],
@@ -170,11 +176,12 @@ mod tests {
 
     #[test]
     fn layout_is_fixed() {
-        // 2 u32 + 2 × 8 + 8 arrays of 7 f64 + 2 u32 + 2 u64.
-        assert_eq!(std::mem::size_of::<StateMsg>(), 8 + 16 + 8 * 56 + 8 + 16);
+        // 2 u32 + 3 × 8 + 8 arrays of 7 f64 + 2 u32 + 2 u64.
+        assert_eq!(std::mem::size_of::<StateMsg>(), 8 + 24 + 8 * 56 + 8 + 16);
         assert_eq!(std::mem::align_of::<StateMsg>(), 8);
-        assert_eq!(std::mem::offset_of!(StateMsg, tick), 8);
-        assert_eq!(std::mem::offset_of!(StateMsg, q), 24);
+        assert_eq!(std::mem::offset_of!(StateMsg, session), 8);
+        assert_eq!(std::mem::offset_of!(StateMsg, tick), 16);
+        assert_eq!(std::mem::offset_of!(StateMsg, q), 32);
     }
 
     #[test]

@@ -11,6 +11,8 @@ use crate::{MsgError, MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_Q, NJ};
 #[repr(C)]
 #[type_name("unstuck::TrajectoryMsg")]
 pub struct TrajectoryMsg {
+    /// The session of the state it answers ([`crate::StateMsg::session`]).
+    pub session: u64,
     /// The state tick this reference answers; it is applied during the step after that state.
     pub tick: u64,
     /// Goal id of the plan in force (0: no plan, the reference holds still).
@@ -49,6 +51,7 @@ impl TrajectoryMsg {
     /// a base for `TrajectoryMsg { field: …, ..TrajectoryMsg::zeroed(k) }`.
     pub fn zeroed(tick: u64) -> Self {
         TrajectoryMsg {
+            session: 0,
             tick,
             goal_id: 0,
             plan_deploy_tick: 0,
