@@ -11,7 +11,7 @@ use unstuck_msgs::{
 use crate::backend::{Backend, BackendCommand, BackendError, BackendMode, BackendState};
 use crate::config::BridgeConfig;
 use crate::report::{Applied, RunStats};
-use crate::safe_stop::{rate_limit, SafeStop};
+use crate::safe_stop::{position_guard, rate_limit, SafeStop};
 
 /// Share of jerk_max · 1 ms the accelerations of [`Policy::gap_tolerant_commands`] stay within
 /// (rounding margin of the robot's check).
@@ -462,6 +462,19 @@ impl Policy {
         e
     }
 
+    /// A command's values; a velocity command's through the [`position_guard`], so that no
+    /// command drives a joint into its position limit, whoever sent it (the supervisor's gate
+    /// brakes earlier: its commands pass unchanged). Whether the guard changed them.
+    fn guard(&self, c: &CommandMsg) -> (JointVec, bool) {
+        let values = JointVec::from(c.values);
+        match c.command_kind() {
+            Ok(CommandKind::Velocity) => {
+                position_guard(&self.robot.q, &self.robot.q_d, &values, &self.limits)
+            }
+            _ => (values, false),
+        }
+    }
+
     /// The command for the step from state k to k+1: the accepted command for k if there is
     /// one; otherwise (realtime) the last command — counting a miss, and after
     /// `safe_stop_after` misses in a row starting a safe stop; during a safe stop its profile.
@@ -495,7 +508,10 @@ impl Policy {
             }
             self.last = Some(c);
             applied_tick = c.tick;
-            let values = JointVec::from(c.values);
+            let (values, guarded) = self.guard(&c);
+            if guarded && self.safe_stop.is_none() {
+                self.stats.on_rate_limited();
+            }
             cmd = match c.command_kind() {
                 // After a safe stop the stop's velocity profile may still be decelerating:
                 // the hand-over is rate-limited until the robot's velocity *and* acceleration
@@ -507,7 +523,7 @@ impl Policy {
                     let (v, changed) =
                         rate_limit(&bs.dq_d, &bs.ddq_d, &values, &self.command_limits);
                     if changed {
-                        if self.safe_stop.is_none() {
+                        if self.safe_stop.is_none() && !guarded {
                             self.stats.on_rate_limited();
                         }
                         self.handover = HANDOVER_CLEAN;
@@ -539,7 +555,7 @@ impl Policy {
             }
             if let Some(c) = self.last {
                 applied_tick = c.tick;
-                let values = JointVec::from(c.values);
+                let (values, _) = self.guard(&c);
                 cmd = match (c.command_kind(), self.last_applied) {
                     // The last command, reached within the jerk limit: identical to it when the
                     // last step had no acceleration.

@@ -194,6 +194,43 @@ pub fn rate_limit(
     (out, changed)
 }
 
+/// How far from a position limit a joint braked by [`position_guard`] comes to rest at the
+/// latest (rad): room for the jerk-limited start of its braking (v·q̈_max/jerk_max ≤ 6 mm on
+/// the Panda) and for the last tick's travel.
+pub const POSITION_GUARD_MARGIN: f64 = 0.01;
+
+/// Limits a velocity command so that every joint can still stop before its position limit:
+/// towards the limit it may move at most √(q̈_max·(d − [`POSITION_GUARD_MARGIN`])), d its
+/// distance from the limit (from the measured `q` or the robot's `q_d`, whichever is closer),
+/// which braking at half of q̈_max — well within what [`rate_limit`] allows — reaches at rest
+/// before the limit; away from the limit it may move as it likes. The supervisor's gate brakes
+/// earlier (its `position_margin`, its scaled limits), so its commands pass unchanged: this is
+/// for a command from elsewhere (a second publisher on the topic) that would drive a joint
+/// into its limit. Returns the command and whether it changed.
+pub fn position_guard(
+    q: &JointVec,
+    q_d: &JointVec,
+    target: &JointVec,
+    limits: &Limits,
+) -> (JointVec, bool) {
+    let mut out = *target;
+    let mut changed = false;
+    for i in 0..NJ {
+        let reach = |d: f64| (limits.ddq_max[i] * (d - POSITION_GUARD_MARGIN).max(0.0)).sqrt();
+        let v = target[i];
+        let bound = if v > 0.0 {
+            reach(limits.q_max[i] - q[i].max(q_d[i]))
+        } else {
+            -reach(q[i].min(q_d[i]) - limits.q_min[i])
+        };
+        if v.abs() > bound.abs() {
+            out[i] = bound;
+            changed = true;
+        }
+    }
+    (out, changed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -341,6 +378,48 @@ mod tests {
         let dq = sim.truth().dq;
         assert!(dq.amax() < 1e-3, "still moving: {dq:?}");
         assert!(ticks < 200, "{ticks}");
+    }
+
+    #[test]
+    fn a_joint_driven_at_its_limit_stops_before_it() {
+        let l = Limits::panda();
+        // Joint 4 at full speed towards its upper limit, commanded on: through the guard and
+        // the rate limiter it brakes and comes to rest before the limit.
+        let (mut q, mut v, mut a) = (
+            JointVec::from(l.q_min),
+            JointVec::zeros(),
+            JointVec::zeros(),
+        );
+        q[3] = l.q_max[3] - 1.0;
+        let mut cmd = JointVec::zeros();
+        cmd[3] = l.dq_max[3];
+        cmd[0] = -l.dq_max[0]; // joint 1 at its lower limit, pushed further: stays
+        let mut guarded = 0;
+        for _ in 0..3000 {
+            let (g, changed) = position_guard(&q, &q, &cmd, &l);
+            guarded += usize::from(changed);
+            let (vn, _) = rate_limit(&v, &a, &g, &l);
+            a = (vn - v) / DT;
+            v = vn;
+            q += v * DT;
+            for i in 0..NJ {
+                assert!(
+                    q[i] >= l.q_min[i] && q[i] <= l.q_max[i],
+                    "joint {} at {}",
+                    i + 1,
+                    q[i]
+                );
+                assert!(a[i].abs() <= l.ddq_max[i] * (1.0 + 1e-9));
+            }
+        }
+        assert!(guarded > 0);
+        assert!(v[3].abs() < 1e-6, "at rest: {}", v[3]);
+        assert!(q[3] > l.q_max[3] - 2.0 * POSITION_GUARD_MARGIN, "{}", q[3]);
+        // In the middle of the range: unchanged, bit for bit, at full speed either way.
+        let q = (JointVec::from(l.q_min) + JointVec::from(l.q_max)) / 2.0;
+        let t = JointVec::from(l.dq_max);
+        assert_eq!(position_guard(&q, &q, &t, &l), (t, false));
+        assert_eq!(position_guard(&q, &q, &(-t), &l), (-t, false));
     }
 
     #[test]
