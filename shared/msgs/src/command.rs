@@ -71,6 +71,7 @@ impl CommandMsg {
     pub fn validate(&self) -> Result<(), MsgError> {
         self.command_kind()?;
         decode("command", "mode", self.mode, Mode::from_code)?;
+        crate::validate::check_tick("command", "tick", self.tick)?;
         check_finite("command", "values", &self.values)
     }
 }

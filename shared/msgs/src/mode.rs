@@ -80,6 +80,7 @@ pub struct ModeEvent {
 impl ModeEvent {
     /// Checks the codes.
     pub fn validate(&self) -> Result<(Mode, Mode, ModeReason), MsgError> {
+        crate::validate::check_tick("mode", "tick", self.tick)?;
         Ok((
             decode("mode", "mode", self.mode, Mode::from_code)?,
             decode("mode", "previous", self.previous, Mode::from_code)?,

@@ -4,7 +4,7 @@ use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use unstuck_trajectory::Plan;
 
-use crate::validate::decode;
+use crate::validate::{check_tick, decode};
 use crate::{MsgError, Text, MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_JERK, MAX_ABS_Q, NJ};
 
 /// What a plan message carries.
@@ -65,6 +65,7 @@ impl PlanMsg {
     /// [`MAX_ABS_JERK`]): the robot's own limits are the shaper's and the supervisor's to keep.
     pub fn validate(&self) -> Result<(), MsgError> {
         self.status()?;
+        check_tick("plan", "deploy_tick", self.deploy_tick)?;
         if self.next_deploy_tick != crate::NO_TICK && self.next_deploy_tick <= self.deploy_tick {
             return Err(MsgError::Invalid {
                 msg: "plan",
@@ -211,6 +212,13 @@ mod tests {
             "plan.plan.q[7] knot 4: 100 is outside [-10, 10]"
         );
         m.plan.q[6][4] = 0.0;
+        m.deploy_tick = crate::NO_TICK - 1;
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("plan.deploy_tick"));
+        m.deploy_tick = 10;
         m.status = 7;
         assert_eq!(
             m.validate().unwrap_err().to_string(),

@@ -5,7 +5,7 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::validate::{check_joints, check_range, decode};
+use crate::validate::{check_joints, check_range, check_tick, decode};
 use crate::{MsgError, MAX_ABS_DQ, MAX_ABS_Q, MAX_ABS_TAU, NJ, PROTOCOL_VERSION, TICK};
 
 /// How the bridge's clock runs (DESIGN §2).
@@ -156,6 +156,7 @@ impl StateMsg {
         }
         self.mode()?;
         self.clock_mode()?;
+        check_tick("state", "tick", self.tick)?;
         let t = self.tick as f64 * TICK;
         check_range("state", "time", self.time, t - 1e-9, t + 1e-9)?;
         check_joints("state", "q", &self.q, MAX_ABS_Q)?;
@@ -210,6 +211,12 @@ mod tests {
         s.protocol = 0;
         assert!(s.validate().is_err());
         // Finite but beyond any robot: garbage.
+        let s = StateMsg::zeroed(crate::NO_TICK - 1);
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("state.tick: tick 18446744073709551614 is beyond"));
         let mut s = StateMsg::zeroed(10);
         s.q[0] = 1e6;
         assert_eq!(

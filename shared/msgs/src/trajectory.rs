@@ -3,7 +3,7 @@
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-use crate::validate::check_joints;
+use crate::validate::{check_joints, check_tick};
 use crate::{MsgError, MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_Q, NJ};
 
 /// One tick's reference.
@@ -73,6 +73,7 @@ impl TrajectoryMsg {
     /// Checks that every vector is finite and within what a robot can move ([`MAX_ABS_Q`],
     /// [`MAX_ABS_DQ`], [`MAX_ABS_DDQ`]; the robot's own limits are the supervisor's gate's).
     pub fn validate(&self) -> Result<(), MsgError> {
+        check_tick("trajectory", "tick", self.tick)?;
         check_joints("trajectory", "q_mpc", &self.q_mpc, MAX_ABS_Q)?;
         check_joints("trajectory", "dq_mpc", &self.dq_mpc, MAX_ABS_DQ)?;
         check_joints("trajectory", "ddq_mpc", &self.ddq_mpc, MAX_ABS_DDQ)?;

@@ -90,6 +90,18 @@ pub fn check_joints(
     }
 }
 
+/// A tick field is at most [`MAX_TICK`] (a tick beyond it is garbage; see [`MAX_TICK`]).
+pub fn check_tick(msg: &'static str, field: &'static str, tick: u64) -> Result<(), MsgError> {
+    if tick > MAX_TICK {
+        return Err(MsgError::Invalid {
+            msg,
+            field,
+            detail: format!("tick {tick} is beyond the largest tick {MAX_TICK}"),
+        });
+    }
+    Ok(())
+}
+
 /// A scalar is finite and in `[lower, upper]`.
 pub fn check_range(
     msg: &'static str,
