@@ -1,8 +1,9 @@
 //! Realtime scheduling for the processes of the 1 kHz loop (the bridge, the shaper, the
 //! supervisor): `SCHED_FIFO` for every thread of the process, one CPU that the three share,
-//! and the process's memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`), as libfranka does
-//! for its control thread. Asked for in realtime runs only ([`crate::start_loop`]); where the
-//! system refuses, the process says so once ([`Grant::log`]) and runs on without it.
+//! and the process's memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)`), as
+//! libfranka does for its control thread. Asked for in realtime runs only
+//! ([`crate::start_loop`]); where the system refuses, the process says so once
+//! ([`Grant::log`]) and runs on without it.
 //!
 //! A tick passes bridge → shaper → supervisor → bridge, each hop a wake-up. On one CPU, with
 //! each stage one priority above the one that wakes it (bridge P, shaper P + 1, supervisor
@@ -199,7 +200,7 @@ pub struct Grant {
     pub cpu: Result<Option<usize>, Refusal>,
     /// `SCHED_FIFO` for every thread of the process.
     pub scheduler: Result<(), Refusal>,
-    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)`.
     pub memory: Result<(), Refusal>,
 }
 
@@ -326,7 +327,7 @@ pub fn request(priority: u8, cpu: CpuSetting) -> Grant {
         why,
     });
     let memory = sys::lock_all_memory().map_err(|why| Refusal {
-        what: "mlockall(MCL_CURRENT | MCL_FUTURE)".into(),
+        what: "mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)".into(),
         why,
     });
     Grant {
@@ -487,12 +488,22 @@ mod sys {
                  later allocations could fail"
             ));
         }
+        // MCL_ONFAULT: a page is locked when it is first touched, not all of a mapping when it
+        // is made. A process that joins mid-run (a restart) makes every subscriber map its
+        // publisher's data segment (12 MB for `state`): under MCL_FUTURE alone such a mapping
+        // is populated at once, 16.5 ms measured here (0.01 ms with MCL_ONFAULT), in which the
+        // loop pinned to that CPU would stand still. Kernels before 4.4 lack it.
         // SAFETY: mlockall takes flags only.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        if rc != 0 {
-            return Err(describe(std::io::Error::last_os_error()));
+        let lock = |flags| unsafe { libc::mlockall(flags) };
+        if lock(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) == 0 {
+            return Ok(());
         }
-        Ok(())
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EINVAL) && lock(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0
+        {
+            return Ok(());
+        }
+        Err(describe(e))
     }
 
     pub(super) fn current_policy() -> (i32, i32) {
@@ -715,7 +726,9 @@ mod tests {
         }
         if memlock_limited() {
             assert!(
-                line.contains("mlockall(MCL_CURRENT | MCL_FUTURE): not asked: no CAP_IPC_LOCK"),
+                line.contains(
+                    "mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT): not asked: no CAP_IPC_LOCK"
+                ),
                 "{line}"
             );
         }
