@@ -81,7 +81,7 @@ impl ConfigFile {
             .unwrap_or_else(|| "<text>".into());
         let table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: name.clone(),
-            detail: e.message().to_string(),
+            detail: toml_error(&e, Some(text)),
         })?;
         for (key, value) in &table {
             if !SECTIONS.contains(&key.as_str()) {
@@ -119,7 +119,7 @@ impl ConfigFile {
             None => Ok(T::default()),
             Some(v) => T::deserialize(v.clone()).map_err(|e| ConfigError::Parse {
                 path: self.name(),
-                detail: format!("[{section}] {}", e.message()),
+                detail: format!("[{section}] {}", toml_error(&e, None)),
             }),
         }
     }
@@ -131,6 +131,28 @@ impl ConfigFile {
             section,
             detail: detail.to_string(),
         }
+    }
+}
+
+/// A TOML error in one line that says where: `line L, column C: …` for a syntax error in
+/// `text`; `key.path: …` for a value that does not fit its field (toml names the path when it
+/// deserialises a table); else its message.
+pub fn toml_error(e: &toml::de::Error, text: Option<&str>) -> String {
+    if let (Some(text), Some(span)) = (text, e.span()) {
+        let before = text.get(..span.start).unwrap_or(text);
+        let line = before.matches('\n').count() + 1;
+        let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+        return format!("line {line}, column {column}: {}", e.message());
+    }
+    let shown = e.to_string();
+    let path = shown.lines().find_map(|l| {
+        l.trim()
+            .strip_prefix("in `")
+            .and_then(|p| p.strip_suffix('`'))
+    });
+    match path {
+        Some(p) => format!("{p}: {}", e.message()),
+        None => e.message().to_string(),
     }
 }
 
@@ -249,7 +271,18 @@ mod tests {
         let e = f.section::<Demo>("shaper").unwrap_err().to_string();
         assert!(e.contains("[shaper] unknown field `gian`"), "{e}");
         let f = ConfigFile::parse("[stack]\nclock = \"fast\"\n", None).expect("top level ok");
-        assert!(f.section::<StackSection>("stack").is_err());
+        let e = f.section::<StackSection>("stack").unwrap_err().to_string();
+        assert!(e.contains("[stack] clock: unknown variant `fast`"), "{e}");
+        let f = ConfigFile::parse("[shaper]\ngain = \"x\"\n", None).expect("top level ok");
+        let e = f.section::<Demo>("shaper").unwrap_err().to_string();
+        assert!(
+            e.ends_with("[shaper] gain: invalid type: string \"x\", expected f64"),
+            "{e}"
+        );
+        let e = ConfigFile::parse("[stack]\nnamespace = \"a\"\nclock = \n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("<text>: line 3, column 9: "), "{e}");
     }
 
     #[test]
