@@ -1,5 +1,7 @@
 #![doc = include_str!("../README.md")]
 
+pub mod fuzz;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
