@@ -162,7 +162,23 @@ pub fn load_config<T: DeserializeOwned + Default>(
     section: &'static str,
     validate: impl FnOnce(&T) -> Result<(), String>,
 ) -> Result<(StackSection, T), ConfigError> {
-    let file = ConfigFile::read(path)?;
+    sections(&ConfigFile::read(path)?, section, validate)
+}
+
+/// [`load_config`] on a config file's text.
+pub fn parse_config<T: DeserializeOwned + Default>(
+    text: &str,
+    section: &'static str,
+    validate: impl FnOnce(&T) -> Result<(), String>,
+) -> Result<(StackSection, T), ConfigError> {
+    sections(&ConfigFile::parse(text, None)?, section, validate)
+}
+
+fn sections<T: DeserializeOwned + Default>(
+    file: &ConfigFile,
+    section: &'static str,
+    validate: impl FnOnce(&T) -> Result<(), String>,
+) -> Result<(StackSection, T), ConfigError> {
     let stack: StackSection = file.section("stack")?;
     stack.validate().map_err(|d| file.invalid("stack", d))?;
     let own: T = file.section(section)?;
@@ -231,8 +247,13 @@ impl StackSection {
 
 /// Renders a section's default as TOML with its `[name]` header.
 pub fn default_section_toml<T: Serialize + Default>(section: &str) -> String {
+    section_toml(section, &T::default())
+}
+
+/// Renders a section as TOML with its `[name]` header.
+pub fn section_toml<T: Serialize>(section: &str, value: &T) -> String {
     let mut t = toml::Table::new();
-    match toml::Table::try_from(T::default()) {
+    match toml::Table::try_from(value) {
         Ok(inner) => {
             t.insert(section.to_string(), toml::Value::Table(inner));
         }
