@@ -179,3 +179,74 @@ fn a_bridge_killed_with_the_simulator_inside_aborts_the_run_and_says_why() {
     );
     assert!(s["events"].to_string().contains("not started again"), "{s}");
 }
+
+/// The fault matrix (README, "Faults"): one process hit at 2.0 s of the 6 s realtime motion, in
+/// the four ways — SIGKILL, SIGKILL and started again 0.5 s later, SIGSTOP for 50 ms and for 2 s
+/// — each its own run. What must hold in every cell: no limit violation, no reflex, a truthful
+/// status; and per process:
+/// - planner: killed, the plan in force runs out (`aborted: planner`); otherwise it completes;
+/// - shaper, supervisor: the bridge stops the arm safely (a safe stop) every time; killed, the
+///   run is `aborted`; started again or continued, it completes;
+/// - friction, recorder (observers): nothing changes for the arm: completed, no safe stop.
+fn matrix_row(process: &str) {
+    let cells = [
+        ("kill", format!("kill = \"{process}\"\n")),
+        (
+            "restart",
+            format!("kill = \"{process}\"\nrestart_after = 0.5\n"),
+        ),
+        ("stop50", format!("stop = \"{process}\"\nstop_for = 0.05\n")),
+        ("stop2", format!("stop = \"{process}\"\nstop_for = 2.0\n")),
+    ];
+    for (case, fault) in cells {
+        let (out, s, dir) = run(
+            &format!("m-{process}-{case}"),
+            "realtime",
+            &format!("[[faults]]\nat = 2.0\n{fault}"),
+        );
+        let why = || format!("{process} {case}: {}", explain(&out, &dir));
+        assert_safe_and_truthful(&out, &s);
+        let status = s["status"].as_str().expect("status");
+        let safe_stops = s["safe_stops"].as_u64().expect("safe stops");
+        let control = matches!(process, "shaper" | "supervisor");
+        if case == "kill" && (control || process == "planner") {
+            assert!(
+                status.starts_with(&format!("aborted: {process}")),
+                "{status}: {}",
+                why()
+            );
+        } else {
+            assert_eq!(status, "completed", "{}", why());
+        }
+        if control {
+            assert!(safe_stops >= 1, "{}", why());
+        } else {
+            assert_eq!(safe_stops, 0, "{}", why());
+        }
+    }
+}
+
+#[test]
+fn fault_matrix_planner() {
+    matrix_row("planner");
+}
+
+#[test]
+fn fault_matrix_shaper() {
+    matrix_row("shaper");
+}
+
+#[test]
+fn fault_matrix_supervisor() {
+    matrix_row("supervisor");
+}
+
+#[test]
+fn fault_matrix_friction() {
+    matrix_row("friction");
+}
+
+#[test]
+fn fault_matrix_recorder() {
+    matrix_row("recorder");
+}
