@@ -427,4 +427,27 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert!(e.starts_with("sim.q0"), "{e}");
     }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish config files through the process's own loading
+        // path ([stack] and [bridge], each validated): never a panic, a refusal names the
+        // field or the line, and what is accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
+        let render = |(stack, c): &(StackSection, BridgeConfig)| {
+            format!(
+                "{}{}",
+                section_toml("stack", stack),
+                section_toml("bridge", c)
+            )
+        };
+        let base = render(&(StackSection::default(), BridgeConfig::default()));
+        let parse = |t: &str| {
+            parse_config::<BridgeConfig>(t, "bridge", BridgeConfig::validate)
+                .map_err(|e| e.to_string())
+        };
+        let tally = unstuck_testkit::fuzz::check_parser("[bridge]", &base, 4, 3000, parse, render);
+        eprintln!("bridge: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
+    }
 }

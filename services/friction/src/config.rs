@@ -188,4 +188,28 @@ mod tests {
         let c: FrictionConfig = f.section("friction").expect("raw");
         assert_eq!(c.torque_filter, TorqueFilter::Raw);
     }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish config files through the process's own loading
+        // path ([stack] and [friction], each validated): never a panic, a refusal names the
+        // field or the line, and what is accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
+        let render = |(stack, c): &(StackSection, FrictionConfig)| {
+            format!(
+                "{}{}",
+                section_toml("stack", stack),
+                section_toml("friction", c)
+            )
+        };
+        let base = render(&(StackSection::default(), FrictionConfig::default()));
+        let parse = |t: &str| {
+            parse_config::<FrictionConfig>(t, "friction", FrictionConfig::validate)
+                .map_err(|e| e.to_string())
+        };
+        let tally =
+            unstuck_testkit::fuzz::check_parser("[friction]", &base, 5, 3000, parse, render);
+        eprintln!("friction: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
+    }
 }

@@ -250,4 +250,27 @@ mod tests {
         s.dq_margin = [0.5; NJ];
         s.validate().expect("alpha 0.5");
     }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish config files through the process's own loading
+        // path ([stack] and [planner], each validated): never a panic, a refusal names the
+        // field or the line, and what is accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
+        let render = |(stack, c): &(StackSection, PlannerSection)| {
+            format!(
+                "{}{}",
+                section_toml("stack", stack),
+                section_toml("planner", c)
+            )
+        };
+        let base = render(&(StackSection::default(), PlannerSection::default()));
+        let parse = |t: &str| {
+            parse_config::<PlannerSection>(t, "planner", PlannerSection::validate)
+                .map_err(|e| e.to_string())
+        };
+        let tally = unstuck_testkit::fuzz::check_parser("[planner]", &base, 3, 3000, parse, render);
+        eprintln!("planner: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
+    }
 }

@@ -223,4 +223,28 @@ mod tests {
         };
         assert!(c.validate().unwrap_err().starts_with("connect = "));
     }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish config files through the process's own loading
+        // path ([stack] and [recorder], each validated): never a panic, a refusal names the
+        // field or the line, and what is accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
+        let render = |(stack, c): &(StackSection, RecorderConfig)| {
+            format!(
+                "{}{}",
+                section_toml("stack", stack),
+                section_toml("recorder", c)
+            )
+        };
+        let base = render(&(StackSection::default(), RecorderConfig::default()));
+        let parse = |t: &str| {
+            parse_config::<RecorderConfig>(t, "recorder", RecorderConfig::validate)
+                .map_err(|e| e.to_string())
+        };
+        let tally =
+            unstuck_testkit::fuzz::check_parser("[recorder]", &base, 6, 3000, parse, render);
+        eprintln!("recorder: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
+    }
 }

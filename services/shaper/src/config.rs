@@ -352,4 +352,27 @@ mod tests {
             NullspaceProfile::Paper
         );
     }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish config files through the process's own loading
+        // path ([stack] and [shaper], each validated): never a panic, a refusal names the
+        // field or the line, and what is accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
+        let render = |(stack, c): &(StackSection, ShaperConfig)| {
+            format!(
+                "{}{}",
+                section_toml("stack", stack),
+                section_toml("shaper", c)
+            )
+        };
+        let base = render(&(StackSection::default(), ShaperConfig::default()));
+        let parse = |t: &str| {
+            parse_config::<ShaperConfig>(t, "shaper", ShaperConfig::validate)
+                .map_err(|e| e.to_string())
+        };
+        let tally = unstuck_testkit::fuzz::check_parser("[shaper]", &base, 1, 3000, parse, render);
+        eprintln!("shaper: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
+    }
 }

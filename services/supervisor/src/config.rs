@@ -170,4 +170,28 @@ mod tests {
             "state_wait",
         );
     }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish config files through the process's own loading
+        // path ([stack] and [supervisor], each validated): never a panic, a refusal names the
+        // field or the line, and what is accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
+        let render = |(stack, c): &(StackSection, SupervisorConfig)| {
+            format!(
+                "{}{}",
+                section_toml("stack", stack),
+                section_toml("supervisor", c)
+            )
+        };
+        let base = render(&(StackSection::default(), SupervisorConfig::default()));
+        let parse = |t: &str| {
+            parse_config::<SupervisorConfig>(t, "supervisor", SupervisorConfig::validate)
+                .map_err(|e| e.to_string())
+        };
+        let tally =
+            unstuck_testkit::fuzz::check_parser("[supervisor]", &base, 2, 3000, parse, render);
+        eprintln!("supervisor: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
+    }
 }

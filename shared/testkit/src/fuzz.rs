@@ -253,7 +253,7 @@ pub struct Tally {
 /// Runs `parse` on `cases` inputs drawn from `base` (a valid text) with `seed`, and asserts for
 /// every one: `parse` does not panic; a refusal names one of `base`'s keys, an unknown field, or
 /// the line of a TOML syntax error; an accepted value renders (`render`) to a text that parses
-/// to the same value. Returns how many were accepted and refused; the input of a failure is in
+/// to the same value (or, for a NaN a parser leaves unchecked, to the same rendering). Returns how many were accepted and refused; the input of a failure is in
 /// the panic message.
 pub fn check_parser<T: PartialEq + Debug>(
     name: &str,
@@ -266,8 +266,14 @@ pub fn check_parser<T: PartialEq + Debug>(
     let base_table: Table =
         toml::from_str(base).unwrap_or_else(|e| panic!("{name}: the base text: {e}"));
     let names = keys(&base_table);
+    // `UNSTUCK_FUZZ_CASES=N`, `UNSTUCK_FUZZ_SEED=S`: a longer run, or another one, by hand.
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
+    let cases = env("UNSTUCK_FUZZ_CASES").map_or(cases, |n| n as usize);
+    let seed = env("UNSTUCK_FUZZ_SEED").unwrap_or(seed);
     let mut rng = SplitMix64(seed);
     let mut tally = Tally::default();
+    // `UNSTUCK_FUZZ_SHOW=1`: print every refusal (what a user would read).
+    let show = std::env::var_os("UNSTUCK_FUZZ_SHOW").is_some();
     for i in 0..cases {
         let text = case(&mut rng, base, &base_table);
         let what = || format!("{name}, case {i} of seed {seed}:\n---\n{text}\n---");
@@ -279,6 +285,9 @@ pub fn check_parser<T: PartialEq + Debug>(
                     || e.contains("unknown field")
                     || e.contains("line ");
                 assert!(named, "{}: the refusal names no field: {e}", what());
+                if show {
+                    eprintln!("{name} refused: {e}");
+                }
                 tally.refused += 1;
             }
             Ok(v) => {
@@ -289,7 +298,13 @@ pub fn check_parser<T: PartialEq + Debug>(
                         what()
                     )
                 });
-                assert_eq!(back, v, "{}: rendered as\n{again}", what());
+                // The same value, or (a NaN in a section its parser leaves unchecked because
+                // it is not used, e.g. another backend's) the same rendering.
+                assert!(
+                    back == v || render(&back) == again,
+                    "{}: rendered as\n{again}\nread back as {back:?}\nnot {v:?}",
+                    what()
+                );
                 tally.accepted += 1;
             }
         }
