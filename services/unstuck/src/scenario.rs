@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use unstuck_model::{JointVec, LimitKind, Limits, NJ};
 use unstuck_planner::GoalUpdate;
+use unstuck_runtime::config::toml_error;
 use unstuck_runtime::ClockSetting;
 use unstuck_shaper::NullspaceProfile;
 use unstuck_sim::{Push, SimConfig};
@@ -200,9 +201,13 @@ pub const MAX_ALPHA: f64 = 5.0;
 pub const MAX_TF: f64 = 600.0;
 
 impl Scenario {
-    /// Parses scenario TOML and checks every field.
+    /// Parses scenario TOML and checks every field. An error says where: the line of a TOML
+    /// syntax error, the field a value does not fit, the field out of its range.
     pub fn parse(text: &str, limits: &Limits) -> Result<Self> {
-        let s: Scenario = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        let table: toml::Table =
+            toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", toml_error(&e, Some(text))))?;
+        let s = Scenario::deserialize(toml::Value::Table(table))
+            .map_err(|e| anyhow::anyhow!("{}", toml_error(&e, None)))?;
         s.validate(limits)?;
         Ok(s)
     }
@@ -374,7 +379,10 @@ mod tests {
         assert!(err("tf = 5.0\nalfa = 1.0").contains("unknown field `alfa`"));
         assert!(err("tf = 5.0\nq0 = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]").contains("q0: joint 4"));
         assert!(err("tf = 5.0\nnullspace_period = 0.0015").contains("nullspace_period"));
-        assert!(err("tf = 5.0\nloop = \"sideways\"").contains("unknown variant `sideways`"));
+        assert!(err("tf = 5.0\nloop = \"sideways\"").contains("loop: unknown variant `sideways`"));
+        assert!(err("tf = \"5\"").contains("tf: invalid type: string \"5\", expected f64"));
+        assert!(err("tf = 5.0\n[[pushes]]\nstart = []").contains("pushes.start: invalid type"));
+        assert!(err("tf = 5.0\nalpha =").contains("line 3, column 8: "));
         let fault = |body: &str| err(&format!("tf = 5.0\n[[faults]]\nat = 1.0\n{body}"));
         assert!(fault("kill = \"planer\"").contains("faults[0].kill = \"planer\" must be one of"));
         assert!(fault("stop = \"shaper\"").contains("faults[0].stop needs stop_for"));
@@ -396,5 +404,27 @@ mod tests {
         assert!(err("tf = 5.0\ngoal_tolerance_deg = nan")
             .contains("goal_tolerance_deg = NaN deg is outside (0, 180] deg"));
         assert!(Scenario::parse("tf = 5.0", &l).is_err(), "goal is required");
+    }
+
+    #[test]
+    fn fuzzed_scenario_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish scenario files (a push and both kinds of fault):
+        // never a panic, a refusal names the field or the line, and what is accepted reads
+        // back the same from its rendering.
+        let l = Limits::panda();
+        let (_, shipped) = EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == "push-during-motion")
+            .expect("shipped");
+        let text = format!(
+            "{shipped}\n[[faults]]\nat = 2.0\nkill = \"shaper\"\nrestart_after = 0.5\n\
+             [[faults]]\nat = 3.0\nstop = \"recorder\"\nstop_for = 1.0\n"
+        );
+        let render = |s: &Scenario| toml::to_string(s).expect("renders");
+        let base = render(&Scenario::parse(&text, &l).expect("valid"));
+        let parse = |t: &str| Scenario::parse(t, &l).map_err(|e| format!("{e:#}"));
+        let tally = unstuck_testkit::fuzz::check_parser("scenario", &base, 7, 3000, parse, render);
+        eprintln!("scenario: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
     }
 }
