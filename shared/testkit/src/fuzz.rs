@@ -251,8 +251,8 @@ pub struct Tally {
 }
 
 /// Runs `parse` on `cases` inputs drawn from `base` (a valid text) with `seed`, and asserts for
-/// every one: `parse` does not panic; a refusal names one of `base`'s keys, an unknown field, or
-/// the line of a TOML syntax error; an accepted value renders (`render`) to a text that parses
+/// every one: `parse` does not panic; a refusal names one of `base`'s keys (a section's name is
+/// not enough), an unknown field or section, or the line of a TOML syntax error; an accepted value renders (`render`) to a text that parses
 /// to the same value (or, for a NaN a parser leaves unchecked, to the same rendering). Returns how many were accepted and refused; the input of a failure is in
 /// the panic message.
 pub fn check_parser<T: PartialEq + Debug>(
@@ -265,7 +265,11 @@ pub fn check_parser<T: PartialEq + Debug>(
 ) -> Tally {
     let base_table: Table =
         toml::from_str(base).unwrap_or_else(|e| panic!("{name}: the base text: {e}"));
-    let names = keys(&base_table);
+    // A section's name is no field's: `[shaper] invalid type` names none.
+    let names: Vec<String> = keys(&base_table)
+        .into_iter()
+        .filter(|k| !base_table.get(k).is_some_and(Value::is_table))
+        .collect();
     // `UNSTUCK_FUZZ_CASES=N`, `UNSTUCK_FUZZ_SEED=S`: a longer run, or another one, by hand.
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
     let cases = env("UNSTUCK_FUZZ_CASES").map_or(cases, |n| n as usize);
@@ -283,6 +287,8 @@ pub fn check_parser<T: PartialEq + Debug>(
             Err(e) => {
                 let named = names.iter().any(|k| names_word(&e, k))
                     || e.contains("unknown field")
+                    || e.contains("unknown section")
+                    || e.contains("must be a [section]")
                     || e.contains("line ");
                 assert!(named, "{}: the refusal names no field: {e}", what());
                 if show {
@@ -331,7 +337,7 @@ mod tests {
         let parse = |t: &str| -> Result<Table, String> {
             let t: Table = toml::from_str(t).map_err(|e| format!("line {e}"))?;
             if t.values().any(|v| v.as_float().is_some_and(f64::is_nan)) {
-                return Err("c: NaN (not equal to itself, so it cannot read back the same)".into());
+                return Err("b: a NaN (not equal to itself: it cannot read back the same)".into());
             }
             match t.get("a") {
                 Some(Value::Float(x)) if x.is_finite() => Ok(t),

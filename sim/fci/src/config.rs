@@ -124,10 +124,23 @@ impl FciConfig {
         let Some(section) = table.get("fci") else {
             return Ok(FciConfig::default());
         };
-        let section_text =
-            toml::to_string(section).map_err(|e| InputError::new(origin, format!("[fci]: {e}")))?;
-        toml::from_str::<FciConfig>(&section_text)
-            .map_err(|e| InputError::new(format!("{origin} [fci]"), e.message().to_string()))
+        if !section.is_table() {
+            return Err(InputError::new(origin, "`fci` must be a [section]"));
+        }
+        FciConfig::deserialize(section.clone()).map_err(|e| {
+            // toml names the field's path when it deserialises a table ("in `sim.q0`").
+            let shown = e.to_string();
+            let path = shown.lines().find_map(|l| {
+                l.trim()
+                    .strip_prefix("in `")
+                    .and_then(|p| p.strip_suffix('`'))
+            });
+            let name = match path {
+                Some(p) => format!("{origin} [fci] {p}"),
+                None => format!("{origin} [fci]"),
+            };
+            InputError::new(name, e.message().to_string())
+        })
     }
 
     /// Reads a config file's `[fci]` section.
@@ -215,6 +228,8 @@ mod tests {
         assert!(e.problem.contains("fast"), "{e}");
         let e = FciConfig::from_toml("[fci]\nbogus = 1\n", "f").unwrap_err();
         assert!(e.problem.contains("bogus"), "{e}");
+        let e = FciConfig::from_toml("[fci.sim]\nseed = \"x\"\n", "f").unwrap_err();
+        assert_eq!(e.name, "f [fci] sim.seed", "{e}");
         let c = FciConfig::from_toml("[fci]\nlockstep_timeout = -1.0\n", "f").unwrap();
         assert_eq!(c.validate().unwrap_err().name, "fci.lockstep_timeout");
         let c = FciConfig::from_toml("[fci.sim]\nsubsteps = 0\n", "f").unwrap();
@@ -223,6 +238,23 @@ mod tests {
         assert_eq!(c.validate().unwrap_err().name, "fci.address");
         let c = FciConfig::from_toml("[other]\nx = 1\n", "f").unwrap();
         assert_eq!(c, FciConfig::default());
+    }
+
+    #[test]
+    fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
+        // Random bytes, damaged and valid-ish `[fci]` sections: never a panic, a refusal names
+        // the field or the line, and what is accepted reads back the same from its rendering.
+        let parse = |t: &str| {
+            let c = FciConfig::from_toml(t, "config")?;
+            c.validate()?;
+            Ok::<_, InputError>(c)
+        };
+        let parse = |t: &str| parse(t).map_err(|e| e.to_string());
+        let base = FciConfig::default().to_toml();
+        let tally =
+            unstuck_testkit::fuzz::check_parser("[fci]", &base, 8, 3000, parse, |c| c.to_toml());
+        eprintln!("fci: {tally:?}");
+        assert!(tally.accepted > 100 && tally.refused > 100, "{tally:?}");
     }
 
     #[test]
