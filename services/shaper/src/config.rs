@@ -356,20 +356,30 @@ mod tests {
     #[test]
     fn fuzzed_config_files_are_refused_by_name_or_read_back_the_same() {
         // Random bytes, damaged and valid-ish config files through the process's own loading
-        // path ([stack] and [shaper], each validated): never a panic, a refusal names the
-        // field or the line, and what is accepted reads back the same from its rendering.
-        use unstuck_runtime::config::{parse_config, section_toml, StackSection};
-        let render = |(stack, c): &(StackSection, ShaperConfig)| {
+        // path ([stack], [shaper] and, the shaper being a loop stage, [runtime], each
+        // validated): never a panic, a refusal names the field or the line, and what is
+        // accepted reads back the same from its rendering.
+        use unstuck_runtime::config::{parse_config, section_toml, ConfigFile, StackSection};
+        use unstuck_runtime::RuntimeSection;
+        type Loaded = (StackSection, ShaperConfig, RuntimeSection);
+        let render = |(stack, c, r): &Loaded| {
             format!(
-                "{}{}",
+                "{}{}{}",
                 section_toml("stack", stack),
-                section_toml("shaper", c)
+                section_toml("shaper", c),
+                section_toml("runtime", r)
             )
         };
-        let base = render(&(StackSection::default(), ShaperConfig::default()));
-        let parse = |t: &str| {
-            parse_config::<ShaperConfig>(t, "shaper", ShaperConfig::validate)
-                .map_err(|e| e.to_string())
+        let base = render(&Default::default());
+        let parse = |t: &str| -> Result<Loaded, String> {
+            let (stack, c) = parse_config::<ShaperConfig>(t, "shaper", ShaperConfig::validate)
+                .map_err(|e| e.to_string())?;
+            // What `unstuck_runtime::cli::load_runtime` does with the file.
+            let file = ConfigFile::parse(t, None).map_err(|e| e.to_string())?;
+            let r: RuntimeSection = file.section("runtime").map_err(|e| e.to_string())?;
+            r.validate()
+                .map_err(|d| file.invalid("runtime", d).to_string())?;
+            Ok((stack, c, r))
         };
         let tally = unstuck_testkit::fuzz::check_parser("[shaper]", &base, 1, 3000, parse, render);
         eprintln!("shaper: {tally:?}");
