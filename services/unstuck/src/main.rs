@@ -25,6 +25,7 @@ mod model_cmd;
 mod plan_cmd;
 mod run_cmd;
 mod scenario;
+mod soak;
 mod status_cmd;
 mod summary;
 

@@ -495,6 +495,24 @@ pub fn run_config(
     Ok(t)
 }
 
+/// A soak's report from what the run observed.
+fn unstuck_summary_soak(
+    panda: &Panda,
+    observed: &Observed,
+    goals: &[(u64, [f64; NJ], f64)],
+    outcome: &Outcome,
+    scenario: &Scenario,
+) -> crate::summary::SoakReport {
+    crate::summary::SoakReport::new(
+        panda,
+        observed,
+        goals,
+        &outcome.soak_refused,
+        (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
+        outcome.sampler.summary(),
+    )
+}
+
 /// One process of the stack, as the launcher runs it.
 #[derive(Debug)]
 struct Proc {
@@ -847,7 +865,17 @@ pub fn run(args: &RunArgs) -> Result<()> {
         return print_default_config(&dir);
     }
     let panda = Panda::from_embedded()?;
-    let scenario = Scenario::load(&args.scenario, panda.limits())?;
+    let mut scenario = Scenario::load(&args.scenario, panda.limits())?;
+    // A soak's goals, pushes and faults, drawn once from the seed.
+    let soak_goals = match &scenario.soak {
+        Some(soak) => {
+            let plan = crate::soak::schedule(soak, scenario.tf, panda.limits(), scenario.seed);
+            scenario.pushes.extend(plan.pushes);
+            scenario.faults.extend(plan.faults);
+            plan.goals
+        }
+        None => vec![],
+    };
     let user =
         ConfigFile::read(args.config.as_deref()).map_err(|e| anyhow::anyhow!("--config: {e}"))?;
     let user_table: toml::Table = match &args.config {
@@ -1002,6 +1030,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut observed = Observed::with_capacity((scenario.duration() / 1e-3) as usize + 16);
     let outcome = drive(
         &scenario,
+        &soak_goals,
         args.restart,
         robot.backend != BackendArg::Sim,
         &mut procs,
@@ -1129,7 +1158,18 @@ pub fn run(args: &RunArgs) -> Result<()> {
             ),
         }
     };
-    let summary = Summary::new(&panda, &report, ctx);
+    let mut summary = Summary::new(&panda, &report, ctx);
+    if scenario.soak.is_some() {
+        let mut goals = vec![(1, scenario.goal, scenario.tf)];
+        goals.extend(soak_goals.iter().map(|g| (g.id, g.q_f, g.t_f)));
+        let soak = unstuck_summary_soak(&panda, &observed, &goals, &outcome, &scenario);
+        outcome.sampler.write(&run_dir.join("resources.csv"))?;
+        // The run's own status (a process lost, the bridge's end) stands; otherwise the goals.
+        if summary.status == "completed" || summary.status == "goal not reached" {
+            summary.status = soak.status();
+        }
+        summary.soak = Some(soak);
+    }
     summary.print_human();
     if clock == ClockArg::Realtime {
         out!("priority        {}", priority_line(&procs, priority_off));
@@ -1212,6 +1252,10 @@ impl Tally<'_> {
 #[derive(Debug, Default)]
 struct Outcome {
     status: String,
+    /// A soak's goals the planner refused: (id, reason).
+    soak_refused: Vec<(u64, String)>,
+    /// A soak's process samples.
+    sampler: crate::soak::Sampler,
     report: Option<RunReport>,
     planner: Option<PlannerStatus>,
     plan_misses: u64,
@@ -1238,6 +1282,7 @@ fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
 #[allow(clippy::too_many_arguments)]
 fn drive(
     scenario: &Scenario,
+    soak_goals: &[crate::soak::SoakGoal],
     restart: Restart,
     robot_outlives_bridge: bool,
     procs: &mut [Proc],
@@ -1284,8 +1329,34 @@ fn drive(
         })
         .collect();
     let mut now = 0.0f64;
+    let mut next_goal = 0;
     let limit = Instant::now() + Duration::from_secs_f64(scenario.duration() * 20.0 + 120.0);
     loop {
+        // A soak's next goal, when its time has come.
+        if let Some(g) = soak_goals.get(next_goal).filter(|g| now >= g.send_at) {
+            next_goal += 1;
+            let req = GoalRequest {
+                id: g.id,
+                q_f: g.q_f,
+                t_f: g.t_f,
+            };
+            match goals.request(&req, Duration::from_secs(5))? {
+                Some(r) if r.goal_status()? == GoalStatus::Accepted => {}
+                Some(r) => out.soak_refused.push((g.id, r.reason.as_str().to_string())),
+                None => out
+                    .soak_refused
+                    .push((g.id, "the planner did not answer within 5 s".into())),
+            }
+        }
+        if scenario.soak.is_some() {
+            let running: Vec<(&str, u32, Option<f64>)> = others
+                .iter()
+                .chain(std::iter::once(&*bridge))
+                .filter(|p| p.child.is_some())
+                .map(|p| (p.name, p.pid, cpu_seconds(p.pid)))
+                .collect();
+            out.sampler.maybe_sample(now, &running);
+        }
         obs.reports.wait(Duration::from_millis(10))?;
         drain(obs.reports, |r| out.report = Some(r))?;
         drain(obs.events, |e| {

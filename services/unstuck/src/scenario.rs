@@ -80,6 +80,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("bench-60s", include_str!("../scenarios/bench-60s.toml")),
     ("hold-pose", include_str!("../scenarios/hold-pose.toml")),
     ("reach-3s", include_str!("../scenarios/reach-3s.toml")),
+    ("soak", include_str!("../scenarios/soak.toml")),
 ];
 
 /// The scenario `unstuck run` runs with no arguments.
@@ -155,6 +156,10 @@ pub struct Scenario {
     /// … and within this rotation of it (deg).
     #[serde(default = "default_tolerance_deg")]
     pub goal_tolerance_deg: f64,
+    /// A soak: random goals, pushes and faults after `goal` for a given stack time
+    /// ([`crate::soak`]).
+    #[serde(default)]
+    pub soak: Option<crate::soak::Soak>,
 }
 
 /// Default `goal_tolerance_mm`: the shipped closed-loop scenarios end 0.1–0.3 mm from the goal.
@@ -275,6 +280,9 @@ impl Scenario {
                 self.goal_tolerance_mm
             );
         }
+        if let Some(soak) = &self.soak {
+            soak.validate()?;
+        }
         if !(self.goal_tolerance_deg > 0.0 && self.goal_tolerance_deg <= 180.0) {
             bail!(
                 "goal_tolerance_deg = {} deg is outside (0, 180] deg",
@@ -328,7 +336,10 @@ impl Scenario {
 
     /// Total simulated time of a run (s): T_F plus the settling time.
     pub fn duration(&self) -> f64 {
-        self.tf + self.settle
+        match &self.soak {
+            Some(s) => s.duration.max(self.tf) + self.settle,
+            None => self.tf + self.settle,
+        }
     }
 }
 

@@ -283,6 +283,113 @@ pub struct Summary {
     /// elsewhere (Nm; the paper's Fig. 8); null where a joint had too few samples.
     pub friction_sigma_near_zero_nm: Option<[Option<f64>; NJ]>,
     pub friction_sigma_elsewhere_nm: Option<[Option<f64>; NJ]>,
+    /// A soak's goals and resources (`[soak]` scenarios only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub soak: Option<SoakReport>,
+}
+
+/// What a soak did: every goal's outcome, and every process's memory and CPU.
+#[derive(Debug, Clone, Serialize)]
+pub struct SoakReport {
+    pub goals: Vec<crate::soak::GoalOutcome>,
+    pub reached: usize,
+    pub refused: usize,
+    pub not_reached: usize,
+    pub resources: Vec<crate::soak::ResourceSummary>,
+}
+
+impl SoakReport {
+    /// Judges every goal (the scenario's first, then the soak's: `(id, q_f, t_f)`) at its T_F
+    /// from the observed states, or by the planner's refusal.
+    pub fn new(
+        panda: &Panda,
+        observed: &Observed,
+        goals: &[(u64, [f64; NJ], f64)],
+        refused: &[(u64, String)],
+        tolerance: (f64, f64),
+        resources: Vec<crate::soak::ResourceSummary>,
+    ) -> Self {
+        let goals: Vec<crate::soak::GoalOutcome> = goals
+            .iter()
+            .map(|&(id, q_f, t_f)| {
+                if let Some((_, why)) = refused.iter().find(|(r, _)| *r == id) {
+                    return crate::soak::GoalOutcome {
+                        id,
+                        t_f,
+                        outcome: format!("refused: {why}"),
+                        error_mm: None,
+                    };
+                }
+                match observed.q_at_or_after((t_f / TICK).round() as u64) {
+                    Some((_, q)) => {
+                        let (mm, deg) = pose_error(panda, &q, &q_f);
+                        let ok = mm <= tolerance.0 && deg <= tolerance.1;
+                        crate::soak::GoalOutcome {
+                            id,
+                            t_f,
+                            outcome: if ok { "reached" } else { "not reached" }.into(),
+                            error_mm: Some(mm),
+                        }
+                    }
+                    None => crate::soak::GoalOutcome {
+                        id,
+                        t_f,
+                        outcome: "not reached (no state seen at its T_F)".into(),
+                        error_mm: None,
+                    },
+                }
+            })
+            .collect();
+        let count = |p: &dyn Fn(&str) -> bool| goals.iter().filter(|g| p(&g.outcome)).count();
+        SoakReport {
+            reached: count(&|o| o == "reached"),
+            refused: count(&|o| o.starts_with("refused")),
+            not_reached: count(&|o| o.starts_with("not reached")),
+            goals,
+            resources,
+        }
+    }
+
+    /// The soak's status: `completed` when every goal was reached or refused with a reason.
+    pub fn status(&self) -> String {
+        if self.not_reached == 0 {
+            "completed".into()
+        } else {
+            let ids: Vec<String> = self
+                .goals
+                .iter()
+                .filter(|g| g.outcome.starts_with("not reached"))
+                .map(|g| g.id.to_string())
+                .collect();
+            format!(
+                "goals not reached: {} of {} (ids {})",
+                self.not_reached,
+                self.goals.len(),
+                ids.join(", ")
+            )
+        }
+    }
+
+    fn print_human(&self) {
+        out!(
+            "soak goals      {} reached, {} refused, {} not reached (of {})",
+            self.reached,
+            self.refused,
+            self.not_reached,
+            self.goals.len()
+        );
+        for r in &self.resources {
+            out!(
+                "resources       {:<10} RSS {:>7} kB after 10 s, {:>7} kB at the end (max {:>7})   CPU {:.1} s ({:.0} % of a core)",
+                r.process,
+                r.rss_first_kb,
+                r.rss_last_kb,
+                r.rss_max_kb,
+                r.cpu_s,
+                100.0 * r.cpu_share
+            );
+        }
+    }
 }
 
 /// Whether a run reached its goal: the end-effector pose of the measured state at T_F (the
@@ -448,6 +555,7 @@ impl Summary {
             viewer: ctx.viewer,
             friction_sigma_near_zero_nm: ctx.friction_near_zero,
             friction_sigma_elsewhere_nm: ctx.friction_elsewhere,
+            soak: None,
         }
     }
 
@@ -578,6 +686,9 @@ impl Summary {
                     p.log
                 );
             }
+        }
+        if let Some(soak) = &self.soak {
+            soak.print_human();
         }
         out!("run files       {}", self.run_dir);
         if let Some(r) = &self.recording {
