@@ -11,7 +11,7 @@ use unstuck_msgs::{
 use crate::backend::{Backend, BackendCommand, BackendError, BackendMode, BackendState};
 use crate::config::BridgeConfig;
 use crate::report::{Applied, RunStats};
-use crate::safe_stop::{position_guard, rate_limit, SafeStop};
+use crate::safe_stop::{position_guard, rate_limit, start_limit, SafeStop};
 
 /// Share of jerk_max · 1 ms the accelerations of [`Policy::gap_tolerant_commands`] stay within
 /// (rounding margin of the robot's check).
@@ -101,6 +101,48 @@ pub struct Policy {
     /// The robot was found in a reflex left by the bridge before (its commands stopped): it is
     /// recovered once, whatever `auto_recover` says.
     recover_left_over: bool,
+}
+
+/// A torque command may push a joint the way it moves only while it is slower than this share
+/// of q̇_max …
+const TORQUE_SPEED_SHARE: f64 = 0.8;
+
+/// Room (rad) a torque command leaves before the position limit ahead of a joint it pushes.
+const TORQUE_ROOM: f64 = 0.1;
+
+/// … and farther from the position limit ahead than [`TORQUE_ROOM`] plus twice what it needs
+/// to stop at half of q̈_max: the torque interface has no motion generator to keep the robot
+/// within its limits, and a joint pushed past them cannot be taken over by a velocity command
+/// without a reflex. The supervisor's gate stops pushing earlier (its admittance speed brake
+/// and brake zone); this refuses torque commands from elsewhere (a second publisher racing
+/// it), with room left for what the last one accelerated.
+fn torque_guard(robot: &BackendState, tau: &JointVec, limits: &Limits) -> Result<(), MsgError> {
+    for i in 0..NJ {
+        let (v, t) = (robot.dq[i], tau[i]);
+        if t == 0.0 {
+            continue;
+        }
+        // The limit the torque pushes towards, and the joint's speed towards it.
+        let (room, towards) = if t > 0.0 {
+            (limits.q_max[i] - robot.q[i], v.max(0.0))
+        } else {
+            (robot.q[i] - limits.q_min[i], (-v).max(0.0))
+        };
+        let stop = 2.0 * towards * towards / limits.ddq_max[i] + TORQUE_ROOM;
+        let max = TORQUE_SPEED_SHARE * limits.dq_max[i];
+        if towards > max || room < stop {
+            return Err(MsgError::Invalid {
+                msg: "command",
+                field: "values (torque)",
+                detail: format!(
+                    "joint {} torque {t} Nm pushes it towards its limit {room:.3} rad away at \
+                     {v:.3} rad/s (at most {max:.3} rad/s, with {stop:.3} rad of room)",
+                    i + 1
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 impl<B: Backend> Bridge<B> {
@@ -383,11 +425,14 @@ impl Policy {
                     detail: "torque commands need a torque interface; this robot backend drives a joint-velocity motion only".to_string(),
                 })
             }
-            CommandKind::Torque => (
-                LimitKind::Torque,
-                v + self.robot.gravity,
-                "values + gravity (torque)",
-            ),
+            CommandKind::Torque => {
+                torque_guard(&self.robot, &v, &self.limits)?;
+                (
+                    LimitKind::Torque,
+                    v + self.robot.gravity,
+                    "values + gravity (torque)",
+                )
+            }
         };
         self.limits.check(kind, &checked, 0.0).map_err(|e| {
             let j = e.joint;
@@ -529,6 +574,15 @@ impl Policy {
                         self.handover = HANDOVER_CLEAN;
                     } else {
                         self.handover = self.handover.saturating_sub(1);
+                    }
+                    BackendCommand::Velocity(v)
+                }
+                // A motion after the torque interface starts from the measured velocity.
+                Ok(CommandKind::Velocity) if self.last_applied == Applied::Torque => {
+                    self.handover = 0;
+                    let (v, changed) = start_limit(&bs.dq, &values, &self.limits);
+                    if changed && !guarded && self.safe_stop.is_none() {
+                        self.stats.on_rate_limited();
                     }
                     BackendCommand::Velocity(v)
                 }
@@ -744,6 +798,33 @@ mod tests {
 
     fn velocity(tick: u64, v: f64) -> CommandMsg {
         CommandMsg::velocity(tick, [v; NJ])
+    }
+
+    #[test]
+    fn a_torque_that_would_push_a_joint_past_its_limits_is_refused() {
+        let b = bridge(ClockMode::Lockstep, BridgeConfig::default());
+        let l = b.limits();
+        let mut robot = *b.robot();
+        let push = |j: usize, t: f64| JointVec::from_fn(|i, _| if i == j { t } else { 0.0 });
+        assert!(
+            torque_guard(&robot, &push(3, 30.0), &l).is_ok(),
+            "far from any limit"
+        );
+        // Joint 4 5 cm below its upper limit and at rest: pushed up, refused; down, taken.
+        robot.q[3] = l.q_max[3] - 0.05;
+        let e = torque_guard(&robot, &push(3, 30.0), &l)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("command.values (torque): joint 4 torque 30 Nm"),
+            "{e}"
+        );
+        assert!(torque_guard(&robot, &push(3, -30.0), &l).is_ok());
+        // Fast towards the lower limit, far from it: pushed faster, refused; braked, taken.
+        robot.q[3] = -1.5;
+        robot.dq[3] = -0.9 * l.dq_max[3];
+        assert!(torque_guard(&robot, &push(3, -1.0), &l).is_err());
+        assert!(torque_guard(&robot, &push(3, 1.0), &l).is_ok());
     }
 
     #[test]

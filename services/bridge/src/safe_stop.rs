@@ -231,6 +231,31 @@ pub fn position_guard(
     (out, changed)
 }
 
+/// Share of q̈_max·Δ by which a clamped first velocity command of a motion differs from the
+/// measured velocity; the rest is room for the velocity sensor's noise.
+pub const MOTION_START_SCALE: f64 = 0.7;
+
+/// Limits the first velocity command of a motion — after the torque interface, when the robot
+/// starts its motion generator from the measured velocity `dq` — that is further than
+/// q̈_max·Δ from it (the robot's velocity-discontinuity reflex) to within
+/// [`MOTION_START_SCALE`]·q̈_max·Δ of it. A command the robot would take (the supervisor's
+/// first after admittance) passes unchanged; one computed for another motion (from a second
+/// publisher racing it with torque commands) does not. Returns the command and whether it
+/// changed.
+pub fn start_limit(dq: &JointVec, target: &JointVec, limits: &Limits) -> (JointVec, bool) {
+    let mut out = *target;
+    let mut changed = false;
+    for i in 0..NJ {
+        let reach = limits.ddq_max[i] * DT;
+        if (target[i] - dq[i]).abs() > reach {
+            let step = MOTION_START_SCALE * reach;
+            out[i] = target[i].clamp(dq[i] - step, dq[i] + step);
+            changed = true;
+        }
+    }
+    (out, changed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -420,6 +445,24 @@ mod tests {
         let t = JointVec::from(l.dq_max);
         assert_eq!(position_guard(&q, &q, &t, &l), (t, false));
         assert_eq!(position_guard(&q, &q, &(-t), &l), (-t, false));
+    }
+
+    #[test]
+    fn a_motion_starts_from_the_measured_velocity() {
+        let l = Limits::panda();
+        let dq = JointVec::from_element(0.3);
+        // Within q̈_max·Δ: the robot takes it, unchanged.
+        let near = dq + JointVec::from_element(7e-3);
+        assert_eq!(start_limit(&dq, &near, &l), (near, false));
+        let (v, changed) = start_limit(&dq, &JointVec::zeros(), &l);
+        assert!(changed);
+        for i in 0..NJ {
+            let ddq = (v[i] - dq[i]) / DT;
+            assert!(
+                ddq.abs() <= MOTION_START_SCALE * l.ddq_max[i] * (1.0 + 1e-9),
+                "{ddq}"
+            );
+        }
     }
 
     #[test]
