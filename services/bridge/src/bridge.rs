@@ -2,7 +2,7 @@
 //! command, the last one, or the safe stop), the state message, events and the run report.
 //! [`crate::service`] moves messages between this and shared memory and owns the waiting.
 
-use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_model::{JointVec, LimitKind, Limits, Panda, NJ};
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, ClockMode, CommandKind, CommandMsg, MsgError, PlannerStatus,
     RobotModeCode, RunReport, StateMsg, Text, NO_TICK, PROTOCOL_VERSION, TICK,
@@ -94,6 +94,8 @@ pub struct Policy {
     /// The command tick [`Policy::decide`] chose (`NO_TICK`: none), for the state it produces.
     applied_tick: u64,
     stats: RunStats,
+    /// The robot's model, for what a torque command does to every joint ([`torque_guard`]).
+    panda: Option<Panda>,
     counts: [u64; 7],
     events: [Option<BridgeEvent>; EVENT_QUEUE],
     /// This bridge's session ([`StateMsg::session`]); 0 until [`Policy::start_session`].
@@ -103,40 +105,52 @@ pub struct Policy {
     recover_left_over: bool,
 }
 
-/// A torque command may push a joint the way it moves only while it is slower than this share
-/// of q̇_max …
+/// A torque command may leave a joint, one tick later, moving the way it moves faster than
+/// this share of q̇_max only to slow it down …
 const TORQUE_SPEED_SHARE: f64 = 0.8;
 
-/// Room (rad) a torque command leaves before the position limit ahead of a joint it pushes.
+/// … and closer to the position limit ahead than this (rad) plus twice what it needs to stop at
+/// half of q̈_max only to slow it down: the torque interface has no motion generator to keep
+/// the robot within its limits, and a joint pushed past them cannot be taken over by a
+/// velocity command without a reflex.
 const TORQUE_ROOM: f64 = 0.1;
 
-/// … and farther from the position limit ahead than [`TORQUE_ROOM`] plus twice what it needs
-/// to stop at half of q̈_max: the torque interface has no motion generator to keep the robot
-/// within its limits, and a joint pushed past them cannot be taken over by a velocity command
-/// without a reflex. The supervisor's gate stops pushing earlier (its admittance speed brake
-/// and brake zone); this refuses torque commands from elsewhere (a second publisher racing
-/// it), with room left for what the last one accelerated.
-fn torque_guard(robot: &BackendState, tau: &JointVec, limits: &Limits) -> Result<(), MsgError> {
+/// Refuses a torque command (without gravity) that, by the velocity it gives every joint one
+/// tick later (q̇ + M(q)⁻¹ τ Δ: a torque on one joint moves the others too), would drive a
+/// joint too fast or too close to a limit ([`TORQUE_SPEED_SHARE`], [`TORQUE_ROOM`]). The
+/// supervisor's gate stops pushing far earlier (its admittance speed brake, brake zone and
+/// position margin); this is for torque commands from elsewhere (a second publisher racing
+/// it). Without a model (`panda`) the torque's own joint is judged by its velocity alone.
+fn torque_guard(
+    robot: &BackendState,
+    tau: &JointVec,
+    limits: &Limits,
+    panda: Option<&Panda>,
+) -> Result<(), MsgError> {
+    let accel = panda
+        .and_then(|p| p.mass_matrix(&robot.q).try_inverse())
+        .map_or(JointVec::zeros(), |m_inv| m_inv * tau);
     for i in 0..NJ {
-        let (v, t) = (robot.dq[i], tau[i]);
-        if t == 0.0 {
+        let v = robot.dq[i];
+        let next = v + accel[i] * TICK;
+        // Slowing down (or at rest and staying so) is always allowed.
+        if next == 0.0 || (next * v > 0.0 && next.abs() < v.abs()) {
             continue;
         }
-        // The limit the torque pushes towards, and the joint's speed towards it.
-        let (room, towards) = if t > 0.0 {
-            (limits.q_max[i] - robot.q[i], v.max(0.0))
+        let (room, speed) = if next > 0.0 {
+            (limits.q_max[i] - robot.q[i], next)
         } else {
-            (robot.q[i] - limits.q_min[i], (-v).max(0.0))
+            (robot.q[i] - limits.q_min[i], -next)
         };
-        let stop = 2.0 * towards * towards / limits.ddq_max[i] + TORQUE_ROOM;
+        let stop = 2.0 * speed * speed / limits.ddq_max[i] + TORQUE_ROOM;
         let max = TORQUE_SPEED_SHARE * limits.dq_max[i];
-        if towards > max || room < stop {
+        if speed > max || room < stop {
             return Err(MsgError::Invalid {
                 msg: "command",
                 field: "values (torque)",
                 detail: format!(
-                    "joint {} torque {t} Nm pushes it towards its limit {room:.3} rad away at \
-                     {v:.3} rad/s (at most {max:.3} rad/s, with {stop:.3} rad of room)",
+                    "joint {} would move at {next:.3} rad/s (now {v:.3}) towards its limit \
+                     {room:.3} rad away (at most {max:.3} rad/s, with {stop:.3} rad of room)",
                     i + 1
                 ),
             });
@@ -217,6 +231,7 @@ impl Policy {
             robot_clock: false,
             command_limits: limits,
             stats: RunStats::new(limits, config.exposure_window),
+            panda: Panda::from_embedded().ok(),
             counts: [0; 7],
             events: [None; EVENT_QUEUE],
             session: 0,
@@ -426,7 +441,7 @@ impl Policy {
                 })
             }
             CommandKind::Torque => {
-                torque_guard(&self.robot, &v, &self.limits)?;
+                torque_guard(&self.robot, &v, &self.limits, self.panda.as_ref())?;
                 (
                     LimitKind::Torque,
                     v + self.robot.gravity,
@@ -805,26 +820,30 @@ mod tests {
         let b = bridge(ClockMode::Lockstep, BridgeConfig::default());
         let l = b.limits();
         let mut robot = *b.robot();
+        let panda = Panda::from_embedded().expect("model");
+        let model = Some(&panda);
         let push = |j: usize, t: f64| JointVec::from_fn(|i, _| if i == j { t } else { 0.0 });
         assert!(
-            torque_guard(&robot, &push(3, 30.0), &l).is_ok(),
+            torque_guard(&robot, &push(3, 30.0), &l, model).is_ok(),
             "far from any limit"
         );
         // Joint 4 5 cm below its upper limit and at rest: pushed up, refused; down, taken.
         robot.q[3] = l.q_max[3] - 0.05;
-        let e = torque_guard(&robot, &push(3, 30.0), &l)
+        let e = torque_guard(&robot, &push(3, 30.0), &l, model)
             .unwrap_err()
             .to_string();
         assert!(
-            e.starts_with("command.values (torque): joint 4 torque 30 Nm"),
+            e.starts_with("command.values (torque): joint 4 would move at"),
             "{e}"
         );
-        assert!(torque_guard(&robot, &push(3, -30.0), &l).is_ok());
+        assert!(torque_guard(&robot, &push(3, -30.0), &l, model).is_ok());
         // Fast towards the lower limit, far from it: pushed faster, refused; braked, taken.
         robot.q[3] = -1.5;
         robot.dq[3] = -0.9 * l.dq_max[3];
-        assert!(torque_guard(&robot, &push(3, -1.0), &l).is_err());
-        assert!(torque_guard(&robot, &push(3, 1.0), &l).is_ok());
+        assert!(torque_guard(&robot, &push(3, -1.0), &l, model).is_err());
+        assert!(torque_guard(&robot, &push(3, 1.0), &l, model).is_ok());
+        // That fast without torque (coasting on what the others did to it): refused too.
+        assert!(torque_guard(&robot, &JointVec::zeros(), &l, model).is_err());
     }
 
     #[test]
