@@ -114,8 +114,9 @@ struct BenchReport {
     ratio_p99: f64,
 }
 
-/// SplitMix64: a small, seeded, deterministic generator (no dependency needed).
-struct SplitMix64(u64);
+/// SplitMix64: a small, seeded, deterministic generator (no dependency needed), for the
+/// benches' draws and the soak's schedule.
+pub(crate) struct SplitMix64(pub(crate) u64);
 
 impl SplitMix64 {
     fn next_u64(&mut self) -> u64 {
@@ -127,7 +128,7 @@ impl SplitMix64 {
     }
 
     /// Uniform in `[lo, hi)`.
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 

@@ -866,16 +866,6 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     let panda = Panda::from_embedded()?;
     let mut scenario = Scenario::load(&args.scenario, panda.limits())?;
-    // A soak's goals, pushes and faults, drawn once from the seed.
-    let soak_goals = match &scenario.soak {
-        Some(soak) => {
-            let plan = crate::soak::schedule(soak, scenario.tf, panda.limits(), scenario.seed);
-            scenario.pushes.extend(plan.pushes);
-            scenario.faults.extend(plan.faults);
-            plan.goals
-        }
-        None => vec![],
-    };
     let user =
         ConfigFile::read(args.config.as_deref()).map_err(|e| anyhow::anyhow!("--config: {e}"))?;
     let user_table: toml::Table = match &args.config {
@@ -902,6 +892,22 @@ pub fn run(args: &RunArgs) -> Result<()> {
             .clock
             .or(scenario.clock.map(from_setting))
             .unwrap_or(from_setting(stack.clock)),
+    };
+    // A soak's goals, pushes and faults, drawn once from the seed.
+    let soak_goals = match &scenario.soak {
+        Some(soak) => {
+            let plan = crate::soak::schedule(
+                soak,
+                scenario.tf,
+                panda.limits(),
+                scenario.seed,
+                clock == ClockArg::Lockstep,
+            );
+            scenario.pushes.extend(plan.pushes);
+            scenario.faults.extend(plan.faults);
+            plan.goals
+        }
+        None => vec![],
     };
     let recorder = !args.no_record || args.connect.is_some();
     let names: Vec<&'static str> = PROCESSES

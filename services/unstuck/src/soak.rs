@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
 use unstuck_sim::Push;
 
+use crate::bench_cmd::SplitMix64;
 use crate::scenario::Fault;
 
 /// `[soak]`.
@@ -105,23 +106,16 @@ pub struct Schedule {
     pub faults: Vec<Fault>,
 }
 
-struct SplitMix64(u64);
-impl SplitMix64 {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn uniform(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-}
-
-/// Draws the soak's goals, pushes and faults after the first goal (ending at `first_tf`).
-pub fn schedule(soak: &Soak, first_tf: f64, limits: &Limits, seed: u64) -> Schedule {
+/// Draws the soak's goals, pushes and faults after the first goal (ending at `first_tf`). In
+/// `lockstep` the faults are stalls only: a killed control process stops the clock, and a
+/// restart counted in stack time would never come.
+pub fn schedule(
+    soak: &Soak,
+    first_tf: f64,
+    limits: &Limits,
+    seed: u64,
+    lockstep: bool,
+) -> Schedule {
     let mut rng = SplitMix64(seed ^ 0x5eed_50a4);
     let mut s = Schedule {
         goals: vec![],
@@ -153,8 +147,12 @@ pub fn schedule(soak: &Soak, first_tf: f64, limits: &Limits, seed: u64) -> Sched
     // A push or a fault lands in one motion in `every` s on average: each motion draws one
     // with probability (its length)/every.
     for &(a, b) in &motions[1..] {
-        if soak.push_every > 0.0 && rng.next() < (b - a) / soak.push_every {
-            let side = if rng.next() < 0.5 { -1.0 } else { 1.0 };
+        if soak.push_every > 0.0 && rng.uniform(0.0, 1.0) < (b - a) / soak.push_every {
+            let side = if rng.uniform(0.0, 1.0) < 0.5 {
+                -1.0
+            } else {
+                1.0
+            };
             s.pushes.push(Push {
                 start: a + 0.6 * (b - a),
                 duration: 0.6,
@@ -163,10 +161,11 @@ pub fn schedule(soak: &Soak, first_tf: f64, limits: &Limits, seed: u64) -> Sched
                 moment: [0.0; 3],
             });
         }
-        if soak.fault_every > 0.0 && rng.next() < (b - a) / soak.fault_every {
-            let p = FAULT_TARGETS[(rng.next() * FAULT_TARGETS.len() as f64) as usize % 5];
+        if soak.fault_every > 0.0 && rng.uniform(0.0, 1.0) < (b - a) / soak.fault_every {
+            let p =
+                FAULT_TARGETS[(rng.uniform(0.0, 1.0) * FAULT_TARGETS.len() as f64) as usize % 5];
             let at = a + 0.25 * (b - a);
-            s.faults.push(if rng.next() < 0.5 {
+            s.faults.push(if rng.uniform(0.0, 1.0) < 0.5 && !lockstep {
                 Fault {
                     at,
                     kill: Some(p.into()),
@@ -313,7 +312,7 @@ mod tests {
     #[test]
     fn the_schedule_fills_the_duration_with_goals_inside_the_limits() {
         let l = Limits::panda();
-        let s = schedule(&soak(), 6.0, &l, 1);
+        let s = schedule(&soak(), 6.0, &l, 1, false);
         assert!(s.goals.len() >= 120 / 8, "{}", s.goals.len());
         let mut prev_tf = 6.0;
         for g in &s.goals {
@@ -332,8 +331,14 @@ mod tests {
             assert!(s.goals.iter().any(|g| f.at > g.send_at && f.at < g.t_f));
         }
         // The same seed, the same schedule.
-        assert_eq!(schedule(&soak(), 6.0, &l, 1), s);
-        assert_ne!(schedule(&soak(), 6.0, &l, 2), s);
+        assert_eq!(schedule(&soak(), 6.0, &l, 1, false), s);
+        assert_ne!(schedule(&soak(), 6.0, &l, 2, false), s);
+        // In lockstep, stalls only.
+        let ls = schedule(&soak(), 6.0, &l, 1, true);
+        assert!(ls
+            .faults
+            .iter()
+            .all(|f| f.kill.is_none() && f.stop.is_some()));
     }
 
     #[test]

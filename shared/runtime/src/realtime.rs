@@ -102,7 +102,7 @@ impl Serialize for CpuSetting {
 impl<'de> Deserialize<'de> for CpuSetting {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V;
-        const EXPECTED: &str = "realtime_cpu: expected a CPU number in [0, 1023], \"last\" or \
+        const EXPECTED: &str = "expected a CPU number in [0, 1023], \"last\" or \
                                 \"none\"";
         impl serde::de::Visitor<'_> for V {
             type Value = CpuSetting;
