@@ -460,7 +460,14 @@ impl PlannerNode {
             Some(slot) => *slot = Some(*ev),
             None => {
                 self.dropped.modes += 1;
-                tracing::warn!(tick = ev.tick, "mode event dropped: queue full");
+                if let Some(n) = self.warn_mode.ready() {
+                    tracing::warn!(
+                        tick = ev.tick,
+                        suppressed = n,
+                        dropped = self.dropped.modes,
+                        "mode event dropped: mode.tick: queue full ({MODE_QUEUE} events ahead of the state)"
+                    );
+                }
             }
         }
         // Before any state (or for a tick already seen), apply now.
@@ -833,6 +840,26 @@ mod tests {
         assert_eq!(n.dropped().goals, 1000);
         // One warning went out; the other 999 wait for the next one's `suppressed`.
         assert_eq!(n.warn_goal.suppressed, 999);
+    }
+
+    #[test]
+    fn a_flood_of_mode_events_ahead_of_the_state_is_counted_and_logged_once_a_second() {
+        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        n.on_state(&at(5, Q0)).unwrap();
+        let ev = |tick| ModeEvent {
+            tick,
+            mode: Mode::Trajectory as u32,
+            previous: Mode::Trajectory as u32,
+            reason: 1,
+            reserved: 0,
+            tau_ext_max: 0.0,
+            switches: 1,
+        };
+        for k in 0..1000 {
+            n.on_mode(&ev(100 + k)).unwrap();
+        }
+        assert_eq!(n.dropped().modes, 1000 - MODE_QUEUE as u64);
+        assert_eq!(n.warn_mode.suppressed, 1000 - MODE_QUEUE as u64 - 1);
     }
 
     #[test]
