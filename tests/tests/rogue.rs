@@ -707,7 +707,14 @@ fn garbage_mode_events_and_requests_are_refused_and_the_motion_completes() {
     v.push(mode_event(TICK_RANGE_END, 1, 0));
     let burst = mode_event(tick + AHEAD + 2, 9, 0);
     let p = rogue.publisher::<ModeEvent>(Topic::Mode);
-    let sent = send_all(&p, &v, &burst);
+    let mut sent = send_all(&p, &v, &burst);
+    // A flood of well-formed ones, each for a later tick ahead of the state (trajectory →
+    // trajectory again: harmless when due): the planner queues 16 and refuses the rest.
+    for i in 0..1000 {
+        p.send(&mode_event(tick + AHEAD + 10 + i, 0, 0))
+            .expect("send");
+    }
+    sent += 1000;
     drop(p);
     let requests = [
         ModeRequest {
