@@ -85,6 +85,15 @@ impl FrictionNode {
         self.order.last()
     }
 
+    /// Starts the tick order, the filter window and the statistics period over (a bridge
+    /// started again), counted.
+    fn restart(&mut self) {
+        self.counters.restarts += 1;
+        self.order.reset();
+        self.estimator.reset();
+        self.next_stats = None;
+    }
+
     /// Takes one state from shared memory: validates it (a bad or stale one is an error and
     /// changes nothing), feeds the estimator and, for samples in Move (or any mode with
     /// `include_idle`), the statistics. Returns the estimate to publish, if the window is full.
@@ -96,10 +105,7 @@ impl FrictionNode {
         if self.session.is_some_and(|x| x != s.session) {
             // A bridge started again (another session): the filter window and the tick order
             // belong to the one before.
-            self.counters.restarts += 1;
-            self.order.reset();
-            self.estimator.reset();
-            self.next_stats = None;
+            self.restart();
         }
         self.session = Some(s.session);
         if let Err(e) = self.order.accept("state", s.tick) {
@@ -116,10 +122,7 @@ impl FrictionNode {
                 return Err(e);
             }
             // The bridge restarted its clock: start again from this state.
-            self.counters.restarts += 1;
-            self.order.reset();
-            self.estimator.reset();
-            self.next_stats = None;
+            self.restart();
             // A reset tick order accepts any tick.
             let _ = self.order.accept("state", s.tick);
         }

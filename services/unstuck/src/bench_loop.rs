@@ -270,16 +270,7 @@ fn load_average() -> Option<f64> {
 pub fn run(args: &LoopBenchArgs) -> Result<()> {
     check(args)?;
     let exe = std::env::current_exe().context("locating the unstuck executable")?;
-    let dir = match &args.out {
-        Some(d) => d.clone(),
-        None => {
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0);
-            PathBuf::from("runs").join(format!("bench-loop-{secs}"))
-        }
-    };
+    let dir = crate::run_cmd::out_dir(args.out.as_deref(), "bench-loop");
     std::fs::create_dir_all(&dir).with_context(|| format!("--out {}", dir.display()))?;
     let scenario = dir.join("bench-loop.toml");
     std::fs::write(&scenario, scenario_text(args.duration)?)

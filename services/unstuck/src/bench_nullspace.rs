@@ -395,16 +395,7 @@ pub fn run(args: &NullspaceBenchArgs) -> Result<()> {
         .iter()
         .map(|n| Scenario::load(n, panda.limits()).with_context(|| format!("--scenario {n}")))
         .collect::<Result<Vec<_>>>()?;
-    let out = match &args.out {
-        Some(d) => d.clone(),
-        None => PathBuf::from(format!(
-            "runs/bench-nullspace-{}",
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0)
-        )),
-    };
+    let out = crate::run_cmd::out_dir(args.out.as_deref(), "bench-nullspace");
     let mut report = Report { scenarios: vec![] };
     for (k, s) in scenarios.iter().enumerate() {
         let mut cases = vec![];

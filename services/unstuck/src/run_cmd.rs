@@ -264,6 +264,20 @@ fn priority_line(procs: &[Proc], off: bool) -> String {
     parts.join("; ")
 }
 
+/// The directory a command writes to: `out` if given, else `runs/<name>-<unix time>`.
+pub fn out_dir(out: Option<&Path>, name: &str) -> PathBuf {
+    match out {
+        Some(d) => d.to_path_buf(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0);
+            PathBuf::from("runs").join(format!("{name}-{secs}"))
+        }
+    }
+}
+
 /// Where the service binaries are: beside this executable (as cargo builds them), or in
 /// `UNSTUCK_BIN_DIR`.
 pub fn bin_dir() -> Result<PathBuf> {
@@ -493,24 +507,6 @@ pub fn run_config(
         set(&mut t, &["shaper", "sine_period"], toml::Value::Float(p));
     }
     Ok(t)
-}
-
-/// A soak's report from what the run observed.
-fn unstuck_summary_soak(
-    panda: &Panda,
-    observed: &Observed,
-    goals: &[(u64, [f64; NJ], f64)],
-    outcome: &Outcome,
-    scenario: &Scenario,
-) -> crate::summary::SoakReport {
-    crate::summary::SoakReport::new(
-        panda,
-        observed,
-        goals,
-        &outcome.soak_refused,
-        (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
-        outcome.sampler.summary(),
-    )
 }
 
 /// One process of the stack, as the launcher runs it.
@@ -919,16 +915,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         .map(|p| binary(&dir, p))
         .collect::<Result<_>>()?;
 
-    let run_dir = match &args.out {
-        Some(d) => d.clone(),
-        None => {
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0);
-            PathBuf::from("runs").join(format!("{}-{secs}", scenario.name))
-        }
-    };
+    let run_dir = out_dir(args.out.as_deref(), &scenario.name);
     let new_dir = !run_dir.exists();
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("run directory {}", run_dir.display()))?;
@@ -1168,7 +1155,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if scenario.soak.is_some() {
         let mut goals = vec![(1, scenario.goal, scenario.tf)];
         goals.extend(soak_goals.iter().map(|g| (g.id, g.q_f, g.t_f)));
-        let soak = unstuck_summary_soak(&panda, &observed, &goals, &outcome, &scenario);
+        let soak = crate::summary::SoakReport::new(
+            &panda,
+            &observed,
+            &goals,
+            &outcome.soak_refused,
+            (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
+            outcome.sampler.summary(),
+        );
         outcome.sampler.write(&run_dir.join("resources.csv"))?;
         // The run's own status (a process lost, the bridge's end) stands; otherwise the goals.
         if summary.status == "completed" || summary.status == "goal not reached" {

@@ -263,7 +263,6 @@ impl Sampler {
     /// Per process (its last incarnation: the last pid sampled).
     pub fn summary(&self) -> Vec<ResourceSummary> {
         let mut names: Vec<&str> = self.rows.iter().map(|r| r.2.as_str()).collect();
-        names.dedup();
         names.sort_unstable();
         names.dedup();
         names
