@@ -15,7 +15,6 @@
 //! from the loop processes' logs (`realtime priority granted`).
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -191,19 +190,7 @@ fn run_case(
         load.name(),
         if priority { "priority" } else { "no-priority" }
     ));
-    let mut cmd = Command::new(exe);
-    cmd.arg("run")
-        .arg("--scenario")
-        .arg(scenario)
-        .args([
-            "--clock",
-            "realtime",
-            "--no-record",
-            "--namespace",
-            namespace,
-        ])
-        .arg("--out")
-        .arg(&run_dir);
+    let mut cmd = crate::run_cmd::child_run(exe, scenario, "realtime", namespace, &run_dir);
     if !priority {
         cmd.arg("--no-realtime-priority");
     }

@@ -20,7 +20,6 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 use nalgebra::Rotation3;
@@ -229,19 +228,7 @@ fn run_case(base: &Scenario, c: &Case, dir: &Path, namespace: &str) -> Result<Pa
     std::fs::write(&file, toml::to_string(&s)?)?;
     let run_dir = dir.join("run");
     let exe = std::env::current_exe().context("the unstuck executable")?;
-    let out = Command::new(exe)
-        .arg("run")
-        .arg("--scenario")
-        .arg(&file)
-        .args([
-            "--clock",
-            "lockstep",
-            "--no-record",
-            "--namespace",
-            namespace,
-        ])
-        .arg("--out")
-        .arg(&run_dir)
+    let out = crate::run_cmd::child_run(&exe, &file, "lockstep", namespace, &run_dir)
         .output()
         .context("starting unstuck run")?;
     if !run_dir.join("summary.json").exists() {

@@ -278,6 +278,26 @@ pub fn out_dir(out: Option<&Path>, name: &str) -> PathBuf {
     }
 }
 
+/// `unstuck run` as a child process, as the benches run it (every case a real stack): the
+/// scenario file, the clock (`"lockstep"` or `"realtime"`), no recording, its own namespace and
+/// run directory. Add arguments, then `output()`; the run's `summary.json` is in `run_dir`.
+pub fn child_run(
+    exe: &Path,
+    scenario: &Path,
+    clock: &str,
+    namespace: &str,
+    run_dir: &Path,
+) -> std::process::Command {
+    let mut cmd = std::process::Command::new(exe);
+    cmd.arg("run")
+        .arg("--scenario")
+        .arg(scenario)
+        .args(["--clock", clock, "--no-record", "--namespace", namespace])
+        .arg("--out")
+        .arg(run_dir);
+    cmd
+}
+
 /// Where the service binaries are: beside this executable (as cargo builds them), or in
 /// `UNSTUCK_BIN_DIR`.
 pub fn bin_dir() -> Result<PathBuf> {
