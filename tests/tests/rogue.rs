@@ -243,6 +243,33 @@ fn send_all<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>
     msgs.len() + BURST
 }
 
+/// A lockstep stack `tag` that a rogue joins on `topic`: built on the newest real message and
+/// the bridge's tick, the garbage `bad` is sent one by one, then a burst of `burst` (see
+/// [`send_all`]). The run must end with every process served, safe, truthful and completed.
+/// Returns the ended run, how many single bad messages there were, and how many were sent.
+fn garbage_run<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
+    tag: &str,
+    topic: Topic,
+    bad: impl Fn(&T, u64) -> Vec<T>,
+    burst: impl Fn(&T, u64) -> T,
+) -> (Ended, usize, usize) {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = start(tag, "lockstep");
+    let mut rogue = Rogue::join(&stack, 500);
+    let real = newest::<T>(&rogue, topic);
+    let tick = rogue.tick();
+    let bad = bad(&real, tick);
+    let burst = burst(&real, tick);
+    let p = rogue.publisher::<T>(topic);
+    let sent = send_all(&p, &bad, &burst);
+    drop(p);
+    let e = end(stack);
+    assert_every_process_served(&e);
+    assert_safe_and_truthful(&e);
+    assert_completed(&e);
+    (e, bad.len(), sent)
+}
+
 /// Waits for the run's end: its exit status, output and summary.
 fn end(mut stack: Stack) -> Ended {
     let deadline = Instant::now() + RUN_LIMIT;
@@ -495,24 +522,14 @@ fn bad_plans(p: &PlanMsg, tick: u64) -> Vec<PlanMsg> {
 
 #[test]
 fn garbage_plans_are_refused_by_the_shaper_and_the_motion_completes() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let stack = start("plan", "lockstep");
-    let mut rogue = Rogue::join(&stack, 500);
-    let real = newest::<PlanMsg>(&rogue, Topic::Plan);
-    let tick = rogue.tick();
-    let bad = bad_plans(&real, tick);
-    let mut burst = deployed_at(&real, tick + AHEAD);
-    burst.plan.ddq[3][7] = f64::NAN;
-    let p = rogue.publisher::<PlanMsg>(Topic::Plan);
-    let sent = send_all(&p, &bad, &burst);
-    drop(p);
-    let e = end(stack);
-    assert_every_process_served(&e);
-    assert_safe_and_truthful(&e);
-    assert_completed(&e);
+    let (e, bad, sent) = garbage_run("plan", Topic::Plan, bad_plans, |real, tick| {
+        let mut burst = deployed_at(real, tick + AHEAD);
+        burst.plan.ddq[3][7] = f64::NAN;
+        burst
+    });
     let n = e.count("shaper", "shaper stopped", "dropped_plans");
     let w = assert_named_at_a_bounded_rate(&e, "shaper", "plan dropped: plan.");
-    assert!(n >= bad.len() as u64, "{n} of {sent}\n{}", e.explain());
+    assert!(n >= bad as u64, "{n} of {sent}\n{}", e.explain());
     let r = e.count("recorder", "recorder finished", "refused");
     let wr = assert_named_at_a_bounded_rate(&e, "recorder", "plan dropped: plan.");
     assert!(r >= 1, "{}", e.explain());
@@ -559,24 +576,14 @@ fn bad_trajectories(t: &TrajectoryMsg, tick: u64) -> Vec<TrajectoryMsg> {
 
 #[test]
 fn garbage_references_are_refused_by_the_supervisor_and_the_motion_completes() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let stack = start("traj", "lockstep");
-    let mut rogue = Rogue::join(&stack, 500);
-    let real = newest::<TrajectoryMsg>(&rogue, Topic::Trajectory);
-    let tick = rogue.tick();
-    let bad = bad_trajectories(&real, tick);
-    let mut burst = TrajectoryMsg {
-        tick: tick + AHEAD,
-        ..real
-    };
-    burst.dq_ref[6] = f64::NAN;
-    let p = rogue.publisher::<TrajectoryMsg>(Topic::Trajectory);
-    let sent = send_all(&p, &bad, &burst);
-    drop(p);
-    let e = end(stack);
-    assert_every_process_served(&e);
-    assert_safe_and_truthful(&e);
-    assert_completed(&e);
+    let (e, bad, sent) = garbage_run("traj", Topic::Trajectory, bad_trajectories, |real, tick| {
+        let mut burst = TrajectoryMsg {
+            tick: tick + AHEAD,
+            ..*real
+        };
+        burst.dq_ref[6] = f64::NAN;
+        burst
+    });
     let mut counts = Vec::new();
     for (process, marker, key, what) in [
         (
@@ -594,7 +601,7 @@ fn garbage_references_are_refused_by_the_supervisor_and_the_motion_completes() {
         assert!(n >= 1, "{process}\n{}", e.explain());
     }
     let n = e.count("supervisor", "supervisor stopped", "dropped_trajectories");
-    assert!(n >= bad.len() as u64, "{n} of {sent}\n{}", e.explain());
+    assert!(n >= bad as u64, "{n} of {sent}\n{}", e.explain());
     eprintln!("trajectory: {sent} sent; refused: {}", counts.join(", "));
 }
 
@@ -643,27 +650,17 @@ fn bad_commands(c: &CommandMsg, tick: u64) -> Vec<CommandMsg> {
 
 #[test]
 fn garbage_commands_are_refused_by_the_bridge_and_the_motion_completes() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let stack = start("cmd", "lockstep");
-    let mut rogue = Rogue::join(&stack, 500);
-    let real = newest::<CommandMsg>(&rogue, Topic::Command);
-    let tick = rogue.tick();
-    let bad = bad_commands(&real, tick);
-    let mut burst = CommandMsg {
-        tick: tick + AHEAD,
-        ..real
-    };
-    burst.values[2] = f64::NAN;
-    let p = rogue.publisher::<CommandMsg>(Topic::Command);
-    let sent = send_all(&p, &bad, &burst);
-    drop(p);
-    let e = end(stack);
-    assert_every_process_served(&e);
-    assert_safe_and_truthful(&e);
-    assert_completed(&e);
+    let (e, bad, sent) = garbage_run("cmd", Topic::Command, bad_commands, |real, tick| {
+        let mut burst = CommandMsg {
+            tick: tick + AHEAD,
+            ..*real
+        };
+        burst.values[2] = f64::NAN;
+        burst
+    });
     let n = e.summary["bad_commands"].as_u64().expect("bad_commands");
     let w = assert_named_at_a_bounded_rate(&e, "bridge", "refused a message from shared memory");
-    assert!(n >= bad.len() as u64, "{n} of {sent}\n{}", e.explain());
+    assert!(n >= bad as u64, "{n} of {sent}\n{}", e.explain());
     let log = e.log("bridge");
     assert!(log.contains("error=command."), "{log}");
     // The bridge's BadInput events are paced as its warnings are.
