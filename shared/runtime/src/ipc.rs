@@ -2,7 +2,8 @@
 //! the goal request/response ports.
 
 use std::fmt::Debug;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Once;
 use std::time::{Duration, Instant};
 
 use iceoryx2::config::Config;
@@ -178,8 +179,10 @@ impl Ipc {
         };
         // iceoryx2 installs its SIGINT/SIGTERM handlers on first use: until then the default
         // action kills the process. Use them now, so that a process whose waits are all short
-        // (they do not block in iceoryx2) stops cleanly on a signal from its first moment.
+        // (they do not block in iceoryx2) stops cleanly on a signal from its first moment;
+        // then put the latch in front of them.
         let _ = ipc.shutdown_requested();
+        termination::install();
         Ok(ipc)
     }
 
@@ -192,7 +195,8 @@ impl Ipc {
     /// (iceoryx2 reports a signal once; this latches it). Other signals (SIGCONT after a
     /// SIGSTOP, SIGWINCH, …) are not a stop.
     pub fn shutdown_requested(&self) -> bool {
-        if self.stop.load(Ordering::Relaxed) {
+        if self.stop.load(Ordering::Relaxed) || termination::requested() {
+            self.stop.store(true, Ordering::Relaxed);
             return true;
         }
         let stop = matches!(
@@ -557,5 +561,77 @@ impl GoalClient {
                 return Ok(None);
             }
         }
+    }
+}
+
+/// A latch for SIGINT/SIGTERM in front of iceoryx2's handlers.
+///
+/// iceoryx2 keeps only the *last* signal it caught, and it catches SIGCONT too. Signals pending
+/// together are delivered lowest number first, so a process asleep when the launcher sends
+/// SIGCONT and then SIGTERM (to stop a process a fault may have left stopped) runs the SIGTERM
+/// handler, then the SIGCONT one: iceoryx2 then reports "continue", never "terminate", and the
+/// process serves on until it is killed. The latch keeps the request whatever comes after it,
+/// and chains to the handler it replaced so that iceoryx2 still sees the signal.
+#[allow(unsafe_code)] // sigaction and a chained handler: the only way to see a signal first
+mod termination {
+    use super::*;
+
+    static REQUESTED: AtomicBool = AtomicBool::new(false);
+    /// The handlers this one replaced (`sighandler_t` values), for SIGINT and SIGTERM.
+    static PREVIOUS_INT: AtomicUsize = AtomicUsize::new(libc::SIG_DFL);
+    static PREVIOUS_TERM: AtomicUsize = AtomicUsize::new(libc::SIG_DFL);
+
+    /// Whether SIGINT or SIGTERM arrived since the latch was installed.
+    pub(super) fn requested() -> bool {
+        REQUESTED.load(Ordering::Relaxed)
+    }
+
+    /// Only async-signal-safe work: an atomic store, then the replaced handler.
+    extern "C" fn on_signal(signal: libc::c_int) {
+        REQUESTED.store(true, Ordering::Relaxed);
+        let previous = if signal == libc::SIGINT {
+            PREVIOUS_INT.load(Ordering::Relaxed)
+        } else {
+            PREVIOUS_TERM.load(Ordering::Relaxed)
+        };
+        if previous != libc::SIG_DFL && previous != libc::SIG_IGN && previous != libc::SIG_ERR {
+            // SAFETY: `install` stores only plain (not SA_SIGINFO) handlers, which have this
+            // signature.
+            let handler: extern "C" fn(libc::c_int) = unsafe { std::mem::transmute(previous) };
+            handler(signal);
+        }
+    }
+
+    /// Installs the latch once per process, after iceoryx2's handlers.
+    pub(super) fn install() {
+        static ONCE: Once = Once::new();
+        ONCE.call_once(|| {
+            for (signal, previous) in [
+                (libc::SIGINT, &PREVIOUS_INT),
+                (libc::SIGTERM, &PREVIOUS_TERM),
+            ] {
+                // SAFETY: sigaction with a zeroed, then filled, action; the handler does only
+                // async-signal-safe work.
+                unsafe {
+                    let mut old: libc::sigaction = std::mem::zeroed();
+                    if libc::sigaction(signal, std::ptr::null(), &mut old) != 0 {
+                        continue;
+                    }
+                    let mut action: libc::sigaction = std::mem::zeroed();
+                    action.sa_sigaction = on_signal as *const () as libc::sighandler_t;
+                    // The same flags as the handler replaced (iceoryx2 sets no SA_RESTART: a
+                    // signal must end a blocking wait).
+                    action.sa_flags = old.sa_flags & !libc::SA_SIGINFO;
+                    libc::sigemptyset(&mut action.sa_mask);
+                    let chained = if old.sa_flags & libc::SA_SIGINFO == 0 {
+                        old.sa_sigaction
+                    } else {
+                        libc::SIG_DFL
+                    };
+                    previous.store(chained, Ordering::Relaxed);
+                    libc::sigaction(signal, &action, std::ptr::null_mut());
+                }
+            }
+        });
     }
 }

@@ -362,7 +362,8 @@ fn has_capability(cap: u32) -> bool {
         .is_some_and(|mask| mask & (1u64 << cap) != 0)
 }
 
-/// The system calls, the only `unsafe` of the runtime.
+/// The system calls for scheduling and memory locking (with `ipc::termination`, the runtime's
+/// only `unsafe`).
 #[allow(unsafe_code)]
 mod sys {
     use super::has_capability;
