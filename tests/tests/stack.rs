@@ -267,30 +267,42 @@ fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
         let pid = pid_of(name, &dir).unwrap_or_else(|| panic!("unstuck-{name} is running"));
         stop_and_continue(pid);
     }
-    let goal = |qf: &str, tf: &str| {
+    let goal = |flag: &str, v: &str, tf: &str| {
         unstuck_e2e::bin("unstuck")
-            .args(["goal", "--namespace", &ns, "--qf", qf, "--tf", tf])
+            .args(["goal", "--namespace", &ns, flag, v, "--tf", tf])
             .output()
             .expect("goal")
     };
     let cases = [
         (
+            "--qf",
             "0,-0.79,0,-2.36,0,1.57",
             "4.0",
             "--qf: expected 7 comma-separated numbers",
         ),
-        ("0,-0.79,NaN,-2.36,0,1.57,0", "4.0", "--qf: entry 3 is NaN"),
+        ("--qf", "0,-0.79,NaN,-2.36,0,1.57,0", "4.0", "--qf: entry 3 is NaN"),
         (
+            "--qf",
             "0,-0.79,0,0.5,0,1.57,0",
             "4.0",
             "--qf: joint 4 q = 0.5 rad is outside [-3.0718, -0.0698] rad",
         ),
         // T_F in the past: the planner's own check (absolute stack time; the stack is past 0.5 s).
-        ("0.2,-0.79,0,-2.36,0,1.57,0", "0.2", "rejected"),
+        ("--qf", "0.2,-0.79,0,-2.36,0,1.57,0", "0.2", "rejected"),
+        ("--pose", "0.3,0,0.5,0,0", "4.0", "--pose: expected 6 comma-separated numbers"),
+        ("--pose", "0.3,0,0.5,NaN,0,3", "4.0", "--pose: entry 4 is NaN"),
+        // Out of reach: the IK's residual, and nothing sent.
+        (
+            "--pose",
+            "1.5,0,0.5,0,0,0",
+            "9.0",
+            "--pose = [1.5, 0, 0.5, 0, 0, 0] is unreachable within the joint limits: best IK residual",
+        ),
     ];
-    for (qf, tf, expected) in cases {
-        let out = goal(qf, tf);
+    for (flag, qf, tf, expected) in cases {
+        let out = goal(flag, qf, tf);
         assert!(!out.status.success(), "goal {qf} @ {tf} should be rejected");
+        assert_eq!(out.status.code(), Some(2), "goal {qf} @ {tf}");
         let text = format!(
             "{}{}",
             String::from_utf8_lossy(&out.stdout),
@@ -299,8 +311,39 @@ fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
         assert!(text.contains(expected), "goal {qf} @ {tf}: {text}");
         assert_eq!(text.trim().lines().count(), 1, "one line: {text}");
     }
-    let after = wait_for_state(&ns);
+    // The pose the arm is at, as a Cartesian goal: the IK from the measured q keeps q, and the
+    // planner takes it as it takes --qf (the arm stays where it is).
     let q = |v: &Value| f64s(&v["state"]["q"]);
+    let here = wait_for_state(&ns);
+    let panda = unstuck_model::Panda::from_embedded().expect("model");
+    let ee = panda.ee_pose(&unstuck_model::JointVec::from_column_slice(&q(&here)));
+    let (p, r) = (
+        ee.translation.vector,
+        unstuck_model::euler_zyx(&ee.rotation),
+    );
+    let pose = format!("{},{},{},{},{},{}", p.x, p.y, p.z, r[0], r[1], r[2]);
+    let out = unstuck_e2e::bin("unstuck")
+        .args([
+            "goal",
+            "--namespace",
+            &ns,
+            "--relative",
+            "--pose",
+            &pose,
+            "--tf",
+            "1.0",
+        ])
+        .output()
+        .expect("goal");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "--pose {pose}: {}",
+        explain(&out, &dir)
+    );
+    assert!(text.contains("IK from the measured q, residual"), "{text}");
+    assert!(text.contains(" accepted: q_f = "), "{text}");
+    let after = wait_for_state(&ns);
     for (a, b) in q(&before).iter().zip(q(&after)) {
         assert!(
             (a - b).abs() < 2e-3,

@@ -1,19 +1,24 @@
-//! `unstuck goal --qf Q --tf S [--namespace N] [--relative]`: send a goal to the running stack's
-//! planner and print its answer (DESIGN §4). Exit 0 accepted, 2 rejected (or bad arguments),
-//! 1 when no planner answers.
+//! `unstuck goal (--qf Q | --pose X,Y,Z,RZ,RY,RX) --tf S [--namespace N] [--relative]`: send a
+//! goal to the running stack's planner and print its answer (DESIGN §4). Exit 0 accepted, 2
+//! rejected (or bad arguments, or an unreachable pose), 1 when no planner answers.
+//!
+//! `--pose` is a Cartesian goal (eq. 1): the flange pose in the base frame (m) and ZYX Euler
+//! angles (rad, as `unstuck model` prints them), solved by the IK from the latest measured q
+//! ([`crate::pose`]) and sent as the joint goal `--qf` would send.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use unstuck_model::{LimitKind, Limits};
+use unstuck_model::{JointVec, LimitKind, Limits, Panda};
 use unstuck_msgs::{GoalRequest, GoalStatus, StateMsg};
 use unstuck_runtime::{Ipc, Topic};
 
 use crate::args::parse_joints;
+use crate::pose::GoalPose;
 
 /// How long to wait for the planner's answer.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
-/// How long `--relative` waits for a state sample.
+/// How long `--relative` and `--pose` wait for a state sample.
 const STATE_TIMEOUT: Duration = Duration::from_secs(1);
 
 /// Arguments of `unstuck goal`.
@@ -21,7 +26,12 @@ const STATE_TIMEOUT: Duration = Duration::from_secs(1);
 pub struct GoalArgs {
     /// Goal joint positions: 7 comma-separated numbers (rad), inside the URDF limits.
     #[arg(long, allow_hyphen_values = true, value_name = "Q")]
-    qf: String,
+    qf: Option<String>,
+    /// Goal end-effector pose instead of --qf: flange position x,y,z (m, base frame) and ZYX
+    /// Euler angles rz,ry,rx (rad, R = Rz·Ry·Rx, as `unstuck model` prints them); solved by IK
+    /// from the measured joint positions.
+    #[arg(long, allow_hyphen_values = true, value_name = "X,Y,Z,RZ,RY,RX")]
+    pose: Option<String>,
     /// Final time T_F (s), > 0: absolute stack time (the bridge's clock), or from now with
     /// `--relative`.
     #[arg(long, allow_hyphen_values = true, value_name = "S")]
@@ -49,8 +59,8 @@ fn fresh_id() -> u64 {
 
 /// Runs `unstuck goal`.
 pub fn run(args: &GoalArgs) -> ExitCode {
-    let q_f = match parse_joints("--qf", &args.qf, &Limits::panda(), LimitKind::Position) {
-        Ok(q) => q,
+    let target = match Target::parse(args.qf.as_deref(), args.pose.as_deref()) {
+        Ok(t) => t,
         Err(e) => return fail(2, e),
     };
     if !(args.tf.is_finite() && args.tf > 0.0) {
@@ -63,15 +73,41 @@ pub fn run(args: &GoalArgs) -> ExitCode {
         Ok(i) => i,
         Err(e) => return fail(1, e),
     };
+    let state = if args.relative || matches!(target, Target::Pose(_)) {
+        match latest_state(&ipc) {
+            Ok(s) => s,
+            Err(e) => return fail(1, e),
+        }
+    } else {
+        None
+    };
+    let q_f = match target {
+        Target::Joints(q) => q,
+        Target::Pose(pose) => {
+            let Some(s) = &state else {
+                return fail(
+                    1,
+                    format!(
+                        "no state in namespace {}: --pose solves from the measured joint \
+                         positions (is the stack running?)",
+                        args.namespace
+                    ),
+                );
+            };
+            match solve(&pose, &JointVec::from(s.q)) {
+                Ok(q) => q,
+                Err(e) => return fail(2, format!("{e:#}")),
+            }
+        }
+    };
     let mut now = 0.0;
     if args.relative {
-        match latest_state(&ipc) {
-            Ok(Some(s)) => now = s.time,
-            Ok(None) => eprintln!(
+        match &state {
+            Some(s) => now = s.time,
+            None => eprintln!(
                 "note: no state in namespace {}: --relative counts from stack time 0",
                 args.namespace
             ),
-            Err(e) => return fail(1, e),
         }
     }
     let request = GoalRequest {
@@ -108,6 +144,49 @@ pub fn run(args: &GoalArgs) -> ExitCode {
     }
 }
 
+/// What the command line asked for.
+#[derive(Debug, PartialEq)]
+enum Target {
+    Joints(JointVec),
+    Pose(GoalPose),
+}
+
+impl Target {
+    /// `--qf` or `--pose`, exactly one.
+    fn parse(qf: Option<&str>, pose: Option<&str>) -> anyhow::Result<Self> {
+        match (qf, pose) {
+            (Some(t), None) => Ok(Target::Joints(parse_joints(
+                "--qf",
+                t,
+                &Limits::panda(),
+                LimitKind::Position,
+            )?)),
+            (None, Some(t)) => Ok(Target::Pose(GoalPose::parse_cli("--pose", t)?)),
+            (Some(_), Some(_)) => anyhow::bail!(
+                "--qf and --pose are both given; give exactly one: --qf Q (rad) or --pose \
+                 X,Y,Z,RZ,RY,RX (m, rad)"
+            ),
+            (None, None) => anyhow::bail!(
+                "no goal: give exactly one of --qf Q (rad) or --pose X,Y,Z,RZ,RY,RX (m, rad)"
+            ),
+        }
+    }
+}
+
+/// The joint goal at `pose` from the measured `q`, printed with its IK residual.
+fn solve(pose: &GoalPose, q: &JointVec) -> anyhow::Result<JointVec> {
+    let panda = Panda::from_embedded()?;
+    let s = pose.solve(&panda, q, "--pose")?;
+    let q_f: Vec<String> = s.q.iter().map(|x| format!("{x:.4}")).collect();
+    out!(
+        "--pose {pose}: q_f = [{}] rad (IK from the measured q, residual {:.1e} mm, {:.1e} deg)",
+        q_f.join(", "),
+        s.position_error * 1e3,
+        s.orientation_error.to_degrees()
+    );
+    Ok(s.q)
+}
+
 /// The latest valid state, waiting up to [`STATE_TIMEOUT`].
 fn latest_state(ipc: &Ipc) -> anyhow::Result<Option<StateMsg>> {
     let sub = ipc.subscriber::<StateMsg>(Topic::State)?;
@@ -123,5 +202,34 @@ fn latest_state(ipc: &Ipc) -> anyhow::Result<Option<StateMsg>> {
             return Ok(latest);
         }
         sub.wait(Duration::from_millis(20))?;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exactly_one_of_qf_and_pose() {
+        let err = |qf, pose| Target::parse(qf, pose).unwrap_err().to_string();
+        let q = "0,-0.79,0,-2.36,0,1.57,0";
+        assert!(err(Some(q), Some("0.3,0,0.5,0,0,3")).starts_with("--qf and --pose are both"));
+        assert!(err(None, None).starts_with("no goal: give exactly one of --qf"));
+        assert!(err(None, Some("0.3,0,0.5,0,0")).starts_with("--pose: expected 6"));
+        assert!(err(None, Some("0.3,0,inf,0,0,3")).starts_with("--pose: entry 3 is inf"));
+        assert!(matches!(
+            Target::parse(Some(q), None),
+            Ok(Target::Joints(_))
+        ));
+        let Ok(Target::Pose(p)) = Target::parse(None, Some("0.3,0,0.5,0,0,3")) else {
+            panic!("a pose")
+        };
+        // What the IK makes of it from the eq. (22) start, as `unstuck goal --pose` sends it.
+        let panda = Panda::from_embedded().expect("model");
+        let s = p
+            .solve(&panda, &JointVec::from(crate::scenario::EQ22_Q0), "--pose")
+            .expect("reachable");
+        let e = unstuck_model::pose_error(&p.isometry(), &panda.ee_pose(&s.q));
+        assert!(e.norm() < 2e-6, "{e}");
     }
 }

@@ -23,6 +23,7 @@ mod figures_cmd;
 mod goal_cmd;
 mod model_cmd;
 mod plan_cmd;
+mod pose;
 mod run_cmd;
 mod scenario;
 mod soak;

@@ -1,6 +1,16 @@
 //! Scenario files (DESIGN §6): a TOML file per experiment; the shipped ones are embedded and
-//! found by name. Every field but `goal` and `tf` is optional; unknown fields are an error, and
-//! every value is checked against its accepted range with a message that names the field.
+//! found by name. Every field but the goal (`goal`, or `goal_pose`) and `tf` is optional; unknown
+//! fields are an error, and every value is checked against its accepted range with a message that
+//! names the field.
+//!
+//! The goal is either `goal`, a joint configuration (rad), or `goal_pose`, an end-effector pose:
+//! `goal_pose = [x, y, z, rz, ry, rx]` or `goal_pose = { position = [x, y, z], euler_zyx = [rz,
+//! ry, rx] }`, the flange position in the base frame (m) and its ZYX Euler angles (rad), R =
+//! Rz(rz)·Ry(ry)·Rx(rx), the same angles `unstuck model` prints. A `goal_pose` becomes `goal`
+//! by the model's IK (eq. 1) started from `q0`: of the redundant configurations at that pose, the
+//! one the iteration reaches from `q0`, close to the start, pulled away from the joint limits
+//! ([`crate::pose`]). Exactly one of the two is given; a pose the IK does not reach within the
+//! joint limits is refused with the residual.
 
 use std::path::Path;
 
@@ -13,6 +23,7 @@ use unstuck_runtime::ClockSetting;
 use unstuck_shaper::NullspaceProfile;
 use unstuck_sim::{Push, SimConfig};
 
+use crate::pose::GoalPose;
 use crate::run_cmd::PROCESSES;
 
 /// A fault the launcher injects at a stack time: SIGKILL a process (`kill`), optionally
@@ -80,6 +91,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("bench-60s", include_str!("../scenarios/bench-60s.toml")),
     ("hold-pose", include_str!("../scenarios/hold-pose.toml")),
     ("reach-3s", include_str!("../scenarios/reach-3s.toml")),
+    ("reach-pose", include_str!("../scenarios/reach-pose.toml")),
     ("soak", include_str!("../scenarios/soak.toml")),
 ];
 
@@ -106,8 +118,14 @@ pub struct Scenario {
     /// Start configuration (rad).
     #[serde(default = "default_q0")]
     pub q0: [f64; NJ],
-    /// Goal configuration (rad).
+    /// Goal configuration (rad): as given, or solved from `goal_pose` ([`Scenario::parse`]
+    /// requires exactly one of the two).
+    #[serde(default)]
     pub goal: [f64; NJ],
+    /// The goal as an end-effector pose, when the file gave one; `goal` is its IK solution from
+    /// `q0`. Not rendered: a rendered scenario gives the solved `goal`, which runs the same.
+    #[serde(skip)]
+    pub goal_pose: Option<GoalPose>,
     /// Fixed final time T_F (s).
     pub tf: f64,
     /// Closed or open loop replanning.
@@ -207,12 +225,34 @@ pub const MAX_TF: f64 = 600.0;
 
 impl Scenario {
     /// Parses scenario TOML and checks every field. An error says where: the line of a TOML
-    /// syntax error, the field a value does not fit, the field out of its range.
+    /// syntax error, the field a value does not fit, the field out of its range. A `goal_pose`
+    /// is solved for `goal` here, with the embedded Panda model, from `q0`.
     pub fn parse(text: &str, limits: &Limits) -> Result<Self> {
-        let table: toml::Table =
+        let mut table: toml::Table =
             toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", toml_error(&e, Some(text))))?;
-        let s = Scenario::deserialize(toml::Value::Table(table))
+        let pose = match (table.contains_key("goal"), table.remove("goal_pose")) {
+            (true, None) => None,
+            (false, Some(v)) => Some(GoalPose::from_toml("goal_pose", &v)?),
+            (true, Some(_)) => bail!(
+                "goal and goal_pose are both given; give exactly one: goal (joint positions, \
+                 rad) or goal_pose (end-effector pose, m and ZYX rad)"
+            ),
+            (false, None) => bail!(
+                "no goal: give exactly one of goal (joint positions, rad) or goal_pose \
+                 (end-effector pose, m and ZYX rad)"
+            ),
+        };
+        let mut s = Scenario::deserialize(toml::Value::Table(table))
             .map_err(|e| anyhow::anyhow!("{}", toml_error(&e, None)))?;
+        if let Some(pose) = pose {
+            let q0 = JointVec::from(s.q0);
+            limits
+                .check(LimitKind::Position, &q0, 0.0)
+                .map_err(|e| anyhow::anyhow!("q0: {e}"))?;
+            let panda = unstuck_model::Panda::from_embedded()?;
+            s.goal = pose.solve(&panda, &q0, "goal_pose")?.q.into();
+            s.goal_pose = Some(pose);
+        }
         s.validate(limits)?;
         Ok(s)
     }
@@ -415,6 +455,80 @@ mod tests {
         assert!(err("tf = 5.0\ngoal_tolerance_deg = nan")
             .contains("goal_tolerance_deg = NaN deg is outside (0, 180] deg"));
         assert!(Scenario::parse("tf = 5.0", &l).is_err(), "goal is required");
+    }
+
+    #[test]
+    fn goal_pose_is_solved_from_q0_and_reaches_the_pose() {
+        let l = Limits::panda();
+        let panda = unstuck_model::Panda::from_embedded().expect("model");
+        // The pose `unstuck model` reports at the default scenario's goal, as both forms.
+        let q_goal = JointVec::from([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]);
+        let ee = panda.ee_pose(&q_goal);
+        let (p, r) = (
+            ee.translation.vector,
+            unstuck_model::euler_zyx(&ee.rotation),
+        );
+        let forms = [
+            format!(
+                "goal_pose = [{}, {}, {}, {}, {}, {}]",
+                p.x, p.y, p.z, r[0], r[1], r[2]
+            ),
+            format!(
+                "goal_pose = {{ position = [{}, {}, {}], euler_zyx = [{}, {}, {}] }}",
+                p.x, p.y, p.z, r[0], r[1], r[2]
+            ),
+        ];
+        for form in forms {
+            let s = Scenario::parse(&format!("{form}\ntf = 5.0"), &l).expect("reachable");
+            let pose = s.goal_pose.expect("kept");
+            assert_eq!(pose.position, <[f64; 3]>::from(p));
+            // Forward kinematics of the solved goal, against the pose as given.
+            let reached = panda.ee_pose(&JointVec::from(s.goal));
+            let e = unstuck_model::pose_error(&pose.isometry(), &reached);
+            assert!(e.fixed_rows::<3>(3).norm() <= 1e-6, "position {e}");
+            assert!(e.fixed_rows::<3>(0).norm() <= 1e-6, "orientation {e}");
+            // Rendered, it is a joint goal that reads back the same.
+            let back = Scenario::parse(&toml::to_string(&s).expect("renders"), &l).expect("ok");
+            assert_eq!((back.goal, back.goal_pose), (s.goal, None));
+        }
+    }
+
+    #[test]
+    fn goal_and_goal_pose_exactly_one() {
+        let l = Limits::panda();
+        let err = |t: &str| format!("{:#}", Scenario::parse(t, &l).unwrap_err());
+        let both = err("goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\n\
+                        goal_pose = [0.5, 0.0, 0.4, 0.0, 0.0, 3.1]\ntf = 5.0");
+        assert!(
+            both.starts_with("goal and goal_pose are both given"),
+            "{both}"
+        );
+        let neither = err("tf = 5.0");
+        assert!(neither.contains("exactly one of goal ") && neither.contains("goal_pose"));
+        let far = err("goal_pose = [1.5, 0.0, 0.5, 0.0, 0.0, 0.0]\ntf = 5.0");
+        assert!(
+            far.starts_with("goal_pose = [1.5, 0, 0.5, 0, 0, 0] is unreachable"),
+            "{far}"
+        );
+        assert!(
+            far.contains("best IK residual ") && far.ends_with(" deg"),
+            "{far}"
+        );
+        let pose = |v: &str| err(&format!("goal_pose = {v}\ntf = 5.0"));
+        assert!(pose("[0.5, 0.0, 0.4]").contains("goal_pose: expected 6 numbers"));
+        assert!(pose("[0.5, 0.0, 0.4, 0.0, nan, 0.0]").contains("goal_pose: ry = NaN rad"));
+        assert!(pose("[0.5, 0.0, 0.4, 0.0, 90, 0.0]")
+            .contains("goal_pose: ry = 90 rad is outside [-6.2832, 6.2832] rad"));
+        assert!(
+            pose("{ position = [0.5, 0.0, 0.4] }").contains("goal_pose: missing field `euler_zyx`")
+        );
+        assert!(pose("{ position = [0.5, 0.0, 0.4], rpy = [0, 0, 0] }")
+            .contains("goal_pose: unknown field `rpy`"));
+        assert!(
+            pose("{ position = [0.5, \"a\", 0.4], euler_zyx = [0, 0, 0] }")
+                .contains("goal_pose.position: \"a\" is not a number")
+        );
+        assert!(pose("\"home\"").contains("goal_pose: expected [x, y, z, rz, ry, rx]"));
     }
 
     #[test]
