@@ -406,6 +406,8 @@ fn bad_states(s: &StateMsg) -> Vec<StateMsg> {
             &|m| m.robot_mode = 9,
             &|m| m.clock = 7,
             &|m| m.protocol = PROTOCOL_VERSION + 1,
+            // Well formed, from another bridge while this one is alive.
+            &|m| m.session ^= 1,
         ],
     );
     // From the past: long gone, and the tick just before.
@@ -509,6 +511,8 @@ fn bad_plans(p: &PlanMsg, tick: u64) -> Vec<PlanMsg> {
             &|m| m.goal_id = 0,
             &|m| m.next_deploy_tick = m.deploy_tick,
             &|m| m.plan.t_k += 0.5,
+            // Well formed, for another bridge's session.
+            &|m| m.session ^= 1,
         ],
     );
     // From the past: the plan in force again (its deployment is not newer), and an old one.
@@ -622,7 +626,8 @@ fn bad_commands(c: &CommandMsg, tick: u64) -> Vec<CommandMsg> {
         ],
     );
     // Well-formed but outside the robot's limits, for every tick the bridge may be at by the
-    // time they arrive: q̇₁ = 10 rad/s (q̇_max 2.175), a torque of 1000 Nm.
+    // time they arrive: q̇₁ = 10 rad/s (q̇_max 2.175), a torque of 1000 Nm; and the real
+    // command for another session.
     for k in tick..tick + 20 {
         let mut m = CommandMsg { tick: k, ..*c };
         m.kind = 0;
@@ -631,6 +636,12 @@ fn bad_commands(c: &CommandMsg, tick: u64) -> Vec<CommandMsg> {
         m.kind = 1;
         m.values = [0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0];
         v.push(m);
+        // Well formed and within the limits, for another bridge's session.
+        v.push(CommandMsg {
+            tick: k,
+            session: c.session ^ 1,
+            ..*c
+        });
     }
     v.push(CommandMsg { tick: 1, ..*c });
     v.push(CommandMsg {

@@ -1,6 +1,6 @@
 //! A short soak as a user runs one (`[soak]` in a scenario): random goals one after the other,
-//! operator pushes and faults, in lockstep. Every goal is reached at its T_F or refused with a
-//! reason, nothing is violated, and every process's memory and CPU are sampled into
+//! operator pushes and faults, in lockstep. Every goal is reached at its T_F, refused with a
+//! reason or interrupted by the operator (with the planner's reason), nothing is violated, and every process's memory and CPU are sampled into
 //! `resources.csv`.
 
 use unstuck_e2e::explain;
@@ -34,7 +34,10 @@ fn a_short_soak_reaches_or_refuses_every_goal_and_samples_every_process() {
     assert!(goals.len() >= 5, "{soak}");
     for g in goals {
         let o = g["outcome"].as_str().expect("outcome");
-        assert!(o == "reached" || o.starts_with("refused: "), "{g}");
+        assert!(
+            o == "reached" || o.starts_with("refused: ") || o.starts_with("interrupted: "),
+            "{g}"
+        );
     }
     assert_eq!(soak["not_reached"], 0, "{soak}");
     // The schedule pushed the arm and hit processes.

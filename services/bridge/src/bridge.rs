@@ -106,21 +106,21 @@ pub struct Policy {
 }
 
 /// A torque command may leave a joint, one tick later, moving the way it moves faster than
-/// this share of q̇_max only to slow it down …
+/// this share of q̇_max only to slow it down.
 const TORQUE_SPEED_SHARE: f64 = 0.8;
-
-/// … and closer to the position limit ahead than this (rad) plus twice what it needs to stop at
-/// half of q̈_max only to slow it down: the torque interface has no motion generator to keep
-/// the robot within its limits, and a joint pushed past them cannot be taken over by a
-/// velocity command without a reflex.
-const TORQUE_ROOM: f64 = 0.1;
 
 /// Refuses a torque command (without gravity) that, by the velocity it gives every joint one
 /// tick later (q̇ + M(q)⁻¹ τ Δ: a torque on one joint moves the others too), would drive a
-/// joint too fast or too close to a limit ([`TORQUE_SPEED_SHARE`], [`TORQUE_ROOM`]). The
-/// supervisor's gate stops pushing far earlier (its admittance speed brake, brake zone and
-/// position margin); this is for torque commands from elsewhere (a second publisher racing
-/// it). Without a model (`panda`) the torque's own joint is judged by its velocity alone.
+/// joint faster than [`TORQUE_SPEED_SHARE`] of q̇_max or than [`Limits::torque_speed_bound`]
+/// allows towards the limit ahead — unless its torque on that joint pushes it no harder than the
+/// torque the robot applies now (`tau_d`): a brake that builds up at the torque rate limit
+/// starts from the push (or the velocity controller's torque) it takes over, and refusing it
+/// would leave that push. (The joint's own torque, not the coupled acceleration: a brake
+/// rate-limited joint by joint is not exactly M·(its direction), and its coupling may add a
+/// little acceleration to a joint it brakes.) The supervisor's gate brakes
+/// far earlier (its admittance speed limits and position envelope); this is for torque
+/// commands from elsewhere (a second publisher racing it). Without a model (`panda`) the
+/// torque's own joint is judged by its velocity alone.
 fn torque_guard(
     robot: &BackendState,
     tau: &JointVec,
@@ -137,20 +137,20 @@ fn torque_guard(
         if next == 0.0 || (next * v > 0.0 && next.abs() < v.abs()) {
             continue;
         }
-        let (room, speed) = if next > 0.0 {
-            (limits.q_max[i] - robot.q[i], next)
+        let (room, speed, harder) = if next > 0.0 {
+            (limits.q_max[i] - robot.q[i], next, tau[i] > robot.tau_d[i])
         } else {
-            (robot.q[i] - limits.q_min[i], -next)
+            (robot.q[i] - limits.q_min[i], -next, tau[i] < robot.tau_d[i])
         };
-        let stop = 2.0 * speed * speed / limits.ddq_max[i] + TORQUE_ROOM;
-        let max = TORQUE_SPEED_SHARE * limits.dq_max[i];
-        if speed > max || room < stop {
+        let max = (TORQUE_SPEED_SHARE * limits.dq_max[i]).min(limits.torque_speed_bound(i, room));
+        if speed > max && harder {
             return Err(MsgError::Invalid {
                 msg: "command",
                 field: "values (torque)",
                 detail: format!(
                     "joint {} would move at {next:.3} rad/s (now {v:.3}) towards its limit \
-                     {room:.3} rad away (at most {max:.3} rad/s, with {stop:.3} rad of room)",
+                     {room:.3} rad away, faster than the {max:.3} rad/s that leaves room to stop \
+                     and harder than the torque applied now",
                     i + 1
                 ),
             });
@@ -575,10 +575,11 @@ impl Policy {
             cmd = match c.command_kind() {
                 // After a safe stop the stop's velocity profile may still be decelerating:
                 // the hand-over is rate-limited until the robot's velocity *and* acceleration
-                // are the commands' own, whatever `limit_rate` says.
+                // are the commands' own, whatever `limit_rate` says. So is a command the
+                // position guard changed: it brakes as hard as the robot takes, no harder.
                 Ok(CommandKind::Velocity)
                     if self.last_applied == Applied::Velocity
-                        && (self.limit_rate || self.handover > 0) =>
+                        && (self.limit_rate || self.handover > 0 || guarded) =>
                 {
                     let (v, changed) =
                         rate_limit(&bs.dq_d, &bs.ddq_d, &values, &self.command_limits);
@@ -842,8 +843,18 @@ mod tests {
         robot.dq[3] = -0.9 * l.dq_max[3];
         assert!(torque_guard(&robot, &push(3, -1.0), &l, model).is_err());
         assert!(torque_guard(&robot, &push(3, 1.0), &l, model).is_ok());
-        // That fast without torque (coasting on what the others did to it): refused too.
+        // That fast without torque while the robot applies none either (coasting on what the
+        // others did to it): no worse than now, taken; while the robot brakes: refused.
+        assert!(torque_guard(&robot, &JointVec::zeros(), &l, model).is_ok());
+        robot.tau_d = push(3, 1.0);
         assert!(torque_guard(&robot, &JointVec::zeros(), &l, model).is_err());
+        // Easing off a push at the torque rate limit is how a brake starts: taken, though the
+        // joint still speeds up a little.
+        robot.q[3] = l.q_max[3] - 0.2;
+        robot.dq[3] = 0.9;
+        robot.tau_d = push(3, 10.0);
+        assert!(torque_guard(&robot, &push(3, 9.0), &l, model).is_ok());
+        assert!(torque_guard(&robot, &push(3, 11.0), &l, model).is_err());
     }
 
     #[test]

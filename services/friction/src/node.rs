@@ -2,7 +2,10 @@
 //! what the service does per state, without the transport (unit-testable).
 
 use unstuck_model::Panda;
-use unstuck_msgs::{FrictionMsg, FrictionStatsMsg, MsgError, RobotModeCode, StateMsg, TickOrder};
+use unstuck_msgs::{
+    FrictionMsg, FrictionStatsMsg, MsgError, RobotModeCode, SessionChange, SessionWatch, StateMsg,
+    TickOrder,
+};
 
 use crate::config::FrictionConfig;
 use crate::estimator::FrictionEstimator;
@@ -39,7 +42,7 @@ pub struct FrictionNode {
     next_stats: Option<u64>,
     counters: NodeCounters,
     /// The session of the states taken.
-    session: Option<u64>,
+    session: SessionWatch,
 }
 
 impl FrictionNode {
@@ -56,7 +59,7 @@ impl FrictionNode {
             stale: None,
             next_stats: None,
             counters: NodeCounters::default(),
-            session: None,
+            session: SessionWatch::new(),
         })
     }
 
@@ -102,12 +105,17 @@ impl FrictionNode {
             self.counters.dropped += 1;
             return Err(e);
         }
-        if self.session.is_some_and(|x| x != s.session) {
+        match self.session.check("state", s.session) {
             // A bridge started again (another session): the filter window and the tick order
             // belong to the one before.
-            self.restart();
+            Ok(SessionChange::New) => self.restart(),
+            Ok(_) => {}
+            Err(e) => {
+                self.counters.dropped += 1;
+                return Err(e);
+            }
         }
-        self.session = Some(s.session);
+        self.session.heard(s.session);
         if let Err(e) = self.order.accept("state", s.tick) {
             self.counters.dropped += 1;
             // Only a run of older ticks is a clock restart: a run of ticks too far ahead (or

@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use unstuck_model::{LimitKind, LimitViolation, Limits, Panda, NJ};
 use unstuck_msgs::{
     GoalRequest, GoalResponse, GoalStatus, Mode, ModeEvent, MsgError, PlanMsg, PlanStatus,
-    PlannerState, PlannerStatus, StateMsg, Text, TickOrder, TrajectoryMsg, NO_TICK, TICK,
+    PlannerState, PlannerStatus, SessionChange, SessionWatch, StateMsg, Text, TickOrder,
+    TrajectoryMsg, NO_TICK, TICK,
 };
 use unstuck_trajectory::Plan;
 
@@ -87,6 +88,8 @@ pub struct PlannerNode {
     start_pending: bool,
     suspended: bool,
     latest: Option<StateMsg>,
+    /// The bridge session of the states taken.
+    session: SessionWatch,
     state_order: TickOrder,
     mode_order: TickOrder,
     modes: [Option<ModeEvent>; MODE_QUEUE],
@@ -151,6 +154,7 @@ impl PlannerNode {
             start_pending: false,
             suspended: false,
             latest: None,
+            session: SessionWatch::new(),
             state_order: TickOrder::new(),
             mode_order: TickOrder::new(),
             modes: [None; MODE_QUEUE],
@@ -585,7 +589,7 @@ impl PlannerNode {
 
     fn accept_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
         s.validate()?;
-        let new_session = self.latest.is_some_and(|l| l.session != s.session);
+        let new_session = self.session.check("state", s.session)? == SessionChange::New;
         let clock_restart = s.tick == 0 && self.state_order.last().is_some_and(|t| t > 0);
         if new_session || clock_restart {
             // A bridge started again (a new session; its clock continues, or starts at 0):
@@ -604,7 +608,9 @@ impl PlannerNode {
                 self.mpc.clear();
             }
         }
-        self.state_order.accept("state", s.tick)
+        self.state_order.accept("state", s.tick)?;
+        self.session.heard(s.session);
+        Ok(())
     }
 
     /// First plan of a goal (or after an intervention): from the measured state at `s`,

@@ -12,8 +12,8 @@ use rerun::{
 use unstuck_model::{euler_zyx, JointVec, Panda};
 use unstuck_msgs::{
     check_finite, BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, Mode,
-    ModeEvent, ModeReason, MsgError, PlanMsg, PlanStatus, PlannerStatus, RunReport, StateMsg,
-    TickOrder, TrajectoryMsg, NJ, TICK,
+    ModeEvent, ModeReason, MsgError, PlanMsg, PlanStatus, PlannerStatus, RunReport, SessionChange,
+    SessionWatch, StateMsg, TickOrder, TrajectoryMsg, NJ, TICK,
 };
 
 use crate::series::Columns;
@@ -144,6 +144,8 @@ pub struct Recorder {
     plan: Columns,
     order: [TickOrder; 4],
     mode_order: TickOrder,
+    /// The bridge session of the states recorded.
+    session: SessionWatch,
     counters: Counters,
     path: VecDeque<[f32; 3]>,
     last_arm: Option<u64>,
@@ -229,6 +231,7 @@ impl Recorder {
             ),
             order: [TickOrder::new(); 4],
             mode_order: TickOrder::new(),
+            session: SessionWatch::new(),
             counters: Counters::default(),
             path: VecDeque::with_capacity(config.path_max_points),
             last_arm: None,
@@ -364,10 +367,20 @@ impl Recorder {
         if let Err(e) = s.validate() {
             return Ok(self.refuse(e));
         }
+        match self.session.check("state", s.session) {
+            // A bridge started again: its ticks are its own.
+            Ok(SessionChange::New) => {
+                self.order = [TickOrder::new(); 4];
+                self.mode_order = TickOrder::new();
+            }
+            Ok(_) => {}
+            Err(e) => return Ok(self.refuse(e)),
+        }
         let gap = match self.accept(Stream::State, s.tick) {
             Ok(g) => g,
             Err(e) => return Ok(self.refuse(e)),
         };
+        self.session.heard(s.session);
         self.see(s.tick);
         let q = JointVec::from(s.q);
         let poses = self.panda.link_poses(&q);

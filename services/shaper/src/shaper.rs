@@ -2,8 +2,8 @@
 
 use unstuck_model::{align_sign, JointVec, NullSpace, Panda};
 use unstuck_msgs::{
-    Mode, MsgError, PlanMsg, PlanStatus, StateMsg, TickOrder, TrajectoryMsg, HORIZON, NJ, NO_TICK,
-    TICK,
+    Mode, MsgError, PlanMsg, PlanStatus, SessionChange, SessionWatch, StateMsg, TickOrder,
+    TrajectoryMsg, HORIZON, NJ, NO_TICK, TICK,
 };
 use unstuck_trajectory::{Plan, KNOTS};
 
@@ -94,7 +94,7 @@ pub struct Shaper {
     last_goal_start: Option<GoalStart>,
     stats: ShaperStats,
     /// The session of the states answered ([`StateMsg::session`]).
-    session: Option<u64>,
+    session: SessionWatch,
 }
 
 impl Shaper {
@@ -120,7 +120,7 @@ impl Shaper {
             admittance: false,
             last_goal_start: None,
             stats: ShaperStats::default(),
-            session: None,
+            session: SessionWatch::new(),
         })
     }
 
@@ -154,7 +154,7 @@ impl Shaper {
     /// A refused plan changes nothing.
     pub fn on_plan(&mut self, msg: &PlanMsg) -> Result<(), MsgError> {
         msg.validate()?;
-        if let Some(session) = self.session.filter(|&s| s != msg.session) {
+        if let Some(session) = self.session.current().filter(|&s| s != msg.session) {
             return Err(MsgError::Invalid {
                 msg: "plan",
                 field: "session",
@@ -307,7 +307,7 @@ impl Shaper {
     /// newer than the last state answered.
     pub fn check_state(&self, state: &StateMsg) -> Result<(), MsgError> {
         state.validate()?;
-        if self.session.is_some_and(|s| s != state.session) {
+        if self.session.check("state", state.session)? == SessionChange::New {
             return Ok(());
         }
         let mut order = self.state_order;
@@ -318,8 +318,8 @@ impl Shaper {
     /// goes — the queued plans, the plan in force, the deadline expectation, the goal's
     /// null-space motion (the robot stopped) — and the tick orders start over. Until the
     /// planner's first plan for the new session arrives, the reference holds still.
-    fn new_session(&mut self, session: u64) {
-        if self.session.is_some_and(|s| s != session) {
+    fn new_session(&mut self, session: u64, change: SessionChange) {
+        if change == SessionChange::New {
             self.queue = [None; PLAN_QUEUE];
             self.plan_order = TickOrder::new();
             self.state_order = TickOrder::new();
@@ -330,7 +330,7 @@ impl Shaper {
             self.ns_sampled = false;
             self.last_sample_tick = None;
         }
-        self.session = Some(session);
+        self.session.heard(session);
     }
 
     /// Answers state `k` with trajectory `k` (protocol step 2): adopts the plan due, counts a
@@ -343,12 +343,13 @@ impl Shaper {
     /// ddq_mpc = q̈_plan(t_{k+1}). With no plan: zero velocity (hold), q_mpc = the measured q.
     pub fn step(&mut self, state: &StateMsg) -> Result<TrajectoryMsg, MsgError> {
         state.validate()?;
+        let change = self.session.check("state", state.session)?;
         let mut order = self.state_order;
-        if self.session.is_some_and(|s| s != state.session) {
+        if change == SessionChange::New {
             order = TickOrder::new();
         }
         order.accept("state", state.tick)?;
-        self.new_session(state.session);
+        self.new_session(state.session, change);
         self.state_order = order;
         let k = state.tick;
         let t0 = k as f64 * TICK;

@@ -26,8 +26,9 @@
 //! `brake_zone` before each position limit (spring 0.5 τ_max/brake_zone on the penetration,
 //! damper 0.1 τ_max per rad/s on the velocity towards the limit).
 //!
-//! In torque mode a joint faster than `torque_velocity_limit` gets no torque that pushes it
-//! further and the joint-space braking torque −M(q) e / T (e the velocity above the limit, T =
+//! In torque mode a joint faster than `torque_velocity_limit` — or, towards a position limit,
+//! than [`TORQUE_ENVELOPE_SHARE`] of [`Limits::torque_speed_bound`] — gets no torque that pushes
+//! it further and the joint-space braking torque −M(q) e / T (e the velocity above the limit, T =
 //! [`VELOCITY_BRAKE_TIME`]; the full mass matrix, so that joint coupling cannot defeat it): the person
 //! guiding the arm cannot drive it past a safe speed, whatever the torque sensor reads.
 //!
@@ -70,6 +71,12 @@ pub struct GateSettings {
     /// joint faster and brakes it back (a simulated or real hand can push harder than is safe).
     pub torque_velocity_limit: [f64; NJ],
 }
+
+/// Share of [`Limits::torque_speed_bound`] (the bridge's guard for torque commands) a joint
+/// may move at towards a position limit in torque mode (less `position_margin`): braked to it
+/// early, the joint is never driven into the guard by the torque-rate-limited brake, and a
+/// velocity motion taking over from there brakes within its own position envelope.
+pub const TORQUE_ENVELOPE_SHARE: f64 = 0.8;
 
 /// Time constant of the torque-mode speed brake (s): τ_b = −M e / T (e the velocity above the
 /// limit), stable at 1 kHz since T ≫ 1 ms.
@@ -240,10 +247,21 @@ impl Gate {
         let l = &self.limits;
         let k = 1.0 - self.s.margin;
         // Speed brake, in joint space so that the coupling between joints does not defeat it:
-        // τ_b = −M e / T with e the velocity in excess of the limit.
-        let excess = JointVec::from_fn(|i, _| {
+        // τ_b = −M e / T with e the velocity in excess of the limit: the admittance speed
+        // limit, and towards a position limit the envelope inside the bridge's torque guard.
+        let speed_limits: [(f64, f64); NJ] = std::array::from_fn(|i| {
             let v = self.s.torque_velocity_limit[i];
-            state.dq[i] - state.dq[i].clamp(-v, v)
+            let envelope = |room: f64| {
+                TORQUE_ENVELOPE_SHARE * l.torque_speed_bound(i, room - self.s.position_margin)
+            };
+            (
+                v.min(envelope(state.q[i] - l.q_min[i])),
+                v.min(envelope(l.q_max[i] - state.q[i])),
+            )
+        });
+        let excess = JointVec::from_fn(|i, _| {
+            let (lo, hi) = speed_limits[i];
+            state.dq[i] - state.dq[i].clamp(-lo, hi)
         });
         let brake = if excess.iter().all(|e| *e == 0.0) {
             JointVec::zeros()
@@ -254,8 +272,13 @@ impl Gate {
         let mut bits = 0u32;
         for i in 0..NJ {
             let mut tau = if hold { 0.0 } else { request[i] };
-            // A joint over the limit gets no torque that pushes it further.
-            if excess[i] != 0.0 && tau * state.dq[i] > 0.0 {
+            // A joint over the limit gets no torque that pushes it further, and none towards a
+            // position limit it may no longer move towards at all.
+            let (lo, hi) = speed_limits[i];
+            if (excess[i] != 0.0 && tau * state.dq[i] > 0.0)
+                || (hi == 0.0 && tau > 0.0)
+                || (lo == 0.0 && tau < 0.0)
+            {
                 tau = 0.0;
             }
             if brake[i].is_finite() {
@@ -657,5 +680,70 @@ mod tests {
         let (cmd, bits) = g.torque(&s, &[0.0; NJ], &JointMatrix::identity());
         assert!(cmd[0] < 0.0 && bits & 1 == 1);
         assert!(cmd[1..].iter().all(|&t| t == 0.0));
+    }
+
+    #[test]
+    fn an_admittance_push_towards_a_limit_stays_inside_the_bridges_torque_bound() {
+        // A person pushes joint 2 towards its upper limit at the admittance speed limit: the
+        // arm (the model's mass matrix, gravity compensated, Coriolis left out) integrated at
+        // 1 kHz under the gate's commands and the push. Judged by the bound the bridge's
+        // guard refuses torques past, and by where the joint comes to rest.
+        let panda = unstuck_model::Panda::from_embedded().expect("model");
+        let l = *panda.limits();
+        let mut g = Gate::new(
+            l,
+            GateSettings {
+                margin: 0.01,
+                position_margin: 0.02,
+                brake_zone: 0.1,
+                torque_velocity_limit: [1.0875; NJ],
+            },
+        );
+        let push = 10.0; // Nm on joint 2, the whole time
+        let damping = 1.0;
+        let mut q = JointVec::from(Q0);
+        q[1] = l.q_max[1] - 0.8;
+        let mut dq = JointVec::zeros();
+        dq[1] = 1.0;
+        let mut tau_d = JointVec::zeros();
+        tau_d[1] = push - damping * dq[1];
+        let mut worst = f64::NEG_INFINITY;
+        for k in 0..3000u64 {
+            let mut s = StateMsg::zeroed(k);
+            s.q = q.into();
+            s.dq = dq.into();
+            s.tau_d = tau_d.into();
+            s.tau_ext_hat[1] = push;
+            g.observe(&s);
+            let request: [f64; NJ] = std::array::from_fn(|i| s.tau_ext_hat[i] - damping * s.dq[i]);
+            let m = panda.mass_matrix(&q);
+            let (cmd, _) = g.torque(&s, &request, &m);
+            tau_d = JointVec::from(cmd);
+            let mut total = tau_d;
+            total[1] += push;
+            let ddq = m.try_inverse().expect("invertible") * total;
+            dq += ddq * TICK;
+            q += dq * TICK;
+            // Up to the brake zone (the bound is 0 from TORQUE_STOP_ROOM on).
+            let room = l.q_max[1] - q[1];
+            if room > 0.02 + 0.1 {
+                worst = worst.max(dq[1] - l.torque_speed_bound(1, room));
+            }
+        }
+        // The brake builds up at the torque rate limit against the push: the joint may lag
+        // its envelope (0.8 of the bound) by a little, never reach the bound by much.
+        assert!(
+            worst <= 0.02,
+            "joint 2 {worst} rad/s past the bridge's bound"
+        );
+        // The push (10 Nm) against the brake zone's spring (0.5 τ_max / 0.1 rad), which starts
+        // where the envelope ends (position_margin + TORQUE_STOP_ROOM): 23 mm into it.
+        let rest = l.q_max[1] - q[1];
+        let want = 0.12 - push / (0.5 * l.tau_max[1] / 0.1);
+        assert!(
+            (rest - want).abs() < 0.005,
+            "joint 2 came to rest {rest} rad from its limit (want {want})"
+        );
+        assert!(dq[1].abs() < 0.05, "joint 2 still moves at {}", dq[1]);
     }
 }

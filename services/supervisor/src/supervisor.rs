@@ -3,8 +3,8 @@
 
 use unstuck_model::{JointVec, Panda};
 use unstuck_msgs::{
-    CommandKind, CommandMsg, Mode, ModeEvent, ModeRequest, MsgError, StateMsg, TickOrder,
-    TrajectoryMsg, NJ,
+    CommandKind, CommandMsg, Mode, ModeEvent, ModeRequest, MsgError, SessionChange, SessionWatch,
+    StateMsg, TickOrder, TrajectoryMsg, NJ,
 };
 
 use crate::gate::{Gate, GateSettings};
@@ -56,6 +56,7 @@ pub struct Supervisor {
     state_order: TickOrder,
     traj_order: TickOrder,
     latest: Option<StateMsg>,
+    session: SessionWatch,
     /// The robot model, for the joint inertias the torque-mode speed brake needs.
     panda: Panda,
 }
@@ -71,6 +72,7 @@ impl Supervisor {
             state_order: TickOrder::new(),
             traj_order: TickOrder::new(),
             latest: None,
+            session: SessionWatch::new(),
             panda,
         })
     }
@@ -110,16 +112,24 @@ impl Supervisor {
     /// Accepts a state read from shared memory (`validate()`, ticks strictly increasing); a
     /// refused one changes nothing.
     ///
-    /// A state of another session (a bridge started again) starts over: the tick orders and
-    /// the gate's memory of what the robot applied belong to the bridge before; the mode stays.
+    /// A state of another session (a bridge started again, once the one before went silent)
+    /// starts over: the tick orders and the gate's memory of what the robot applied belong to
+    /// the bridge before; the mode stays.
     pub fn on_state(&mut self, state: &StateMsg) -> Result<(), MsgError> {
         state.validate()?;
-        if self.latest.is_some_and(|l| l.session != state.session) {
-            self.state_order = TickOrder::new();
+        let new = self.session.check("state", state.session)? == SessionChange::New;
+        let mut order = if new {
+            TickOrder::new()
+        } else {
+            self.state_order
+        };
+        order.accept("state", state.tick)?;
+        if new {
             self.traj_order = TickOrder::new();
             self.gate = Self::gate(&self.panda, &self.config);
         }
-        self.state_order.accept("state", state.tick)?;
+        self.state_order = order;
+        self.session.heard(state.session);
         self.gate.observe(state);
         self.latest = Some(*state);
         Ok(())

@@ -1180,6 +1180,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &observed,
             &goals,
             &outcome.soak_refused,
+            &outcome.replan_failures,
             (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
             outcome.sampler.summary(),
         );
@@ -1278,12 +1279,29 @@ struct Outcome {
     sampler: crate::soak::Sampler,
     report: Option<RunReport>,
     planner: Option<PlannerStatus>,
+    /// The planner's first failed replan of each goal: (goal id, its error).
+    replan_failures: Vec<(u64, String)>,
     plan_misses: u64,
     mode_switches: u64,
     events: Vec<String>,
     friction: Option<FrictionStatsMsg>,
     /// Wall time from the bridge's start to its end (s).
     run_wall_s: f64,
+}
+
+impl Outcome {
+    /// The planner's newest status, and the reason of a goal's first failed replan.
+    fn on_planner_status(&mut self, s: PlannerStatus) {
+        if s.failures > 0
+            && s.goal_id != 0
+            && !s.last_error.as_str().is_empty()
+            && !self.replan_failures.iter().any(|(id, _)| *id == s.goal_id)
+        {
+            let why = s.last_error.as_str().to_string();
+            self.replan_failures.push((s.goal_id, why));
+        }
+        self.planner = Some(s);
+    }
 }
 
 fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
@@ -1408,7 +1426,7 @@ fn drive(
                 ));
             }
         })?;
-        drain(obs.statuses, |s| out.planner = Some(s))?;
+        drain(obs.statuses, |s| out.on_planner_status(s))?;
         drain(obs.states, |s| {
             now = now.max(s.time);
             tally.on_state(&s);
@@ -1538,7 +1556,7 @@ fn drive(
                     ));
                 }
             })?;
-            drain(obs.statuses, |s| out.planner = Some(s))?;
+            drain(obs.statuses, |s| out.on_planner_status(s))?;
             drain(obs.trajectories, |t| {
                 out.plan_misses = out.plan_misses.max(t.plan_misses)
             })?;

@@ -5,11 +5,12 @@
 //! The schedule is drawn once, before the run, from the scenario's seed (so a lockstep soak is
 //! repeatable): after the scenario's own goal, goal i+1 is sent `pause` s after goal i's T_F,
 //! its joint positions uniform in the middle 60 % of every joint's range and its duration
-//! uniform in `goal_time`. Pushes (15–25 N sideways, 0.6 s) land at 60 % of one motion in
+//! uniform in `goal_time`. Pushes (15–25 N sideways, 0.6 s) land at 45 % of one motion in
 //! `push_every` on average; faults (a control process or an observer killed and started again
 //! 0.5 s later, or stalled for 50 ms) at 25 % of one motion in `fault_every`. Each goal is judged
 //! at its own T_F (the first state the launcher saw at or after it) within the scenario's
-//! tolerance, or reported with the planner's reason when it was refused.
+//! tolerance, or reported with the planner's reason when it was refused, or when the operator
+//! held the arm until the planner could no longer make T_F (`interrupted`).
 
 use std::path::Path;
 use std::time::Instant;
@@ -54,6 +55,12 @@ fn default_push_every() -> f64 {
 fn default_fault_every() -> f64 {
     60.0
 }
+
+/// Where in its motion a push lands: late enough that the motion is under way, early enough
+/// that the goal stays reachable in the time left after it (at least 55 % of a 4 s motion,
+/// less the push's 0.6 s and the hand-over back, ≈ 1.4 s). At 60 % of the shortest motions the
+/// time left (≈ 0.8 s) was too short for the arm to get back from where the push left it.
+const PUSH_AT: f64 = 0.45;
 
 /// Processes the soak's faults hit (the bridge holds the simulated robot: not killed).
 const FAULT_TARGETS: [&str; 5] = ["planner", "shaper", "supervisor", "friction", "recorder"];
@@ -154,7 +161,7 @@ pub fn schedule(
                 1.0
             };
             s.pushes.push(Push {
-                start: a + 0.6 * (b - a),
+                start: a + PUSH_AT * (b - a),
                 duration: 0.6,
                 ramp: 0.1,
                 force: [0.0, side * rng.uniform(15.0, 25.0), 0.0],
@@ -192,7 +199,8 @@ pub fn schedule(
 pub struct GoalOutcome {
     pub id: u64,
     pub t_f: f64,
-    /// `reached`, `not reached`, or `refused: <the planner's reason>`.
+    /// `reached`, `not reached`, `refused: <the planner's reason>`, or `interrupted: <the
+    /// operator's hold and the planner's reason>`.
     pub outcome: String,
     /// End-effector distance from the goal at its T_F (mm); none when refused or unseen.
     pub error_mm: Option<f64>,

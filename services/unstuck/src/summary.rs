@@ -121,6 +121,29 @@ impl Observed {
         }
     }
 
+    /// The last time the operator held the arm (admittance, from the switch to it to the switch
+    /// back: ticks) that ended in `(from, to]`; one still going at `to` ends there.
+    fn last_hold_in(&self, from: u64, to: u64) -> Option<(u64, u64)> {
+        let mut found = None;
+        let mut entered = None;
+        for &(t, a) in &self.modes {
+            match (a, entered) {
+                (true, None) => entered = Some(t),
+                (false, Some(e)) => {
+                    if t > from && t <= to {
+                        found = Some((e, t));
+                    }
+                    entered = None;
+                }
+                _ => {}
+            }
+        }
+        match entered {
+            Some(e) if e <= to => Some((e, to)),
+            _ => found,
+        }
+    }
+
     /// Whether command `k` was in admittance, and the tick of the last switch to trajectory at
     /// or before `k` (0 if none).
     fn mode_at(&self, k: u64) -> (bool, u64) {
@@ -294,6 +317,9 @@ pub struct SoakReport {
     pub goals: Vec<crate::soak::GoalOutcome>,
     pub reached: usize,
     pub refused: usize,
+    /// Not reached because the operator held the arm until the planner could no longer make
+    /// T_F (the outcome names the hold and the planner's reason).
+    pub interrupted: usize,
     pub not_reached: usize,
     pub resources: Vec<crate::soak::ResourceSummary>,
 }
@@ -306,12 +332,15 @@ impl SoakReport {
         observed: &Observed,
         goals: &[(u64, [f64; NJ], f64)],
         refused: &[(u64, String)],
+        replan_failures: &[(u64, String)],
         tolerance: (f64, f64),
         resources: Vec<crate::soak::ResourceSummary>,
     ) -> Self {
+        let tick_of = |t: f64| (t / TICK).round() as u64;
         let goals: Vec<crate::soak::GoalOutcome> = goals
             .iter()
-            .map(|&(id, q_f, t_f)| {
+            .enumerate()
+            .map(|(i, &(id, q_f, t_f))| {
                 if let Some((_, why)) = refused.iter().find(|(r, _)| *r == id) {
                     return crate::soak::GoalOutcome {
                         id,
@@ -320,14 +349,29 @@ impl SoakReport {
                         error_mm: None,
                     };
                 }
-                match observed.q_at_or_after((t_f / TICK).round() as u64) {
+                match observed.q_at_or_after(tick_of(t_f)) {
                     Some((_, q)) => {
                         let (mm, deg) = pose_error(panda, &q, &q_f);
                         let ok = mm <= tolerance.0 && deg <= tolerance.1;
+                        // Not reached because the operator held the arm until too little time
+                        // was left: the planner said so (its replans after the hold failed).
+                        let from = if i == 0 { 0 } else { tick_of(goals[i - 1].2) };
+                        let why = replan_failures.iter().find(|(g, _)| *g == id);
+                        let outcome = match (ok, observed.last_hold_in(from, tick_of(t_f)), why) {
+                            (true, _, _) => "reached".to_string(),
+                            (false, Some((a, b)), Some((_, why))) => format!(
+                                "interrupted: the operator held the arm {:.3}–{:.3} s, {:.2} s \
+                                 before T_F; the planner: {why}",
+                                a as f64 * TICK,
+                                b as f64 * TICK,
+                                t_f - b as f64 * TICK
+                            ),
+                            _ => "not reached".to_string(),
+                        };
                         crate::soak::GoalOutcome {
                             id,
                             t_f,
-                            outcome: if ok { "reached" } else { "not reached" }.into(),
+                            outcome,
                             error_mm: Some(mm),
                         }
                     }
@@ -344,13 +388,15 @@ impl SoakReport {
         SoakReport {
             reached: count(&|o| o == "reached"),
             refused: count(&|o| o.starts_with("refused")),
+            interrupted: count(&|o| o.starts_with("interrupted")),
             not_reached: count(&|o| o.starts_with("not reached")),
             goals,
             resources,
         }
     }
 
-    /// The soak's status: `completed` when every goal was reached or refused with a reason.
+    /// The soak's status: `completed` when every goal was reached, refused with a reason or
+    /// interrupted by the operator.
     pub fn status(&self) -> String {
         if self.not_reached == 0 {
             "completed".into()
@@ -372,12 +418,26 @@ impl SoakReport {
 
     fn print_human(&self) {
         out!(
-            "soak goals      {} reached, {} refused, {} not reached (of {})",
+            "soak goals      {} reached, {} refused, {} interrupted, {} not reached (of {})",
             self.reached,
             self.refused,
+            self.interrupted,
             self.not_reached,
             self.goals.len()
         );
+        for g in self
+            .goals
+            .iter()
+            .filter(|g| g.outcome != "reached")
+            .take(10)
+        {
+            out!(
+                "soak goal       {} (T_F {:.3} s): {}",
+                g.id,
+                g.t_f,
+                g.outcome
+            );
+        }
         for r in &self.resources {
             out!(
                 "resources       {:<10} RSS {:>7} kB after 10 s, {:>7} kB at the end (max {:>7})   CPU {:.1} s ({:.0} % of a core)",
@@ -812,6 +872,46 @@ mod tests {
         assert_eq!(r[0].back_in_trajectory_s, Some(0.0));
         // Ends at tick 850; the plan deployed at 900 was planned from state 880 ≥ 850.
         assert!((r[0].back_on_plan_s.unwrap() - 0.05).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_soak_goal_held_by_the_operator_until_the_planner_gave_up_is_interrupted() {
+        let p = Panda::from_embedded().expect("urdf");
+        let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+        let mut away = q0;
+        away[0] += 0.3;
+        let mut o = Observed::with_capacity(0);
+        for k in 0..3000u64 {
+            let mut s = StateMsg::zeroed(k);
+            // At goal 1's T_F (tick 1000) on it; at goals 2's and 3's (2000, 2999) away.
+            s.q = if k < 1500 { q0 } else { away };
+            o.on_state(&s);
+        }
+        // The operator held the arm during goal 2 (ticks 1600..1900), not during goal 3.
+        o.on_mode(&mode(1600, Mode::Admittance));
+        o.on_mode(&mode(1900, Mode::Trajectory));
+        let goals = [(1, q0, 1.0), (2, q0, 2.0), (3, q0, 2.999), (4, q0, 2.9995)];
+        let failures = [
+            (2, "infeasible: joint 1 …".to_string()),
+            (3, "infeasible: joint 2 …".to_string()),
+        ];
+        let refused = [(4, "T_F is in the past".to_string())];
+        let r = SoakReport::new(&p, &o, &goals, &refused, &failures, (1.0, 0.5), vec![]);
+        let outcomes: Vec<&str> = r.goals.iter().map(|g| g.outcome.as_str()).collect();
+        assert_eq!(outcomes[0], "reached");
+        assert_eq!(
+            outcomes[1],
+            "interrupted: the operator held the arm 1.600–1.900 s, 0.10 s before T_F; the \
+             planner: infeasible: joint 1 …"
+        );
+        // Goal 3 failed its replans without a hold: a failure of the stack, not the operator's.
+        assert_eq!(outcomes[2], "not reached");
+        assert_eq!(outcomes[3], "refused: T_F is in the past");
+        assert_eq!(
+            (r.reached, r.interrupted, r.not_reached, r.refused),
+            (1, 1, 1, 1)
+        );
+        assert_eq!(r.status(), "goals not reached: 1 of 4 (ids 3)");
     }
 
     #[test]

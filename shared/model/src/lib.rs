@@ -12,7 +12,7 @@ pub use panda::{
     euler_zyx, ModelError, Panda, BASE_LINK, FLANGE_LINK, PANDA_URDF, STANDARD_GRAVITY,
 };
 
-pub use limits::{LimitKind, LimitViolation, Limits};
+pub use limits::{LimitKind, LimitViolation, Limits, TORQUE_STOP_ROOM};
 
 /// Number of arm joints.
 pub const NJ: usize = 7;

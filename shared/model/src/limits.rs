@@ -177,7 +177,21 @@ impl Limits {
     pub fn clamp_q(&self, q: &JointVec) -> JointVec {
         JointVec::from_fn(|i, _| q[i].clamp(self.q_min[i], self.q_max[i]))
     }
+
+    /// Under the torque interface (no motion generator keeps the robot within its limits), the
+    /// fastest joint `i` may move towards a position limit `room` rad away: braking at half of
+    /// q̈_max from it stops [`TORQUE_STOP_ROOM`] short of the limit, i.e. room ≥ 2 v²/q̈_max +
+    /// TORQUE_STOP_ROOM. The bridge refuses a torque command that speeds a joint past it; the
+    /// supervisor's admittance brakes joints well inside it, so that its own commands are never
+    /// refused and a velocity motion can take over from there within the acceleration limit.
+    pub fn torque_speed_bound(&self, i: usize, room: f64) -> f64 {
+        (0.5 * self.ddq_max[i] * (room - TORQUE_STOP_ROOM).max(0.0)).sqrt()
+    }
 }
+
+/// What a joint under the torque interface keeps between its position limit and where braking
+/// at half of q̈_max brings it to rest (rad): [`Limits::torque_speed_bound`].
+pub const TORQUE_STOP_ROOM: f64 = 0.1;
 
 #[cfg(test)]
 mod tests {

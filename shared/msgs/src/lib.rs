@@ -22,8 +22,9 @@ pub use text::Text;
 pub use trajectory::TrajectoryMsg;
 pub use unstuck_trajectory::{Plan, HORIZON, KNOTS};
 pub use validate::{
-    check_finite, check_joints, check_range, MsgError, TickOrder, MAX_ABS_DDQ, MAX_ABS_DQ,
-    MAX_ABS_JERK, MAX_ABS_Q, MAX_ABS_TAU, MAX_TICK, MAX_TICKS_PER_MS, MAX_TICK_JUMP,
+    check_finite, check_joints, check_range, MsgError, SessionChange, SessionWatch, TickOrder,
+    MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_JERK, MAX_ABS_Q, MAX_ABS_TAU, MAX_TICK, MAX_TICKS_PER_MS,
+    MAX_TICK_JUMP, SESSION_SILENCE,
 };
 
 /// Number of arm joints.

@@ -1,6 +1,6 @@
 //! Checks applied to every message read from shared memory.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::NJ;
 
@@ -213,6 +213,77 @@ impl TickOrder {
     }
 }
 
+/// How long the bridge session in force must have been silent before a state of another
+/// session starts a new one. A restarted bridge is silent far longer (it starts, connects to the
+/// robot and listens for the planner first); a state of another session while the one in force
+/// is alive comes from a second publisher (a bridge started twice, a rogue) and is refused, so
+/// that it cannot make every reader start over.
+pub const SESSION_SILENCE: Duration = Duration::from_millis(100);
+
+/// What a state's session is to a reader ([`SessionWatch::check`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SessionChange {
+    /// The session in force.
+    Same,
+    /// The first session this reader sees.
+    First,
+    /// Another session after the one in force went silent: a bridge started again, and what
+    /// belonged to the one before goes.
+    New,
+}
+
+/// The bridge session a reader follows ([`SESSION_SILENCE`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SessionWatch {
+    current: Option<u64>,
+    /// When the last state of `current` was taken.
+    heard: Option<Instant>,
+}
+
+impl SessionWatch {
+    /// No session yet.
+    pub fn new() -> Self {
+        SessionWatch::default()
+    }
+
+    /// The session in force.
+    pub fn current(&self) -> Option<u64> {
+        self.current
+    }
+
+    /// What a `msg` of `session` is to this reader; refused when another session is still
+    /// alive. Changes nothing: call [`SessionWatch::heard`] once the message is taken.
+    pub fn check(&self, msg: &'static str, session: u64) -> Result<SessionChange, MsgError> {
+        match self.current {
+            None => Ok(SessionChange::First),
+            Some(c) if c == session => Ok(SessionChange::Same),
+            Some(c) => {
+                let quiet = self.heard.map_or(Duration::MAX, |t| t.elapsed());
+                if quiet >= SESSION_SILENCE {
+                    Ok(SessionChange::New)
+                } else {
+                    Err(MsgError::Invalid {
+                        msg,
+                        field: "session",
+                        detail: format!(
+                            "{session} is not the session {c} in force, heard {} ms ago (another \
+                             session is taken after {} ms of silence)",
+                            quiet.as_millis(),
+                            SESSION_SILENCE.as_millis()
+                        ),
+                    })
+                }
+            }
+        }
+    }
+
+    /// A message of `session` was taken: it is the session in force, heard now.
+    pub fn heard(&mut self, session: u64) {
+        self.current = Some(session);
+        self.heard = Some(Instant::now());
+    }
+}
+
 /// Builds an enum from its `u32` code, or names the field.
 pub(crate) fn decode<T>(
     msg: &'static str,
@@ -230,6 +301,28 @@ pub(crate) fn decode<T>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn another_session_is_taken_only_after_the_one_in_force_went_silent() {
+        let mut w = SessionWatch::new();
+        assert_eq!(w.check("state", 7), Ok(SessionChange::First));
+        w.heard(7);
+        assert_eq!(w.check("state", 7), Ok(SessionChange::Same));
+        let e = w.check("state", 8).unwrap_err().to_string();
+        assert!(
+            e.starts_with("state.session: 8 is not the session 7 in force, heard"),
+            "{e}"
+        );
+        assert_eq!(w.current(), Some(7), "a refusal changes nothing");
+        std::thread::sleep(SESSION_SILENCE);
+        assert_eq!(w.check("state", 8), Ok(SessionChange::New));
+        w.heard(8);
+        assert_eq!(
+            w.check("state", 7).map_err(|_| ()),
+            Err(()),
+            "and back: refused"
+        );
+    }
 
     #[test]
     fn tick_order_rejects_stale_and_repeated() {
