@@ -208,8 +208,8 @@ pub struct BridgeConfig {
     /// Ticks to run; at `max_ticks` the bridge publishes its final run report and a `Finished`
     /// event and exits 0. 0: run until SIGTERM/SIGINT.
     pub max_ticks: u64,
-    /// Realtime: commands missing in a row before the bridge stops the arm safely (DESIGN §2:
-    /// 20, the Panda's `communication_constraints_violation`). 1..=10000.
+    /// Realtime: commands missing in a row before the bridge stops the arm safely
+    /// (ARCHITECTURE §3.3: 20, the Panda's `communication_constraints_violation`). 1..=10000.
     pub safe_stop_after: u32,
     /// Realtime: valid commands in a row, after a safe stop, before the bridge applies them
     /// again (until then the stop goes on). Keeps an overloaded stack from flapping between

@@ -1,5 +1,5 @@
-//! `unstuck-bridge`: wiring only (DESIGN §4). Exit status: 0 finished or stopped by a signal,
-//! 1 runtime error, 2 bad config or arguments, 3 lockstep timeout.
+//! `unstuck-bridge`: wiring only (ARCHITECTURE §11.1). Exit status: 0 finished or stopped by a
+//! signal, 1 runtime error, 2 bad config or arguments, 3 lockstep timeout.
 
 use std::process::ExitCode;
 

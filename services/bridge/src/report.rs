@@ -3,7 +3,8 @@
 use unstuck_model::{Limits, NJ};
 use unstuck_msgs::{RunReport, StateMsg};
 
-/// Below this |q̇ᵢ| (rad/s) a joint counts as still (the summary's stiction exposure, DESIGN §4).
+/// Below this |q̇ᵢ| (rad/s) a joint counts as still (the summary's stiction exposure,
+/// ARCHITECTURE §11.3).
 pub const STILL_VELOCITY: f64 = 0.01;
 
 /// Latency histogram with 1 µs bins, allocated once; samples past the last bin count in it and

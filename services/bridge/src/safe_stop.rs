@@ -1,5 +1,5 @@
 //! Bringing the arm to rest without the robot's help, and rate-limiting velocity commands: the
-//! bridge's last line of defence when commands stop arriving (DESIGN §2).
+//! bridge's last line of defence when commands stop arriving (ARCHITECTURE §3.3).
 //!
 //! Everything here works on the discrete 1 ms sequence of velocity commands v₀, v₁, … that the
 //! robot receives, with the robot's own definitions (libfranka, and the simulator's checks):

@@ -1,4 +1,4 @@
-//! The friction estimate of eq. (24), DESIGN §3:
+//! The friction estimate of eq. (24), ARCHITECTURE §7:
 //!
 //! τ̂_fric = τ_applied − (M(q) q̈ + C(q, q̇) q̇ + g(q)),   τ_applied = τ_d + g_robot + τ̂_ext,
 //!

@@ -1,12 +1,12 @@
-//! [`PlannerConfig`]: every choice of the planner that is not fixed by DESIGN §3.
+//! [`PlannerConfig`]: every choice of the planner that is not fixed by ARCHITECTURE §4.1.
 
 use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
 
-/// The MPC weights fixed by DESIGN §3 / paper Sec. III-A: `Q̃ = diag(0, 1, 1)`, `R = r I`.
+/// The MPC weights fixed by ARCHITECTURE §4.1 / paper Sec. III-A: `Q̃ = diag(0, 1, 1)`, `R = r I`.
 pub const R_WEIGHT: f64 = 0.001;
 
-/// How the initial state of a replan is estimated (DESIGN §3 "Initial state", paper Sec. II-B).
+/// How the initial state of a replan is estimated (ARCHITECTURE §4.5, paper Sec. II-B).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum InitialStateMode {
@@ -85,7 +85,7 @@ impl std::fmt::Display for SolverKind {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerConfig {
-    /// Replanning period (s); DESIGN §2: 0.1.
+    /// Replanning period (s); ARCHITECTURE §3.1: 0.1.
     pub metaperiod: f64,
     /// Planning delay δ (s): the state is read at `t_s = t_k − δ`. Default 0.01.
     pub delay: f64,

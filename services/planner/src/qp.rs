@@ -1,4 +1,4 @@
-//! The per-joint QP (DESIGN §3 "MPC") in sparse (non-condensed) form, in time-scaled units so
+//! The per-joint QP (ARCHITECTURE §4.1) in sparse (non-condensed) form, in time-scaled units so
 //! that its constraint matrix does not depend on `h`.
 //!
 //! Scaling, for a sampling period `h` and a magnitude `σ` (see [`JointQp::solve`]):

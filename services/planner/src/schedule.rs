@@ -1,5 +1,5 @@
-//! The shrinking-horizon schedule (eq. 14), the initial-state estimates (DESIGN §3 "Initial
-//! state", paper Sec. II-B) and [`Mpc`], which runs both around a [`Planner`].
+//! The shrinking-horizon schedule (eq. 14), the initial-state estimates (ARCHITECTURE
+//! §4.5, paper Sec. II-B) and [`Mpc`], which runs both around a [`Planner`].
 
 use nalgebra::Isometry3;
 use unstuck_model::{JointVec, Panda, NJ};
@@ -60,7 +60,7 @@ impl Schedule {
 }
 
 /// The initial state of a replan deployed at `t_k` from the plan in force and the joint
-/// positions measured at `t_s` (DESIGN §3):
+/// positions measured at `t_s` (ARCHITECTURE §4.5):
 ///
 /// - [`InitialStateMode::Open`]: the plan in force at `t_k` (eqs. 7, 9 evaluated exactly).
 /// - [`InitialStateMode::Closed`]: `q = q_meas(t_s) + [q_plan(t_k) − q_plan(t_s)]`, the

@@ -16,7 +16,7 @@ pub const MAX_MARGIN_FRACTION: f64 = 0.75;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerSection {
-    /// Replanning period (s), a whole number of 1 ms ticks. Default 0.1 (DESIGN §2).
+    /// Replanning period (s), a whole number of 1 ms ticks. Default 0.1 (ARCHITECTURE §3.1).
     pub metaperiod: f64,
     /// Planning delay δ (s), a whole number of 1 ms ticks in [0.001, metaperiod]: the state is
     /// read at `t_s = t_k − δ`. Default 0.02 (one 7-joint replan measured p99 11.5 ms on the

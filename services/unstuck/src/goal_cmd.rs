@@ -1,6 +1,6 @@
 //! `unstuck goal (--qf Q | --pose X,Y,Z,RZ,RY,RX) --tf S [--namespace N] [--relative]`: send a
-//! goal to the running stack's planner and print its answer (DESIGN §4). Exit 0 accepted, 2
-//! rejected (or bad arguments, or an unreachable pose), 1 when no planner answers.
+//! goal to the running stack's planner and print its answer (ARCHITECTURE §11.2). Exit 0
+//! accepted, 2 rejected (or bad arguments, or an unreachable pose), 1 when no planner answers.
 //!
 //! `--pose` is a Cartesian goal (eq. 1): the flange pose in the base frame (m) and ZYX Euler
 //! angles (rad, as `unstuck model` prints them), solved by the IK from the latest measured q

@@ -1,4 +1,4 @@
-//! `unstuck`: the command line of the unstuck control stack (DESIGN §4).
+//! `unstuck`: the command line of the unstuck control stack (ARCHITECTURE §11.2).
 
 use std::process::ExitCode;
 

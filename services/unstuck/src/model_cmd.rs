@@ -1,4 +1,5 @@
-//! `unstuck model --q Q [--dq Q] [--json]`: the robot model at one configuration (DESIGN §4).
+//! `unstuck model --q Q [--dq Q] [--json]`: the robot model at one configuration
+//! (ARCHITECTURE §11.2).
 
 use std::path::PathBuf;
 
@@ -29,7 +30,7 @@ pub struct ModelArgs {
     json: bool,
 }
 
-/// The JSON report; field names are part of the CLI contract (DESIGN §4).
+/// The JSON report; field names are part of the CLI contract (ARCHITECTURE §11.3).
 #[derive(Debug, Serialize)]
 struct ModelReport {
     q: [f64; NJ],

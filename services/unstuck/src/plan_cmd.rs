@@ -1,5 +1,5 @@
 //! `unstuck plan --q0 Q --qf Q --tf S [--dq0 Q --ddq0 Q] [--solver NAME] [--json]`: one MPC
-//! solve, no processes (DESIGN §4).
+//! solve, no processes (ARCHITECTURE §11.2).
 
 use anyhow::{bail, Result};
 use serde::Serialize;
@@ -44,7 +44,7 @@ pub struct PlanArgs {
     json: bool,
 }
 
-/// The JSON report; field names are part of the CLI contract (DESIGN §4).
+/// The JSON report; field names are part of the CLI contract (ARCHITECTURE §11.3).
 #[derive(Debug, Serialize)]
 struct PlanReport {
     status: &'static str,

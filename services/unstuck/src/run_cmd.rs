@@ -1,6 +1,6 @@
-//! `unstuck run`: the launcher (DESIGN §4). It starts every process of the stack as its own OS
-//! process, watches them, runs a scenario to its end, prints a human summary and writes the JSON
-//! summary.
+//! `unstuck run`: the launcher (ARCHITECTURE §2.3). It starts every process of the stack as its
+//! own OS process, watches them, runs a scenario to its end, prints a human summary and writes the
+//! JSON summary.
 //!
 //! Order of events: the run's config file is written (the user's `--config` with the scenario's
 //! values on top) into the run directory; the planner, shaper and supervisor start and wait for

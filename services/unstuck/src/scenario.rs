@@ -1,4 +1,4 @@
-//! Scenario files (DESIGN §6): a TOML file per experiment; the shipped ones are embedded and
+//! Scenario files (ARCHITECTURE §12): a TOML file per experiment; the shipped ones are embedded and
 //! found by name. Every field but the goal (`goal`, or `goal_pose`) and `tf` is optional; unknown
 //! fields are an error, and every value is checked against its accepted range with a message that
 //! names the field.
@@ -98,7 +98,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
 /// The scenario `unstuck run` runs with no arguments.
 pub const DEFAULT_SCENARIO: &str = "exp3-joint3-still";
 
-/// How the planner estimates the initial state of each replan (DESIGN §3).
+/// How the planner estimates the initial state of each replan (ARCHITECTURE §4.5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LoopMode {

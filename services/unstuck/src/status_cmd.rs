@@ -1,5 +1,5 @@
 //! `unstuck status [--namespace N] [--json]`: the latest state, planner status, mode and run
-//! report of a running stack (DESIGN §4). Exit 1 when nothing answers.
+//! report of a running stack (ARCHITECTURE §11.2). Exit 1 when nothing answers.
 //!
 //! iceoryx2 hands a late subscriber the history sample when the publisher next sends: the
 //! bridge's state and the planner's status arrive at once while a run goes on (the idle planner

@@ -1,6 +1,6 @@
-//! The run summary (DESIGN §4), built from the bridge's run report (which sees every tick, so
-//! nothing is lost to a slow observer), the planner's status and the mode events; printed for
-//! people and written as JSON with the contract's field names.
+//! The run summary (ARCHITECTURE §11.3), built from the bridge's run report (which sees every
+//! tick, so nothing is lost to a slow observer), the planner's status and the mode events; printed
+//! for people and written as JSON with the contract's field names.
 
 use serde::Serialize;
 use unstuck_model::{JointVec, Panda, NJ};

@@ -1,4 +1,4 @@
-//! The Panda's joint limits (Franka's datasheet, `DESIGN.md` §3) and checks that name the joint
+//! The Panda's joint limits (Franka's datasheet, ARCHITECTURE §8) and checks that name the joint
 //! and the limit.
 
 use crate::{JointVec, NJ};

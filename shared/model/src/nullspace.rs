@@ -103,7 +103,7 @@ impl NullSpace {
 }
 
 /// Flips `v` if it points against `previous`, so that the null-space direction is continuous
-/// from sample to sample (`DESIGN.md` §3). Returns whether it flipped.
+/// from sample to sample (ARCHITECTURE §5.2). Returns whether it flipped.
 pub fn align_sign(v: &mut JointVec, previous: &JointVec) -> bool {
     if v.dot(previous) < 0.0 {
         *v = -*v;

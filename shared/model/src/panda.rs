@@ -2,7 +2,7 @@
 //!
 //! Every link that hangs on a moving link through a fixed joint (the flange `panda_link8`, the
 //! hand) or through a joint held still (the fingers, held at 0) is merged into that moving link as
-//! one rigid body, so the hand and fingers are part of the arm's dynamics (`DESIGN.md` §3).
+//! one rigid body, so the hand and fingers are part of the arm's dynamics (ARCHITECTURE §8).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -295,7 +295,7 @@ impl Panda {
         })
     }
 
-    /// The joint limits: positions from the URDF, the rest from the datasheet (`DESIGN.md` §3).
+    /// The joint limits: positions from the URDF, the rest from the datasheet (ARCHITECTURE §8).
     pub fn limits(&self) -> &Limits {
         &self.limits
     }

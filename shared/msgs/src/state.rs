@@ -8,7 +8,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::validate::{check_joints, check_range, check_tick, decode};
 use crate::{MsgError, MAX_ABS_DQ, MAX_ABS_Q, MAX_ABS_TAU, NJ, PROTOCOL_VERSION, TICK};
 
-/// How the bridge's clock runs (DESIGN §2).
+/// How the bridge's clock runs (ARCHITECTURE §3.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum ClockMode {
@@ -39,7 +39,8 @@ pub enum RobotModeCode {
     Move = 1,
     /// The robot refused a command (a libfranka reflex) and stopped.
     Reflex = 2,
-    /// The bridge stopped the robot: commands missing (DESIGN §2) or a participant timed out.
+    /// The bridge stopped the robot: commands missing (ARCHITECTURE §3.3) or a participant timed
+    /// out.
     SafeStop = 3,
 }
 

@@ -1,4 +1,4 @@
-//! The arguments every process binary takes (DESIGN §4).
+//! The arguments every process binary takes (ARCHITECTURE §11.1).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,7 +38,7 @@ pub struct ProcessArgs {
     pub namespace: Option<String>,
 }
 
-/// What every process's `main` does before its own loop (DESIGN §4): with
+/// What every process's `main` does before its own loop (ARCHITECTURE §11.1): with
 /// `--print-default-config` print `[stack]` and `section`'s defaults and stop (exit 0);
 /// otherwise load `[stack]` and `section` from `--config` (bad config: one line, exit 2), apply
 /// `--namespace`, stop there with `--check-config` (exit 0), else set up logging and join the

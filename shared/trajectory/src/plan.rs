@@ -204,7 +204,7 @@ impl Plan {
     }
 
     /// Joint `i` (0-based) at time `t`: the FOH model's exact trajectory, jerk linear between
-    /// knots (DESIGN §3 "Between knots").
+    /// knots (ARCHITECTURE §4.4).
     pub fn sample_joint(&self, i: usize, t: f64) -> JointSample {
         match self.locate(t) {
             None => JointSample {
