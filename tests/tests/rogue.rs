@@ -9,12 +9,12 @@
 //! order, the ranges) is refused, and those runs must end exactly as without the garbage
 //! (`completed`). A *well-formed* message on a topic — a plan within the robot's limits, a
 //! command for the current tick, a mode event with valid codes — is indistinguishable from
-//! the real publisher's (a second bridge, planner or supervisor; sessions will tell them
-//! apart). For those the test asserts the safety outcome instead: every command the arm gets
-//! is within its limits (the supervisor's gate and the bridge's checks), no reflex, and a
-//! status that is the truth.
+//! the real publisher's (a second bridge, planner or supervisor). For those the test asserts
+//! the safety outcome instead: every command the arm gets is within its limits (the
+//! supervisor's gate and the bridge's checks), no reflex, and a status that is the truth.
 //!
-//! Not here: a message from "another session" (the `session` field is being added).
+//! A well-formed message of *another session* is told apart: states, plans and commands of
+//! another bridge's session are refused while the session in force is alive (`SessionWatch`).
 
 use std::io::Read;
 use std::path::PathBuf;
