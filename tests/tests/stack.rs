@@ -240,7 +240,7 @@ fn stop_and_continue(pid: u32) {
 }
 
 #[test]
-fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
+fn bad_goals_and_a_second_stack_on_a_running_stack_are_refused_and_the_arm_stays_still() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, ns) = place("g");
     // A realtime stack holding its start configuration (goal = q0, no null-space motion) for 6 s.
@@ -343,6 +343,21 @@ fn bad_goals_sent_to_a_running_stack_are_rejected_and_the_arm_stays_still() {
     );
     assert!(text.contains("IK from the measured q, residual"), "{text}");
     assert!(text.contains(" accepted: q_f = "), "{text}");
+    // A second stack on the namespace in use is refused before anything starts.
+    let out = unstuck_e2e::bin("unstuck")
+        .args(["run", "--namespace", &ns, "--no-record", "--out"])
+        .arg(dir.join("second"))
+        .output()
+        .expect("second run");
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{}", explain(&out, &dir));
+    assert!(
+        text.contains(&format!(
+            "namespace {ns} is in use by a running stack (bridge (pid"
+        )),
+        "{text}"
+    );
+    assert!(!dir.join("second").exists(), "nothing written");
     let after = wait_for_state(&ns);
     for (a, b) in q(&before).iter().zip(q(&after)) {
         assert!(

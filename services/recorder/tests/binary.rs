@@ -351,8 +351,13 @@ fn a_stalled_recorder_drops_and_counts_and_never_blocks_the_publisher() {
         .and_then(|s| s.split_whitespace().next())
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(|| panic!("no dropped count in {summary}"));
-    // 700 ticks stopped, 256 buffered per topic: at least 400 lost on each of four topics.
-    assert!(dropped >= 4 * 400, "{summary}");
+    // 700 ticks stopped: `state` buffers 256 of them (the other per-tick topics 1024, which
+    // hold the whole stop): at least 400 states lost.
+    assert!(
+        Topic::State.qos().buffer <= 300,
+        "the stop outlasts the state buffer"
+    );
+    assert!(dropped >= 400, "{summary}");
     assert!(
         seen.iter().any(|l| l.contains("fell behind")),
         "{}",

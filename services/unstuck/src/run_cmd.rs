@@ -994,6 +994,26 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
 
     let ipc = Ipc::new("launcher", &namespace)?;
+    // A second stack on a namespace in use would mix its messages with the first's (which
+    // refuses them: another session, stale ticks), and neither run would mean anything.
+    // (`unstuck status`, `unstuck goal` and other tools may be there: only a stack's own
+    // processes count.)
+    let peers: Vec<String> = ipc
+        .alive_peers()
+        .into_iter()
+        .filter(|(name, _)| name == "launcher" || PROCESSES.contains(&name.as_str()))
+        .map(|(name, pid)| format!("{name} (pid {pid})"))
+        .collect();
+    if !peers.is_empty() {
+        if new_dir {
+            let _ = std::fs::remove_dir_all(&run_dir);
+        }
+        bail!(
+            "namespace {namespace} is in use by a running stack ({}): stop it, or give this run \
+             another namespace (--namespace NAME)",
+            peers.join(", ")
+        );
+    }
     // Polled subscribers (no listeners): the launcher watches without costing the control loop
     // a notification per message.
     let reports = ipc.subscriber_polled::<RunReport>(Topic::RunReport)?;
@@ -1112,13 +1132,17 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let dispersion = outcome
         .friction
         .map(|f| unstuck_friction::dispersion(&f, FRICTION_NEAR_ZERO));
+    // A soak's final pose is judged against its last goal (each goal is judged in its report).
+    let (final_goal, final_tf) = soak_goals
+        .last()
+        .map_or((scenario.goal, scenario.tf), |g| (g.q_f, g.t_f));
     let ctx = RunContext {
         scenario: scenario.name.clone(),
         clock: format!("{clock:?}").to_lowercase(),
         namespace,
         status: outcome.status.clone(),
-        goal: scenario.goal,
-        state_at_tf: observed.q_at_or_after((scenario.tf / 1e-3).round() as u64),
+        goal: final_goal,
+        state_at_tf: observed.q_at_or_after((final_tf / 1e-3).round() as u64),
         tolerance: (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
         lost,
         plan_misses: outcome.plan_misses,

@@ -113,9 +113,11 @@ impl Topic {
                 history: 1,
                 buffer: 64,
             },
+            // Every tick: an observer that stalls (the recorder starting Rerun's file sink) must
+            // not lose any of a lockstep run, which nobody paces for it (~1 s of ticks).
             Topic::Trajectory | Topic::Command | Topic::Friction => Qos {
                 history: 0,
-                buffer: 256,
+                buffer: 1024,
             },
             Topic::BridgeEvent => Qos {
                 history: 1,
@@ -149,6 +151,8 @@ const MAX_NODES: usize = 32;
 #[derive(Debug)]
 pub struct Ipc {
     node: Node<ipc::Service>,
+    /// The namespace's iceoryx2 config, for listing its nodes.
+    config: Config,
     namespace: String,
     /// Latched once SIGINT/SIGTERM is seen (iceoryx2 reports a signal once).
     stop: AtomicBool,
@@ -174,6 +178,7 @@ impl Ipc {
             .map_err(|e| err("create iceoryx2 node", e))?;
         let ipc = Ipc {
             node,
+            config,
             namespace: namespace.to_string(),
             stop: AtomicBool::new(false),
         };
@@ -189,6 +194,28 @@ impl Ipc {
     /// The namespace.
     pub fn namespace(&self) -> &str {
         &self.namespace
+    }
+
+    /// The live nodes of other processes in this namespace, as (node name, pid): a launcher
+    /// sees that another stack already runs there. Dead nodes (a crashed run's) are not listed.
+    pub fn alive_peers(&self) -> Vec<(String, i32)> {
+        use iceoryx2::node::{NodeState, NodeView};
+        use iceoryx2::prelude::CallbackProgression;
+        let own = std::process::id();
+        let mut peers = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Alive(view) = state {
+                if let Some(d) = view.details() {
+                    let pid = d.process_id().value();
+                    if u32::try_from(pid).ok() != Some(own) {
+                        peers.push((d.name().as_str().to_string(), pid));
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        });
+        peers.sort();
+        peers
     }
 
     /// Whether SIGINT or SIGTERM asked this process to stop. Once true it stays true
