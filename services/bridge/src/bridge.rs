@@ -117,10 +117,10 @@ const TORQUE_SPEED_SHARE: f64 = 0.8;
 /// starts from the push (or the velocity controller's torque) it takes over, and refusing it
 /// would leave that push. (The joint's own torque, not the coupled acceleration: a brake
 /// rate-limited joint by joint is not exactly M·(its direction), and its coupling may add a
-/// little acceleration to a joint it brakes.) The supervisor's gate brakes
-/// far earlier (its admittance speed limits and position envelope); this is for torque
-/// commands from elsewhere (a second publisher racing it). Without a model (`panda`) the
-/// torque's own joint is judged by its velocity alone.
+/// little acceleration to a joint it brakes.) The supervisor's gate brakes far earlier (its
+/// admittance speed limits and position envelope); this is for torque commands from elsewhere
+/// (a second publisher racing it). Without a model (`panda`) the torque's own joint is judged
+/// by its velocity alone.
 fn torque_guard(
     robot: &BackendState,
     tau: &JointVec,

@@ -115,7 +115,6 @@ impl FrictionNode {
                 return Err(e);
             }
         }
-        self.session.heard(s.session);
         if let Err(e) = self.order.accept("state", s.tick) {
             self.counters.dropped += 1;
             // Only a run of older ticks is a clock restart: a run of ticks too far ahead (or
@@ -134,6 +133,8 @@ impl FrictionNode {
             // A reset tick order accepts any tick.
             let _ = self.order.accept("state", s.tick);
         }
+        // Taken: only a state taken keeps its session alive.
+        self.session.heard(s.session);
         self.stale = None;
         self.counters.states += 1;
         if self.next_stats.is_none() {

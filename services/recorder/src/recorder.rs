@@ -361,6 +361,12 @@ impl Recorder {
         }
     }
 
+    /// Forgets every stream's last tick: a bridge restarted its clock or started a new session.
+    fn restart_orders(&mut self) {
+        self.order = [TickOrder::new(); 4];
+        self.mode_order = TickOrder::new();
+    }
+
     /// Measured q, q̇, τ_ext per joint; end-effector position and ZYX angles (FK of the measured
     /// q); the command deadline counter; the arm and the end-effector path at reduced rates.
     pub fn on_state(&mut self, s: &StateMsg) -> anyhow::Result<Outcome> {
@@ -369,10 +375,7 @@ impl Recorder {
         }
         match self.session.check("state", s.session) {
             // A bridge started again: its ticks are its own.
-            Ok(SessionChange::New) => {
-                self.order = [TickOrder::new(); 4];
-                self.mode_order = TickOrder::new();
-            }
+            Ok(SessionChange::New) => self.restart_orders(),
             Ok(_) => {}
             Err(e) => return Ok(self.refuse(e)),
         }
@@ -723,8 +726,7 @@ impl Recorder {
         };
         if kind == BridgeEventKind::Started && e.count > 1 {
             // The bridge restarted its clock: ticks start again.
-            self.order = [TickOrder::new(); 4];
-            self.mode_order = TickOrder::new();
+            self.restart_orders();
         }
         self.see(e.tick);
         self.at(e.tick);
