@@ -2,15 +2,15 @@
 //! `cargo run -p unstuck-e2e --example watch -- NAMESPACE [THRESHOLD]`.
 use std::time::Duration;
 use unstuck_msgs::{CommandMsg, StateMsg};
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let ns = args.get(1).cloned().unwrap_or_else(|| "unstuck".into());
     let thr: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2.0);
     let ipc = Ipc::new("watch", &ns).expect("node");
-    let states = ipc.subscriber::<StateMsg>(Topic::State).expect("sub");
-    let cmds = ipc.subscriber::<CommandMsg>(Topic::Command).expect("sub");
+    let states = ipc.subscriber::<StateMsg>().expect("sub");
+    let cmds = ipc.subscriber::<CommandMsg>().expect("sub");
     let mut last_cmd: Option<CommandMsg> = None;
     let mut printed = 0;
     loop {

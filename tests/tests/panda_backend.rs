@@ -15,7 +15,7 @@ use unstuck_e2e::{explain, f64s};
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, CommandMsg, RobotModeCode, RunReport, StateMsg, NJ,
 };
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 const WHOLE_TEST: Duration = Duration::from_secs(180);
 
@@ -133,10 +133,10 @@ impl Fake {
     fn new(ns: &str) -> Fake {
         let ipc = Ipc::new("fake_supervisor", ns).expect("ipc");
         Fake {
-            states: ipc.subscriber(Topic::State).expect("sub"),
-            events: ipc.subscriber(Topic::BridgeEvent).expect("sub"),
-            reports: ipc.subscriber(Topic::RunReport).expect("sub"),
-            commands: ipc.publisher(Topic::Command).expect("pub"),
+            states: ipc.subscriber().expect("sub"),
+            events: ipc.subscriber().expect("sub"),
+            reports: ipc.subscriber().expect("sub"),
+            commands: ipc.publisher().expect("pub"),
             _ipc: ipc,
         }
     }

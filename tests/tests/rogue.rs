@@ -26,7 +26,7 @@ use unstuck_msgs::{
     CommandMsg, GoalRequest, GoalStatus, ModeEvent, ModeRequest, PlanMsg, StateMsg, TrajectoryMsg,
     HORIZON, NJ, NO_TICK, PROTOCOL_VERSION, TICK,
 };
-use unstuck_runtime::{Ipc, Publisher, Subscriber, Topic};
+use unstuck_runtime::{Ipc, Message, Publisher, Subscriber};
 
 /// One stack at a time: each starts six processes on a 2-core machine.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -188,7 +188,7 @@ impl Rogue {
         }
         let ipc = Ipc::new("rogue", &stack.ns).expect("rogue node");
         let states = ipc
-            .subscriber_polled::<StateMsg>(Topic::State)
+            .subscriber_polled::<StateMsg>()
             .expect("state subscriber");
         let mut rogue = Rogue {
             ipc,
@@ -218,21 +218,14 @@ impl Rogue {
         self.latest.tick
     }
 
-    fn publisher<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
-        &self,
-        topic: Topic,
-    ) -> Publisher<T> {
-        self.ipc.publisher(topic).expect("rogue publisher")
+    fn publisher<T: Message>(&self) -> Publisher<T> {
+        self.ipc.publisher().expect("rogue publisher")
     }
 }
 
 /// Sends each of `msgs` a little apart (so that every reader drains each one), then `BURST`
 /// copies of `burst` as fast as the publisher goes. Returns how many were sent.
-fn send_all<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
-    p: &Publisher<T>,
-    msgs: &[T],
-    burst: &T,
-) -> usize {
+fn send_all<T: Message>(p: &Publisher<T>, msgs: &[T], burst: &T) -> usize {
     for m in msgs {
         p.send(m).expect("send");
         std::thread::sleep(Duration::from_millis(5));
@@ -243,24 +236,23 @@ fn send_all<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>
     msgs.len() + BURST
 }
 
-/// A lockstep stack `tag` that a rogue joins on `topic`: built on the newest real message and
+/// A lockstep stack `tag` that a rogue joins on `T`'s topic: built on the newest real message and
 /// the bridge's tick, the garbage `bad` is sent one by one, then a burst of `burst` (see
 /// [`send_all`]). The run must end with every process served, safe, truthful and completed.
 /// Returns the ended run, how many single bad messages there were, and how many were sent.
-fn garbage_run<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
+fn garbage_run<T: Message>(
     tag: &str,
-    topic: Topic,
     bad: impl Fn(&T, u64) -> Vec<T>,
     burst: impl Fn(&T, u64) -> T,
 ) -> (Ended, usize, usize) {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stack = start(tag, "lockstep");
     let mut rogue = Rogue::join(&stack, 500);
-    let real = newest::<T>(&rogue, topic);
+    let real = newest::<T>(&rogue);
     let tick = rogue.tick();
     let bad = bad(&real, tick);
     let burst = burst(&real, tick);
-    let p = rogue.publisher::<T>(topic);
+    let p = rogue.publisher::<T>();
     let sent = send_all(&p, &bad, &burst);
     drop(p);
     let e = end(stack);
@@ -424,7 +416,7 @@ fn garbage_states_are_refused_by_every_reader_and_the_motion_completes() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stack = start("state", "lockstep");
     let mut rogue = Rogue::join(&stack, 500);
-    let p = rogue.publisher::<StateMsg>(Topic::State);
+    let p = rogue.publisher::<StateMsg>();
     let s = rogue.latest;
     let bad = bad_states(&s);
     let mut burst = at_tick(&s, s.tick + AHEAD);
@@ -464,11 +456,9 @@ fn garbage_states_are_refused_by_every_reader_and_the_motion_completes() {
 }
 
 /// The newest message on `topic` (waits for one).
-fn newest<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
-    rogue: &Rogue,
-    topic: Topic,
-) -> T {
-    let sub = rogue.ipc.subscriber_polled::<T>(topic).expect("subscriber");
+fn newest<T: Message>(rogue: &Rogue) -> T {
+    let topic = T::TOPIC;
+    let sub = rogue.ipc.subscriber_polled::<T>().expect("subscriber");
     let deadline = Instant::now() + RUN_LIMIT;
     let mut last = None;
     while last.is_none() || sub.has_samples() {
@@ -526,7 +516,7 @@ fn bad_plans(p: &PlanMsg, tick: u64) -> Vec<PlanMsg> {
 
 #[test]
 fn garbage_plans_are_refused_by_the_shaper_and_the_motion_completes() {
-    let (e, bad, sent) = garbage_run("plan", Topic::Plan, bad_plans, |real, tick| {
+    let (e, bad, sent) = garbage_run("plan", bad_plans, |real, tick| {
         let mut burst = deployed_at(real, tick + AHEAD);
         burst.plan.ddq[3][7] = f64::NAN;
         burst
@@ -580,7 +570,7 @@ fn bad_trajectories(t: &TrajectoryMsg, tick: u64) -> Vec<TrajectoryMsg> {
 
 #[test]
 fn garbage_references_are_refused_by_the_supervisor_and_the_motion_completes() {
-    let (e, bad, sent) = garbage_run("traj", Topic::Trajectory, bad_trajectories, |real, tick| {
+    let (e, bad, sent) = garbage_run("traj", bad_trajectories, |real, tick| {
         let mut burst = TrajectoryMsg {
             tick: tick + AHEAD,
             ..*real
@@ -661,7 +651,7 @@ fn bad_commands(c: &CommandMsg, tick: u64) -> Vec<CommandMsg> {
 
 #[test]
 fn garbage_commands_are_refused_by_the_bridge_and_the_motion_completes() {
-    let (e, bad, sent) = garbage_run("cmd", Topic::Command, bad_commands, |real, tick| {
+    let (e, bad, sent) = garbage_run("cmd", bad_commands, |real, tick| {
         let mut burst = CommandMsg {
             tick: tick + AHEAD,
             ..*real
@@ -714,7 +704,7 @@ fn garbage_mode_events_and_requests_are_refused_and_the_motion_completes() {
     v.push(mode_event(tick + FAR_AHEAD, 1, 0));
     v.push(mode_event(TICK_RANGE_END, 1, 0));
     let burst = mode_event(tick + AHEAD + 2, 9, 0);
-    let p = rogue.publisher::<ModeEvent>(Topic::Mode);
+    let p = rogue.publisher::<ModeEvent>();
     let mut sent = send_all(&p, &v, &burst);
     // A flood of well-formed ones, each for a later tick ahead of the state (trajectory →
     // trajectory again: harmless when due): the planner queues 16 and refuses the rest.
@@ -736,7 +726,7 @@ fn garbage_mode_events_and_requests_are_refused_and_the_motion_completes() {
             reserved: 0,
         },
     ];
-    let p = rogue.publisher::<ModeRequest>(Topic::ModeRequest);
+    let p = rogue.publisher::<ModeRequest>();
     let sent_requests = send_all(&p, &requests, &requests[1]);
     drop(p);
     let e = end(stack);
@@ -850,13 +840,13 @@ fn well_formed_impostors_on_every_topic_never_take_the_arm_outside_its_limits() 
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stack = start("impostor", "lockstep");
     let mut rogue = Rogue::join(&stack, 300);
-    let plan = newest::<PlanMsg>(&rogue, Topic::Plan);
-    let traj = newest::<TrajectoryMsg>(&rogue, Topic::Trajectory);
-    let cmd = newest::<CommandMsg>(&rogue, Topic::Command);
-    let commands = rogue.publisher::<CommandMsg>(Topic::Command);
-    let references = rogue.publisher::<TrajectoryMsg>(Topic::Trajectory);
-    let plans = rogue.publisher::<PlanMsg>(Topic::Plan);
-    let modes = rogue.publisher::<ModeEvent>(Topic::Mode);
+    let plan = newest::<PlanMsg>(&rogue);
+    let traj = newest::<TrajectoryMsg>(&rogue);
+    let cmd = newest::<CommandMsg>(&rogue);
+    let commands = rogue.publisher::<CommandMsg>();
+    let references = rogue.publisher::<TrajectoryMsg>();
+    let plans = rogue.publisher::<PlanMsg>();
+    let modes = rogue.publisher::<ModeEvent>();
     let client = rogue.ipc.goal_client().expect("goal client");
     let mut tick = rogue.tick();
     // A plan for another goal whose knots leap 0.5 rad on joint 1 (within the robot's range:
@@ -947,14 +937,14 @@ fn garbage_on_every_topic_in_realtime_is_refused_and_the_arm_stays_within_its_li
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stack = start("rt", "realtime");
     let mut rogue = Rogue::join(&stack, 500);
-    let plan = newest::<PlanMsg>(&rogue, Topic::Plan);
-    let traj = newest::<TrajectoryMsg>(&rogue, Topic::Trajectory);
-    let cmd = newest::<CommandMsg>(&rogue, Topic::Command);
+    let plan = newest::<PlanMsg>(&rogue);
+    let traj = newest::<TrajectoryMsg>(&rogue);
+    let cmd = newest::<CommandMsg>(&rogue);
     let s = rogue.latest;
     let tick = rogue.tick();
     let mut sent = Vec::new();
     {
-        let p = rogue.publisher::<StateMsg>(Topic::State);
+        let p = rogue.publisher::<StateMsg>();
         let mut burst = at_tick(&s, tick + AHEAD);
         burst.dq[3] = f64::NAN;
         sent.push((
@@ -963,13 +953,13 @@ fn garbage_on_every_topic_in_realtime_is_refused_and_the_arm_stays_within_its_li
         ));
     }
     {
-        let p = rogue.publisher::<PlanMsg>(Topic::Plan);
+        let p = rogue.publisher::<PlanMsg>();
         let mut burst = deployed_at(&plan, tick + AHEAD);
         burst.plan.jerk[0][0] = f64::INFINITY;
         sent.push(("plan", send_all(&p, &bad_plans(&plan, tick), &burst)));
     }
     {
-        let p = rogue.publisher::<TrajectoryMsg>(Topic::Trajectory);
+        let p = rogue.publisher::<TrajectoryMsg>();
         let mut burst = TrajectoryMsg {
             tick: tick + AHEAD,
             ..traj
@@ -982,13 +972,13 @@ fn garbage_on_every_topic_in_realtime_is_refused_and_the_arm_stays_within_its_li
     }
     {
         let tick = rogue.tick();
-        let p = rogue.publisher::<CommandMsg>(Topic::Command);
+        let p = rogue.publisher::<CommandMsg>();
         let mut burst = CommandMsg { tick, ..cmd };
         burst.values[0] = f64::NAN;
         sent.push(("command", send_all(&p, &bad_commands(&cmd, tick), &burst)));
     }
     {
-        let p = rogue.publisher::<ModeEvent>(Topic::Mode);
+        let p = rogue.publisher::<ModeEvent>();
         let bad = [mode_event(tick, 9, 0), mode_event(TICK_RANGE_END, 1, 0)];
         sent.push(("mode", send_all(&p, &bad, &bad[0])));
     }

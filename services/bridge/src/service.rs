@@ -10,7 +10,7 @@ use unstuck_msgs::{
     service as names, BridgeEvent, BridgeEventKind, ClockMode, CommandMsg, MsgError, PlannerStatus,
     RunReport, StateMsg, NO_TICK,
 };
-use unstuck_runtime::{ClockSetting, Ipc, Publisher, StackSection, Subscriber, TickClock, Topic};
+use unstuck_runtime::{ClockSetting, Ipc, Publisher, StackSection, Subscriber, TickClock};
 use unstuck_sim::Sim;
 
 use crate::backend::{Backend, SimBackend};
@@ -123,11 +123,11 @@ struct Io {
 impl Io {
     fn new(ipc: &Ipc) -> Result<Self> {
         Ok(Io {
-            state: ipc.publisher(Topic::State)?,
-            events: ipc.publisher(Topic::BridgeEvent)?,
-            reports: ipc.publisher(Topic::RunReport)?,
-            commands: ipc.subscriber(Topic::Command)?,
-            statuses: ipc.subscriber(Topic::PlannerStatus)?,
+            state: ipc.publisher()?,
+            events: ipc.publisher()?,
+            reports: ipc.publisher()?,
+            commands: ipc.subscriber()?,
+            statuses: ipc.subscriber()?,
             last_warn: None,
             suppressed: 0,
             last_report: Instant::now(),

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, CommandMsg, RobotModeCode, RunReport, StateMsg, NJ,
 };
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 const WHOLE_TEST: Duration = Duration::from_secs(120);
 
@@ -50,12 +50,10 @@ struct Run {
 /// bridge exits.
 fn drive(ns: &str, body: &str, mut answer: impl FnMut(&StateMsg) -> Option<CommandMsg>) -> Run {
     let ipc = Ipc::new("fake_supervisor", ns).expect("ipc");
-    let states = ipc.subscriber::<StateMsg>(Topic::State).expect("sub");
-    let events = ipc
-        .subscriber::<BridgeEvent>(Topic::BridgeEvent)
-        .expect("sub");
-    let reports = ipc.subscriber::<RunReport>(Topic::RunReport).expect("sub");
-    let commands = ipc.publisher::<CommandMsg>(Topic::Command).expect("pub");
+    let states = ipc.subscriber::<StateMsg>().expect("sub");
+    let events = ipc.subscriber::<BridgeEvent>().expect("sub");
+    let reports = ipc.subscriber::<RunReport>().expect("sub");
+    let commands = ipc.publisher::<CommandMsg>().expect("pub");
     let config = write_config(ns, body);
     let mut child = spawn(&config);
     let deadline = Instant::now() + WHOLE_TEST;

@@ -8,7 +8,7 @@ use unstuck_model::Panda;
 use unstuck_msgs::{
     service, BridgeEvent, BridgeEventKind, FrictionMsg, FrictionStatsMsg, StateMsg,
 };
-use unstuck_runtime::{InputWatch, Ipc, Publisher, Topic, WAIT_SLICE};
+use unstuck_runtime::{InputWatch, Ipc, Publisher, WAIT_SLICE};
 
 use crate::stats::dispersion;
 use crate::{FrictionConfig, FrictionNode, RateLimited};
@@ -17,11 +17,11 @@ use crate::{FrictionConfig, FrictionNode, RateLimited};
 pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
     let panda = Panda::from_embedded().context("robot model")?;
     let mut node = Box::new(FrictionNode::new(panda, config).map_err(anyhow::Error::msg)?);
-    let events = ipc.subscriber::<BridgeEvent>(Topic::BridgeEvent)?;
-    let estimates = ipc.publisher::<FrictionMsg>(Topic::Friction)?;
-    let stats = ipc.publisher::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    let events = ipc.subscriber::<BridgeEvent>()?;
+    let estimates = ipc.publisher::<FrictionMsg>()?;
+    let stats = ipc.publisher::<FrictionStatsMsg>()?;
     // Last: a launcher counts `state` subscribers to see that the observers are connected.
-    let states = ipc.subscriber_polled::<StateMsg>(Topic::State)?;
+    let states = ipc.subscriber_polled::<StateMsg>()?;
     let c = node.config();
     info!(
         namespace = ipc.namespace(),

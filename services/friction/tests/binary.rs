@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use unstuck_friction::validate_stats;
 use unstuck_msgs::{FrictionMsg, FrictionStatsMsg, RobotModeCode, StateMsg};
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 use unstuck_testkit::{terminate, wait_for_line, LIMIT};
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-friction");
@@ -96,15 +96,9 @@ fn waits_for_state_then_estimates_and_stops_cleanly() {
     wait_for_line(&rx, "waiting for state on unstuck/state", &mut seen);
 
     let ipc = Ipc::new("friction-test", &ns).expect("ipc");
-    let states = ipc
-        .publisher::<StateMsg>(Topic::State)
-        .expect("state publisher");
-    let estimates = ipc
-        .subscriber::<FrictionMsg>(Topic::Friction)
-        .expect("friction sub");
-    let stats = ipc
-        .subscriber::<FrictionStatsMsg>(Topic::FrictionStats)
-        .expect("stats sub");
+    let states = ipc.publisher::<StateMsg>().expect("state publisher");
+    let estimates = ipc.subscriber::<FrictionMsg>().expect("friction sub");
+    let stats = ipc.subscriber::<FrictionStatsMsg>().expect("stats sub");
     // A robot at rest in Move, its gravity held by the motors: zero friction.
     let q = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
     let g = unstuck_model::Panda::from_embedded()

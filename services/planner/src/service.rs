@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use unstuck_msgs::{service as names, ModeEvent, PlanMsg, PlannerStatus, StateMsg, TrajectoryMsg};
-use unstuck_runtime::{ClockSetting, Ipc, StackSection, Topic};
+use unstuck_runtime::{ClockSetting, Ipc, StackSection};
 
 use crate::node::PlannerNode;
 use crate::section::PlannerSection;
@@ -27,12 +27,12 @@ pub const RESEND_PERIOD: Duration = Duration::from_millis(50);
 pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicBool) -> Result<()> {
     let lockstep = stack.clock == ClockSetting::Lockstep;
     let mut node = PlannerNode::new(*cfg, lockstep).context("planner config")?;
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
-    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
+    let states = ipc.subscriber::<StateMsg>()?;
+    let modes = ipc.subscriber::<ModeEvent>()?;
     // The shaper's reference carries the goal in force: what a restarted planner takes up.
-    let references = ipc.subscriber::<TrajectoryMsg>(Topic::Trajectory)?;
-    let plans = ipc.publisher::<PlanMsg>(Topic::Plan)?;
-    let statuses = ipc.publisher::<PlannerStatus>(Topic::PlannerStatus)?;
+    let references = ipc.subscriber::<TrajectoryMsg>()?;
+    let plans = ipc.publisher::<PlanMsg>()?;
+    let statuses = ipc.publisher::<PlannerStatus>()?;
     let goals = ipc.goal_server()?;
 
     tracing::info!(

@@ -6,7 +6,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use unstuck_msgs::{GoalRequest, GoalStatus, PlannerState, PlannerStatus, NJ, NO_TICK};
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-planner");
 
@@ -14,9 +14,7 @@ const BIN: &str = env!("CARGO_BIN_EXE_unstuck-planner");
 fn answers_goals_before_any_state_and_stops_on_sigterm() {
     let ns = format!("t{}bin", std::process::id());
     let ipc = Ipc::new("tester", &ns).expect("node");
-    let status = ipc
-        .subscriber::<PlannerStatus>(Topic::PlannerStatus)
-        .expect("status");
+    let status = ipc.subscriber::<PlannerStatus>().expect("status");
     let child = Command::new(BIN)
         .args(["--namespace", &ns])
         .stderr(Stdio::piped())

@@ -16,7 +16,7 @@ use unstuck_msgs::{
     PlannerStatus, StateMsg, NJ, NO_TICK, TICK,
 };
 use unstuck_planner::{service, PlannerSection};
-use unstuck_runtime::{ClockSetting, Ipc, StackSection, Topic};
+use unstuck_runtime::{ClockSetting, Ipc, StackSection};
 use unstuck_trajectory::Plan;
 
 const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
@@ -101,10 +101,10 @@ fn lockstep_replans_acks_keeps_previous_and_suspends() {
     // The bridge's ports exist before the planner starts, so its first status reaches them.
     let ipc = Ipc::new("fakebridge", &ns).expect("node");
     let bridge = Bridge {
-        states: ipc.publisher(Topic::State).expect("state"),
-        modes: ipc.publisher(Topic::Mode).expect("mode"),
-        plans: ipc.subscriber(Topic::Plan).expect("plan"),
-        status: ipc.subscriber(Topic::PlannerStatus).expect("status"),
+        states: ipc.publisher().expect("state"),
+        modes: ipc.publisher().expect("mode"),
+        plans: ipc.subscriber().expect("plan"),
+        status: ipc.subscriber().expect("status"),
         start: Instant::now(),
     };
     let goals = ipc.goal_client().expect("goal client");

@@ -14,7 +14,7 @@ use unstuck_msgs::{
     service, BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent,
     PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
 };
-use unstuck_runtime::{InputWatch, Ipc, RateLimited, Subscriber, Topic, ZeroCopySend, WAIT_SLICE};
+use unstuck_runtime::{InputWatch, Ipc, Message, RateLimited, Subscriber, Topic, WAIT_SLICE};
 
 use crate::recorder::{Outcome, Recorder, Stream};
 use crate::{check_loopback_url, RecorderConfig, APPLICATION_ID};
@@ -184,7 +184,7 @@ fn gaps(w: &mut Warnings, r: &mut Recorder, s: Stream, topic: Topic, read: usize
     }
 }
 
-fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
+fn drain<T: Message>(
     sub: &Subscriber<T>,
     mut f: impl FnMut(&T) -> anyhow::Result<()>,
 ) -> anyhow::Result<usize> {
@@ -219,17 +219,17 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
     let c = config.clone();
     let mut r = Recorder::new(rec, panda, config)?;
 
-    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>(Topic::Trajectory)?;
-    let commands = ipc.subscriber_polled::<CommandMsg>(Topic::Command)?;
-    let friction = ipc.subscriber_polled::<FrictionMsg>(Topic::Friction)?;
-    let friction_stats = ipc.subscriber_polled::<FrictionStatsMsg>(Topic::FrictionStats)?;
-    let plans = ipc.subscriber_polled::<PlanMsg>(Topic::Plan)?;
-    let planner_status = ipc.subscriber_polled::<PlannerStatus>(Topic::PlannerStatus)?;
-    let modes = ipc.subscriber_polled::<ModeEvent>(Topic::Mode)?;
-    let bridge_events = ipc.subscriber_polled::<BridgeEvent>(Topic::BridgeEvent)?;
-    let run_reports = ipc.subscriber_polled::<RunReport>(Topic::RunReport)?;
+    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>()?;
+    let commands = ipc.subscriber_polled::<CommandMsg>()?;
+    let friction = ipc.subscriber_polled::<FrictionMsg>()?;
+    let friction_stats = ipc.subscriber_polled::<FrictionStatsMsg>()?;
+    let plans = ipc.subscriber_polled::<PlanMsg>()?;
+    let planner_status = ipc.subscriber_polled::<PlannerStatus>()?;
+    let modes = ipc.subscriber_polled::<ModeEvent>()?;
+    let bridge_events = ipc.subscriber_polled::<BridgeEvent>()?;
+    let run_reports = ipc.subscriber_polled::<RunReport>()?;
     // Last: a launcher counts `state` subscribers to see that the recorder is connected.
-    let states = ipc.subscriber_polled::<StateMsg>(Topic::State)?;
+    let states = ipc.subscriber_polled::<StateMsg>()?;
     info!(
         namespace = ipc.namespace(),
         file = c.file,

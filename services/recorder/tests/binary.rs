@@ -32,13 +32,13 @@ impl FakeBridge {
     fn new(ns: &str) -> Self {
         let ipc = Ipc::new("fakebridge", ns).expect("node");
         FakeBridge {
-            states: ipc.publisher(Topic::State).unwrap(),
-            trajectories: ipc.publisher(Topic::Trajectory).unwrap(),
-            commands: ipc.publisher(Topic::Command).unwrap(),
-            friction: ipc.publisher(Topic::Friction).unwrap(),
-            stats: ipc.publisher(Topic::FrictionStats).unwrap(),
-            modes: ipc.publisher(Topic::Mode).unwrap(),
-            events: ipc.publisher(Topic::BridgeEvent).unwrap(),
+            states: ipc.publisher().unwrap(),
+            trajectories: ipc.publisher().unwrap(),
+            commands: ipc.publisher().unwrap(),
+            friction: ipc.publisher().unwrap(),
+            stats: ipc.publisher().unwrap(),
+            modes: ipc.publisher().unwrap(),
+            events: ipc.publisher().unwrap(),
             _ipc: ipc,
         }
     }

@@ -4,8 +4,8 @@
 use anyhow::Context;
 use tracing::{debug, info, warn};
 use unstuck_model::Panda;
-use unstuck_msgs::{service, ModeEvent, PlanMsg, StateMsg, TickOrder, TrajectoryMsg};
-use unstuck_runtime::{InputWatch, Ipc, Topic, WAIT_SLICE};
+use unstuck_msgs::{service, ModeEvent, MsgError, PlanMsg, StateMsg, TrajectoryMsg};
+use unstuck_runtime::{Ipc, WAIT_SLICE};
 
 use crate::{RateLimited, Shaper, ShaperConfig};
 
@@ -13,10 +13,10 @@ use crate::{RateLimited, Shaper, ShaperConfig};
 pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
     let panda = Panda::from_embedded().context("robot model")?;
     let mut shaper = Box::new(Shaper::new(panda, config).map_err(anyhow::Error::msg)?);
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
-    let plans = ipc.subscriber::<PlanMsg>(Topic::Plan)?;
-    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
-    let trajectory = ipc.publisher::<TrajectoryMsg>(Topic::Trajectory)?;
+    let mut states = ipc.intake::<StateMsg>()?;
+    let mut plans = ipc.intake::<PlanMsg>()?;
+    let mut modes = ipc.intake::<ModeEvent>()?;
+    let trajectory = ipc.publisher::<TrajectoryMsg>()?;
     let c = shaper.config();
     info!(
         namespace = ipc.namespace(),
@@ -28,81 +28,24 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
         "shaper ready"
     );
 
-    let mut bad_state = RateLimited::default();
-    let mut bad_plan = RateLimited::default();
-    let mut bad_mode = RateLimited::default();
     let mut miss_log = RateLimited::default();
-    let mut mode_order = TickOrder::new();
-    let (mut dropped_states, mut dropped_plans, mut dropped_modes, mut skipped) =
-        (0u64, 0u64, 0u64, 0u64);
-    let mut watch = InputWatch::new();
     let mut misses_logged = 0;
 
     while !ipc.shutdown_requested() {
-        if !states.wait(WAIT_SLICE)? {
-            if watch.idle() {
-                info!(
-                    topic = service::STATE,
-                    "waiting for state on {}",
-                    service::STATE
-                );
-            }
+        if !states.wait_logged(WAIT_SLICE)? {
             continue;
         }
         // Mode events and plans first: both are published before the state that needs them.
-        while let Some(m) = modes.receive()? {
-            match m
-                .validate()
-                .and_then(|v| mode_order.accept("mode", m.tick).map(|()| v))
-            {
-                Ok((mode, _, _)) => shaper.on_mode(mode),
-                Err(e) => {
-                    dropped_modes += 1;
-                    if let Some(n) = bad_mode.allow() {
-                        warn!(
-                            dropped = dropped_modes,
-                            suppressed = n,
-                            "mode event dropped: {e}"
-                        );
-                    }
-                }
-            }
-        }
-        while let Some(p) = plans.receive()? {
-            if let Err(e) = shaper.on_plan(&p) {
-                dropped_plans += 1;
-                if let Some(n) = bad_plan.allow() {
-                    warn!(dropped = dropped_plans, suppressed = n, "plan dropped: {e}");
-                }
-            } else {
-                debug!(goal = p.goal_id, deploy_tick = p.deploy_tick, "plan queued");
-            }
-        }
-        let mut newest: Option<StateMsg> = None;
-        while let Some(s) = states.receive()? {
-            match shaper.check_state(&s) {
-                Ok(()) => {
-                    if newest.is_some_and(|n| n.tick < s.tick) {
-                        skipped += 1;
-                    }
-                    if newest.is_none_or(|n| n.tick < s.tick) {
-                        newest = Some(s);
-                    }
-                }
-                Err(e) => {
-                    dropped_states += 1;
-                    if let Some(n) = bad_state.allow() {
-                        warn!(
-                            dropped = dropped_states,
-                            suppressed = n,
-                            "state dropped: {e}"
-                        );
-                    }
-                }
-            }
-        }
-        let Some(s) = newest else { continue };
-        let first = watch.arrived();
+        modes.drain(|m| shaper.on_mode_event(m))?;
+        plans.drain(|p| {
+            shaper.on_plan(p)?;
+            debug!(goal = p.goal_id, deploy_tick = p.deploy_tick, "plan queued");
+            Ok::<(), MsgError>(())
+        })?;
+        let Some(s) = states.newest(|s| shaper.check_state(s))? else {
+            continue;
+        };
+        let first = states.arrived();
         match shaper.step(&s) {
             Ok(t) => {
                 trajectory.send(&t)?;
@@ -141,16 +84,7 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
                     "trajectory"
                 );
             }
-            Err(e) => {
-                dropped_states += 1;
-                if let Some(n) = bad_state.allow() {
-                    warn!(
-                        dropped = dropped_states,
-                        suppressed = n,
-                        "state dropped: {e}"
-                    );
-                }
-            }
+            Err(e) => states.tally().refuse(e),
         }
     }
     let st = shaper.stats();
@@ -159,10 +93,10 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
         plans = st.plans_received,
         adopted = st.plans_adopted,
         plan_misses = shaper.plan_misses(),
-        dropped_states,
-        dropped_plans,
-        dropped_modes,
-        skipped_states = skipped,
+        dropped_states = states.refused(),
+        dropped_plans = plans.refused(),
+        dropped_modes = modes.refused(),
+        skipped_states = states.skipped(),
         "shaper stopped"
     );
     Ok(())

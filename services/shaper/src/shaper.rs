@@ -2,8 +2,8 @@
 
 use unstuck_model::{align_sign, JointVec, NullSpace, Panda};
 use unstuck_msgs::{
-    Mode, MsgError, PlanMsg, PlanStatus, SessionChange, SessionWatch, StateMsg, TickOrder,
-    TrajectoryMsg, HORIZON, NJ, NO_TICK, TICK,
+    Mode, ModeEvent, MsgError, PlanMsg, PlanStatus, SessionChange, SessionWatch, StateMsg,
+    TickOrder, TrajectoryMsg, HORIZON, NJ, NO_TICK, TICK,
 };
 use unstuck_trajectory::{Plan, KNOTS};
 
@@ -83,6 +83,8 @@ pub struct Shaper {
     queue: [Option<PlanMsg>; PLAN_QUEUE],
     plan_order: TickOrder,
     state_order: TickOrder,
+    /// Ticks of the mode events accepted.
+    mode_order: TickOrder,
     in_force: Option<InForce>,
     /// `next_deploy_tick` of the plan in force.
     expected: Option<u64>,
@@ -113,6 +115,7 @@ impl Shaper {
             queue: [None; PLAN_QUEUE],
             plan_order: TickOrder::new(),
             state_order: TickOrder::new(),
+            mode_order: TickOrder::new(),
             in_force: None,
             expected: None,
             missed: None,
@@ -210,7 +213,16 @@ impl Shaper {
         Ok(())
     }
 
-    /// The supervisor's mode (topic `mode`). In admittance the planner suspends replanning, so
+    /// A mode event read from shared memory (topic `mode`): `validate()` and a tick newer than
+    /// the last event's, then [`Shaper::on_mode`]. A refused event changes nothing.
+    pub fn on_mode_event(&mut self, msg: &ModeEvent) -> Result<(), MsgError> {
+        let (mode, _, _) = msg.validate()?;
+        self.mode_order.accept("mode", msg.tick)?;
+        self.on_mode(mode);
+        Ok(())
+    }
+
+    /// The supervisor's mode. In admittance the planner suspends replanning, so
     /// no plan is due: the expectation is dropped on both edges and no miss is counted in
     /// between; the planner's fresh schedule after the intervention sets a new one.
     pub fn on_mode(&mut self, mode: Mode) {
@@ -813,6 +825,29 @@ mod tests {
         }
         s.on_mode(Mode::Trajectory);
         for k in 300..400 {
+            assert_eq!(s.step(&state(k, &Q0)).expect("valid").plan_misses, 0);
+        }
+    }
+
+    #[test]
+    fn mode_events_must_be_valid_and_in_tick_order() {
+        let mut s = shaper(ns_off());
+        let event = |tick, mode| ModeEvent {
+            tick,
+            mode,
+            previous: 1 - mode,
+            reason: 0,
+            reserved: 0,
+            tau_ext_max: 3.0,
+            switches: 1,
+        };
+        s.on_plan(&moving_plan(1, 0, 100, &Q0, 1.0)).expect("valid");
+        s.step(&state(0, &Q0)).expect("valid");
+        s.on_mode_event(&event(5, 1)).expect("admittance");
+        assert!(s.on_mode_event(&event(5, 0)).is_err(), "not newer");
+        assert!(s.on_mode_event(&event(6, 7)).is_err(), "no such mode");
+        // Still in admittance: no plan is due, so no miss is counted.
+        for k in 1..300 {
             assert_eq!(s.step(&state(k, &Q0)).expect("valid").plan_misses, 0);
         }
     }

@@ -46,6 +46,14 @@ impl std::fmt::Display for StepError {
     }
 }
 
+impl StepError {
+    /// Whether the trajectory is for a tick the states have already passed (a newer state is
+    /// in): it is skipped, not left unanswered.
+    pub fn is_passed(&self) -> bool {
+        matches!(self, StepError::NoState { tick, latest: Some(l) } if l > tick)
+    }
+}
+
 /// The supervisor (protocol step 3). Feed it every state ([`Supervisor::on_state`]), operator
 /// requests ([`Supervisor::request`]), and each trajectory ([`Supervisor::step`]).
 #[derive(Debug, Clone)]
@@ -109,6 +117,12 @@ impl Supervisor {
     /// Tick of the latest state accepted.
     pub fn latest_state_tick(&self) -> Option<u64> {
         self.latest.map(|s| s.tick)
+    }
+
+    /// Whether the state trajectory `t` answers has not arrived yet: state `k` normally comes
+    /// before trajectory `k`, and the service waits for it briefly (`state_wait`).
+    pub fn awaits_state(&self, t: &TrajectoryMsg) -> bool {
+        self.latest_state_tick().is_none_or(|s| s < t.tick)
     }
 
     /// Accepts a state read from shared memory (`validate()`, ticks strictly increasing); a
@@ -375,6 +389,25 @@ mod tests {
         s.on_state(&fast(41, 1.5)).expect("valid");
         let out = s.step(&traj(41, [0.1; NJ])).expect("answered");
         assert_eq!(out.command.kind, CommandKind::Torque as u32);
+    }
+
+    #[test]
+    fn a_trajectory_awaits_its_state_and_one_for_a_passed_tick_is_skipped() {
+        let mut s = sup();
+        assert!(s.awaits_state(&traj(0, [0.0; NJ])), "no state yet");
+        s.on_state(&state(5, [0.0; NJ], NO_TICK)).expect("valid");
+        assert!(s.awaits_state(&traj(6, [0.0; NJ])), "state 6 not in yet");
+        assert!(!s.awaits_state(&traj(5, [0.0; NJ])));
+        assert!(!s.awaits_state(&traj(4, [0.0; NJ])));
+        let passed = s.step(&traj(4, [0.0; NJ])).expect_err("state 4 is gone");
+        assert!(passed.is_passed(), "{passed}");
+        let early = s.step(&traj(6, [0.0; NJ])).expect_err("state 6 not in");
+        assert!(!early.is_passed(), "{early}: unanswered, not skipped");
+        let none = StepError::NoState {
+            tick: 0,
+            latest: None,
+        };
+        assert!(!none.is_passed());
     }
 
     #[test]

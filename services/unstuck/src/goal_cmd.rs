@@ -12,7 +12,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use unstuck_model::{JointVec, LimitKind, Limits, Panda};
 use unstuck_msgs::{GoalRequest, GoalStatus, StateMsg};
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 use crate::args::parse_joints;
 use crate::pose::GoalPose;
@@ -220,7 +220,7 @@ fn solve(pose: &GoalPose, q: &JointVec) -> anyhow::Result<JointVec> {
 
 /// The latest valid state, waiting up to [`STATE_TIMEOUT`].
 fn latest_state(ipc: &Ipc) -> anyhow::Result<Option<StateMsg>> {
-    let sub = ipc.subscriber::<StateMsg>(Topic::State)?;
+    let sub = ipc.subscriber::<StateMsg>()?;
     let deadline = Instant::now() + STATE_TIMEOUT;
     let mut latest = None;
     loop {

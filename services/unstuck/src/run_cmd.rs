@@ -22,7 +22,7 @@ use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, FrictionStatsMsg, GoalRequest, GoalStatus, ModeEvent,
     PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
 };
-use unstuck_runtime::{ConfigFile, Ipc, Topic};
+use unstuck_runtime::{ConfigFile, Ipc};
 
 use unstuck_dashboards::Series;
 
@@ -834,7 +834,7 @@ fn wait_connected(ipc: &Ipc, procs: &mut [Proc]) -> Result<()> {
     let want = procs.len() + 1;
     let deadline = Instant::now() + CONNECT_TIMEOUT;
     loop {
-        if ipc.subscriber_count::<StateMsg>(Topic::State)? >= want {
+        if ipc.subscriber_count::<StateMsg>()? >= want {
             return Ok(());
         }
         for p in procs.iter_mut() {
@@ -1018,13 +1018,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     // Polled subscribers (no listeners): the launcher watches without costing the control loop
     // a notification per message.
-    let reports = ipc.subscriber_polled::<RunReport>(Topic::RunReport)?;
-    let events = ipc.subscriber_polled::<BridgeEvent>(Topic::BridgeEvent)?;
-    let modes = ipc.subscriber_polled::<ModeEvent>(Topic::Mode)?;
-    let statuses = ipc.subscriber_polled::<PlannerStatus>(Topic::PlannerStatus)?;
-    let states = ipc.subscriber_polled::<StateMsg>(Topic::State)?;
-    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>(Topic::Trajectory)?;
-    let friction = ipc.subscriber_polled::<FrictionStatsMsg>(Topic::FrictionStats)?;
+    let reports = ipc.subscriber_polled::<RunReport>()?;
+    let events = ipc.subscriber_polled::<BridgeEvent>()?;
+    let modes = ipc.subscriber_polled::<ModeEvent>()?;
+    let statuses = ipc.subscriber_polled::<PlannerStatus>()?;
+    let states = ipc.subscriber_polled::<StateMsg>()?;
+    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>()?;
+    let friction = ipc.subscriber_polled::<FrictionStatsMsg>()?;
     let goals = ipc.goal_client()?;
 
     let mut procs: Vec<Proc> = names
@@ -1330,7 +1330,7 @@ impl Outcome {
     }
 }
 
-fn drain<T: std::fmt::Debug + Copy + unstuck_runtime::ZeroCopySend + 'static>(
+fn drain<T: unstuck_runtime::Message>(
     sub: &unstuck_runtime::Subscriber<T>,
     mut f: impl FnMut(T),
 ) -> Result<()> {

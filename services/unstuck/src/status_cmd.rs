@@ -13,7 +13,7 @@ use serde_json::{json, Value};
 use unstuck_msgs::{
     Mode, ModeEvent, PlannerState, PlannerStatus, RobotModeCode, RunReport, StateMsg, NO_TICK,
 };
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 /// Longest wait for the topics.
 const WAIT: Duration = Duration::from_millis(2500);
@@ -77,10 +77,10 @@ pub fn run(args: &StatusArgs) -> ExitCode {
 
 fn collect(ns: &str) -> anyhow::Result<[Value; 4]> {
     let ipc = Ipc::new("unstuck-status", ns)?;
-    let states = ipc.subscriber::<StateMsg>(Topic::State)?;
-    let statuses = ipc.subscriber::<PlannerStatus>(Topic::PlannerStatus)?;
-    let modes = ipc.subscriber::<ModeEvent>(Topic::Mode)?;
-    let reports = ipc.subscriber::<RunReport>(Topic::RunReport)?;
+    let states = ipc.subscriber::<StateMsg>()?;
+    let statuses = ipc.subscriber::<PlannerStatus>()?;
+    let modes = ipc.subscriber::<ModeEvent>()?;
+    let reports = ipc.subscriber::<RunReport>()?;
     let (mut s, mut p, mut m, mut r) = (None, None, None, None);
     let deadline = Instant::now() + WAIT;
     loop {

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Once;
 use std::time::{Duration, Instant};
 
+use crate::intake::Intake;
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeWaitFailure};
 use iceoryx2::port::client::Client;
@@ -16,7 +17,10 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::{FileName, NodeName, SemanticString, ServiceName, ZeroCopySend};
 use iceoryx2::service::ipc;
-use unstuck_msgs::{service, GoalRequest, GoalResponse};
+use unstuck_msgs::{
+    service, BridgeEvent, CommandMsg, FrictionMsg, FrictionStatsMsg, GoalRequest, GoalResponse,
+    ModeEvent, ModeRequest, PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
+};
 
 /// A failure of the shared-memory layer, with what was being done.
 #[derive(Debug, thiserror::Error)]
@@ -139,6 +143,38 @@ impl Topic {
     }
 }
 
+/// A message type and the one topic that carries it: `ipc.publisher::<StateMsg>()` opens the
+/// state topic, and a publisher of one type on another type's topic does not compile.
+pub trait Message: Debug + ZeroCopySend + Copy + 'static {
+    /// The topic of this type.
+    const TOPIC: Topic;
+    /// What one message is called in log lines ("state", "mode event", …).
+    const NOUN: &'static str;
+}
+
+macro_rules! topics {
+    ($($msg:ty => $topic:ident, $noun:literal;)*) => {
+        $(impl Message for $msg {
+            const TOPIC: Topic = Topic::$topic;
+            const NOUN: &'static str = $noun;
+        })*
+    };
+}
+
+topics! {
+    StateMsg => State, "state";
+    PlanMsg => Plan, "plan";
+    PlannerStatus => PlannerStatus, "planner status";
+    TrajectoryMsg => Trajectory, "trajectory";
+    CommandMsg => Command, "command";
+    ModeEvent => Mode, "mode event";
+    BridgeEvent => BridgeEvent, "bridge event";
+    ModeRequest => ModeRequest, "mode request";
+    RunReport => RunReport, "run report";
+    FrictionMsg => Friction, "friction estimate";
+    FrictionStatsMsg => FrictionStats, "friction statistics";
+}
+
 /// Most publishers per topic: one live publisher plus room for restarted ones whose dead
 /// predecessors are not cleaned up yet.
 const MAX_PUBLISHERS: usize = 4;
@@ -251,13 +287,13 @@ impl Ipc {
             .map_err(|e| err(format!("open event service {name}"), e))
     }
 
-    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+    fn pubsub<T: Message>(
         &self,
-        topic: Topic,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
         IpcError,
     > {
+        let topic = T::TOPIC;
         let qos = topic.qos();
         self.node
             .service_builder(&service_name(topic.name())?)
@@ -273,13 +309,11 @@ impl Ipc {
             .map_err(|e| err(format!("open service {}", topic.name()), e))
     }
 
-    /// A publisher of `topic`.
-    pub fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        topic: Topic,
-    ) -> Result<Publisher<T>, IpcError> {
+    /// A publisher of `T`'s topic.
+    pub fn publisher<T: Message>(&self) -> Result<Publisher<T>, IpcError> {
+        let topic = T::TOPIC;
         let publisher = self
-            .pubsub::<T>(topic)?
+            .pubsub::<T>()?
             .publisher_builder()
             .create()
             .map_err(|e| err(format!("create publisher {}", topic.name()), e))?;
@@ -289,33 +323,24 @@ impl Ipc {
             .create()
             .map_err(|e| err(format!("create notifier {}", topic.name()), e))?;
         Ok(Publisher {
-            topic,
             publisher,
             notifier,
         })
     }
 
-    /// How many subscribers `topic` has now (every process's, this one's included): lets a
+    /// How many subscribers `T`'s topic has now (every process's, this one's included): lets a
     /// launcher see that the observers are connected before it starts the clock.
-    pub fn subscriber_count<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        topic: Topic,
-    ) -> Result<usize, IpcError> {
+    pub fn subscriber_count<T: Message>(&self) -> Result<usize, IpcError> {
         use iceoryx2::service::port_factory::PortFactory;
-        Ok(self
-            .pubsub::<T>(topic)?
-            .dynamic_config()
-            .number_of_subscribers())
+        Ok(self.pubsub::<T>()?.dynamic_config().number_of_subscribers())
     }
 
-    /// A subscriber of `topic` with a wake-up listener: [`Subscriber::wait`] blocks until a
+    /// A subscriber of `T`'s topic with a wake-up listener: [`Subscriber::wait`] blocks until a
     /// publisher notifies. Every listener costs each publisher of the topic a syscall per
     /// message (and a wake-up of this process): use it for the topic a loop waits on.
-    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        topic: Topic,
-    ) -> Result<Subscriber<T>, IpcError> {
-        let mut s = self.subscriber_polled::<T>(topic)?;
+    pub fn subscriber<T: Message>(&self) -> Result<Subscriber<T>, IpcError> {
+        let topic = T::TOPIC;
+        let mut s = self.subscriber_polled::<T>()?;
         s.listener = Some(
             self.event_ports(topic.name())?
                 .listener_builder()
@@ -325,25 +350,32 @@ impl Ipc {
         Ok(s)
     }
 
-    /// A subscriber of `topic` without a listener: publishers never notify it, so reading it
-    /// costs them nothing. [`Subscriber::wait`] then polls (every [`POLL_PERIOD`]). For
+    /// A subscriber of `T`'s topic without a listener: publishers never notify it, so reading
+    /// it costs them nothing. [`Subscriber::wait`] then polls (every [`POLL_PERIOD`]). For
     /// observers (the recorder, the launcher) that drain on their own schedule.
-    pub fn subscriber_polled<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        topic: Topic,
-    ) -> Result<Subscriber<T>, IpcError> {
+    pub fn subscriber_polled<T: Message>(&self) -> Result<Subscriber<T>, IpcError> {
+        let topic = T::TOPIC;
         let qos = topic.qos();
         let subscriber = self
-            .pubsub::<T>(topic)?
+            .pubsub::<T>()?
             .subscriber_builder()
             .buffer_size(qos.buffer)
             .create()
             .map_err(|e| err(format!("create subscriber {}", topic.name()), e))?;
         Ok(Subscriber {
-            topic,
             subscriber,
             listener: None,
         })
+    }
+
+    /// An [`Intake`] of `T`'s topic, woken by its publishers ([`Ipc::subscriber`]).
+    pub fn intake<T: Message>(&self) -> Result<Intake<T>, IpcError> {
+        Ok(Intake::new(self.subscriber::<T>()?))
+    }
+
+    /// An [`Intake`] of `T`'s topic that is polled ([`Ipc::subscriber_polled`]).
+    pub fn intake_polled<T: Message>(&self) -> Result<Intake<T>, IpcError> {
+        Ok(Intake::new(self.subscriber_polled::<T>()?))
     }
 
     fn goal_service(
@@ -391,33 +423,32 @@ impl Ipc {
 
 /// A typed publisher that wakes the topic's subscribers after each send.
 #[derive(Debug)]
-pub struct Publisher<T: Debug + ZeroCopySend + Copy + 'static> {
-    topic: Topic,
+pub struct Publisher<T: Message> {
     publisher: IoxPublisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Publisher<T> {
+impl<T: Message> Publisher<T> {
     /// Writes `value` into a loaned shared-memory sample, sends it and notifies. Returns how many
     /// subscribers received it.
     pub fn send(&self, value: &T) -> Result<usize, IpcError> {
         let sample = self
             .publisher
             .loan_uninit()
-            .map_err(|e| err(format!("loan {}", self.topic.name()), e))?;
+            .map_err(|e| err(format!("loan {}", T::TOPIC.name()), e))?;
         let sample = sample.write_payload(*value);
         let n = sample
             .send()
-            .map_err(|e| err(format!("send {}", self.topic.name()), e))?;
+            .map_err(|e| err(format!("send {}", T::TOPIC.name()), e))?;
         self.notifier
             .notify()
-            .map_err(|e| err(format!("notify {}", self.topic.name()), e))?;
+            .map_err(|e| err(format!("notify {}", T::TOPIC.name()), e))?;
         Ok(n)
     }
 
     /// The topic.
     pub fn topic(&self) -> Topic {
-        self.topic
+        T::TOPIC
     }
 }
 
@@ -436,19 +467,18 @@ pub const SHORT_WAIT_SLICE: Duration = Duration::from_micros(20);
 /// A typed subscriber, with the topic's wake-up listener or polled
 /// ([`Ipc::subscriber_polled`]).
 #[derive(Debug)]
-pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
-    topic: Topic,
+pub struct Subscriber<T: Message> {
     subscriber: IoxSubscriber<ipc::Service, T, ()>,
     listener: Option<Listener<ipc::Service>>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
+impl<T: Message> Subscriber<T> {
     /// The next sample, copied out of shared memory, if there is one.
     pub fn receive(&self) -> Result<Option<T>, IpcError> {
         match self.subscriber.receive() {
             Ok(Some(s)) => Ok(Some(*s)),
             Ok(None) => Ok(None),
-            Err(e) => Err(err(format!("receive {}", self.topic.name()), e)),
+            Err(e) => Err(err(format!("receive {}", T::TOPIC.name()), e)),
         }
     }
 
@@ -463,7 +493,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
     /// Notifications coalesce: after it returns, drain with [`Subscriber::receive`] until `None`.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
         let deadline = Instant::now() + timeout;
-        let failed = |e| err(format!("wait {}", self.topic.name()), e);
+        let failed = |e| err(format!("wait {}", T::TOPIC.name()), e);
         let Some(listener) = &self.listener else {
             return Ok(self.poll_until(deadline));
         };
@@ -519,7 +549,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
 
     /// The topic.
     pub fn topic(&self) -> Topic {
-        self.topic
+        T::TOPIC
     }
 }
 

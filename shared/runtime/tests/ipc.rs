@@ -4,7 +4,7 @@
 use std::time::{Duration, Instant};
 
 use unstuck_msgs::{GoalRequest, GoalResponse, GoalStatus, StateMsg, Text};
-use unstuck_runtime::{Ipc, Topic};
+use unstuck_runtime::Ipc;
 
 fn namespace(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
@@ -15,8 +15,8 @@ fn publish_wake_and_drain() {
     let ns = namespace("a");
     let a = Ipc::new("pub", &ns).expect("node");
     let b = Ipc::new("sub", &ns).expect("node");
-    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
-    let s = b.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+    let p = a.publisher::<StateMsg>().expect("publisher");
+    let s = b.subscriber::<StateMsg>().expect("subscriber");
     assert!(
         !s.wait(Duration::from_millis(20)).expect("wait"),
         "nothing sent yet"
@@ -40,11 +40,11 @@ fn publish_wake_and_drain() {
 fn late_subscriber_gets_the_latest_state() {
     let ns = namespace("b");
     let a = Ipc::new("pub", &ns).expect("node");
-    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
+    let p = a.publisher::<StateMsg>().expect("publisher");
     p.send(&StateMsg::zeroed(1)).expect("send");
     p.send(&StateMsg::zeroed(2)).expect("send");
     let b = Ipc::new("late", &ns).expect("node");
-    let s = b.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+    let s = b.subscriber::<StateMsg>().expect("subscriber");
     // The history is delivered when the publisher next updates its connections (on send).
     p.send(&StateMsg::zeroed(3)).expect("send");
     let mut last = None;
@@ -58,8 +58,8 @@ fn late_subscriber_gets_the_latest_state() {
 fn namespaces_are_isolated() {
     let a = Ipc::new("pub", &namespace("c1")).expect("node");
     let b = Ipc::new("sub", &namespace("c2")).expect("node");
-    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
-    let s = b.subscriber::<StateMsg>(Topic::State).expect("subscriber");
+    let p = a.publisher::<StateMsg>().expect("publisher");
+    let s = b.subscriber::<StateMsg>().expect("subscriber");
     p.send(&StateMsg::zeroed(7)).expect("send");
     assert!(!s.wait(Duration::from_millis(20)).expect("wait"));
     assert!(s.receive().expect("receive").is_none());
@@ -109,11 +109,11 @@ fn a_publisher_that_starts_after_its_subscriber_reaches_it() {
     let ns = namespace("e");
     let b = Ipc::new("sub", &ns).expect("node");
     let s = b
-        .subscriber::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats)
+        .subscriber::<unstuck_msgs::FrictionStatsMsg>()
         .expect("subscriber");
     let a = Ipc::new("pub", &ns).expect("node");
     let p = a
-        .publisher::<unstuck_msgs::FrictionStatsMsg>(Topic::FrictionStats)
+        .publisher::<unstuck_msgs::FrictionStatsMsg>()
         .expect("publisher");
     let m = unstuck_msgs::FrictionStatsMsg {
         tick: 9,
@@ -141,9 +141,7 @@ fn a_wait_shorter_than_a_microsecond_still_times_out() {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let ipc = Ipc::new("sub", &ns).expect("node");
-        let s = ipc
-            .subscriber::<StateMsg>(Topic::State)
-            .expect("subscriber");
+        let s = ipc.subscriber::<StateMsg>().expect("subscriber");
         for i in 0..20_000u64 {
             let woke = s.wait(Duration::from_nanos(i % 3000)).expect("wait");
             assert!(!woke, "nothing is sent");
@@ -164,9 +162,7 @@ fn a_short_wait_ends_at_its_timeout_not_a_scheduler_tick_later() {
     // machine) must be well below one such tick.
     let ns = namespace("t");
     let ipc = Ipc::new("sub", &ns).expect("node");
-    let s = ipc
-        .subscriber::<StateMsg>(Topic::State)
-        .expect("subscriber");
+    let s = ipc.subscriber::<StateMsg>().expect("subscriber");
     let mut took: Vec<Duration> = (0..41)
         .map(|_| {
             let t = std::time::Instant::now();
@@ -184,12 +180,10 @@ fn a_polled_subscriber_counts_waits_and_reads_in_order() {
     let ns = namespace("p");
     let a = Ipc::new("pub", &ns).expect("node");
     let b = Ipc::new("obs", &ns).expect("node");
-    let p = a.publisher::<StateMsg>(Topic::State).expect("publisher");
-    let s = b
-        .subscriber_polled::<StateMsg>(Topic::State)
-        .expect("subscriber");
+    let p = a.publisher::<StateMsg>().expect("publisher");
+    let s = b.subscriber_polled::<StateMsg>().expect("subscriber");
     assert_eq!(
-        a.subscriber_count::<StateMsg>(Topic::State).expect("count"),
+        a.subscriber_count::<StateMsg>().expect("count"),
         1,
         "it counts as a subscriber"
     );
