@@ -835,7 +835,7 @@ mod tests {
         let event = |tick, mode| ModeEvent {
             tick,
             mode,
-            previous: 1 - mode,
+            previous: if mode == 1 { 0 } else { 1 },
             reason: 0,
             reserved: 0,
             tau_ext_max: 3.0,
