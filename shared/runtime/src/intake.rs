@@ -88,13 +88,42 @@ impl Tally {
     /// logged. Returns how many messages there were.
     pub fn drain<T, E: Display, X>(
         &mut self,
-        mut next: impl FnMut() -> Result<Option<T>, X>,
+        next: impl FnMut() -> Result<Option<T>, X>,
         mut take: impl FnMut(&T) -> Result<(), E>,
+    ) -> Result<usize, X> {
+        self.try_drain(next, |m| Ok(take(m)))
+    }
+
+    /// The first message `next` yields that `take` accepts, as `take` returns it; the ones
+    /// refused before it are counted and logged. `None` when the messages run out: a loop that
+    /// publishes per message (`while let Some(x) = intake.next(…)? { publish(x)? }`) keeps its
+    /// transport errors its own.
+    pub fn next<T, R, E: Display, X>(
+        &mut self,
+        mut next: impl FnMut() -> Result<Option<T>, X>,
+        mut take: impl FnMut(&T) -> Result<R, E>,
+    ) -> Result<Option<R>, X> {
+        while let Some(m) = next()? {
+            match take(&m) {
+                Ok(r) => return Ok(Some(r)),
+                Err(e) => self.refuse(e),
+            }
+        }
+        Ok(None)
+    }
+
+    /// [`Tally::drain`] for a `take` that can also fail outright (a sink, a publisher): its
+    /// `Err` ends the drain and is returned; `Ok(Err(why))` is a refusal. Returns how many
+    /// messages there were.
+    pub fn try_drain<T, E: Display, X>(
+        &mut self,
+        mut next: impl FnMut() -> Result<Option<T>, X>,
+        mut take: impl FnMut(&T) -> Result<Result<(), E>, X>,
     ) -> Result<usize, X> {
         let mut n = 0;
         while let Some(m) = next()? {
             n += 1;
-            if let Err(e) = take(&m) {
+            if let Err(e) = take(&m)? {
                 self.refuse(e);
             }
         }
@@ -177,6 +206,26 @@ impl<T: Message> Intake<T> {
     ) -> Result<usize, IpcError> {
         let sub = &self.subscriber;
         self.tally.drain(|| sub.receive(), take)
+    }
+
+    /// The first waiting message that `take` accepts, as `take` returns it ([`Tally::next`]).
+    pub fn next<R, E: Display>(
+        &mut self,
+        take: impl FnMut(&T) -> Result<R, E>,
+    ) -> Result<Option<R>, IpcError> {
+        let sub = &self.subscriber;
+        self.tally.next(|| sub.receive(), take)
+    }
+
+    /// Every waiting message to a `take` that can also fail outright ([`Tally::try_drain`]);
+    /// its error type takes the transport's too.
+    pub fn try_drain<E: Display, F: From<IpcError>>(
+        &mut self,
+        take: impl FnMut(&T) -> Result<Result<(), E>, F>,
+    ) -> Result<usize, F> {
+        let sub = &self.subscriber;
+        self.tally
+            .try_drain(|| sub.receive().map_err(F::from), take)
     }
 
     /// The newest waiting message that `check` accepts ([`Tally::newest`]).
@@ -279,6 +328,35 @@ mod tests {
         assert_eq!(t.newest(source(vec![]), check).unwrap(), None);
         assert_eq!(t.newest(source(vec![m(1, false)]), check).unwrap(), None);
         assert_eq!((t.refused(), t.skipped()), (1, 0));
+    }
+
+    #[test]
+    fn next_returns_the_first_accepted_and_counts_the_refused_before_it() {
+        let mut t = Tally::new("state");
+        let mut src = source(vec![m(1, false), m(2, true), m(3, false), m(4, true)]);
+        let take = |x: &M| check(x).map(|()| x.tick * 10);
+        assert_eq!(t.next(&mut src, take).unwrap(), Some(20));
+        assert_eq!(t.refused(), 1);
+        assert_eq!(t.next(&mut src, take).unwrap(), Some(40));
+        assert_eq!(t.next(&mut src, take).unwrap(), None);
+        assert_eq!((t.refused(), t.skipped()), (2, 0));
+    }
+
+    #[test]
+    fn try_drain_counts_refusals_and_ends_at_the_first_failure() {
+        let mut t = Tally::new("state");
+        let mut taken = Vec::new();
+        let msgs = vec![m(1, true), m(2, false), m(3, true), m(4, true), m(5, true)];
+        let r = t.try_drain(source(msgs), |x| {
+            if x.tick == 4 {
+                return Err(());
+            }
+            taken.push(x.tick);
+            Ok(check(x))
+        });
+        assert_eq!(r, Err(()));
+        assert_eq!(taken, [1, 2, 3], "nothing after the failure");
+        assert_eq!(t.refused(), 1);
     }
 
     #[test]
