@@ -1,9 +1,12 @@
 //! [`PlannerNode`]: the planner process's logic without transport. It takes goal requests, mode
 //! events and state samples (as the messages of `unstuck-msgs`), checks every one of them, runs
 //! the [`Mpc`] and returns the `plan` and `planner_status` messages to publish. The iceoryx2
-//! adapter ([`crate::service`]) only moves messages in and out.
+//! adapter ([`crate::service`]) only moves messages in and out; its intakes count and log the
+//! messages this refuses.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
+
+use unstuck_runtime::RateLimited;
 
 use unstuck_model::{LimitKind, LimitViolation, Limits, Panda, NJ};
 use unstuck_msgs::{
@@ -17,11 +20,13 @@ use crate::config::{ConfigError, GoalUpdate, InitialStateMode};
 use crate::planner::{JointState, Planner};
 use crate::schedule::{Mpc, ReplanEvent};
 use crate::section::PlannerSection;
+use crate::service::{IDLE_PERIOD, RESEND_PERIOD};
 
 /// Mode events that arrived ahead of the state they take effect at.
 const MODE_QUEUE: usize = 16;
 
-/// Counts of messages refused (dropped, nothing changed).
+/// Counts of messages refused (dropped, nothing changed): the service's intakes count states,
+/// mode events and references, the node the goals it rejects.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Dropped {
     /// State samples (bad values, stale or repeated tick).
@@ -32,30 +37,6 @@ pub struct Dropped {
     pub goals: u64,
     /// References from the shaper (`trajectory`) that failed their checks.
     pub references: u64,
-}
-
-/// At most one warning a second per kind of bad input.
-#[derive(Debug, Default)]
-struct Throttle {
-    last: Option<Instant>,
-    suppressed: u64,
-}
-
-impl Throttle {
-    /// Whether to log now; counts the suppressed ones.
-    fn ready(&mut self) -> Option<u64> {
-        let now = Instant::now();
-        match self.last {
-            Some(t) if now.duration_since(t) < Duration::from_secs(1) => {
-                self.suppressed += 1;
-                None
-            }
-            _ => {
-                self.last = Some(now);
-                Some(std::mem::take(&mut self.suppressed))
-            }
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,12 +83,11 @@ pub struct PlannerNode {
     last_tick: u64,
     status_dirty: bool,
     last_signature: Option<(u32, u64, u64, u64)>,
-    dropped: Dropped,
+    /// Goals rejected.
+    rejected: u64,
     skipped: u64,
-    warn_state: Throttle,
-    warn_mode: Throttle,
-    warn_goal: Throttle,
-    warn_reference: Throttle,
+    /// At most one "goal rejected" line a second.
+    warn_goal: RateLimited,
     trial: Plan,
     /// The (goal id, T_F) of the last reference a goal was sought in (tried once each).
     reference_tried: Option<(u64, u64)>,
@@ -166,12 +146,9 @@ impl PlannerNode {
             last_tick: NO_TICK,
             status_dirty: false,
             last_signature: None,
-            dropped: Dropped::default(),
+            rejected: 0,
             skipped: 0,
-            warn_state: Throttle::default(),
-            warn_mode: Throttle::default(),
-            warn_goal: Throttle::default(),
-            warn_reference: Throttle::default(),
+            warn_goal: RateLimited::default(),
             trial: Plan::hold([0.0; NJ], 0.0),
             reference_tried: None,
         })
@@ -182,9 +159,9 @@ impl PlannerNode {
         &self.cfg
     }
 
-    /// Messages refused so far.
-    pub fn dropped(&self) -> Dropped {
-        self.dropped
+    /// Goal requests rejected so far.
+    pub fn rejected_goals(&self) -> u64 {
+        self.rejected
     }
 
     /// Closed-loop replans that moved the goal along its self-motion manifold, and those that
@@ -193,7 +170,8 @@ impl PlannerNode {
         self.mpc.goal_moves()
     }
 
-    /// States taken with [`PlannerNode::skip_state`] (realtime: a newer one was already queued).
+    /// States answered without a replan because a newer one was already queued (realtime,
+    /// [`PlannerNode::answer`]).
     pub fn skipped(&self) -> u64 {
         self.skipped
     }
@@ -270,15 +248,15 @@ impl PlannerNode {
         let (status, reason) = match reason {
             None => (GoalStatus::Accepted, Text::empty()),
             Some(r) => {
-                self.dropped.goals += 1;
+                self.rejected += 1;
                 // Every rejection is answered with its reason and counted; the log gets one a
                 // second, so that a client sending garbage in a loop cannot flood it.
-                if let Some(n) = self.warn_goal.ready() {
+                if let Some(n) = self.warn_goal.allow() {
                     tracing::warn!(
                         goal_id = req.id,
                         reason = %r,
                         suppressed = n,
-                        dropped = self.dropped.goals,
+                        dropped = self.rejected,
                         "goal rejected"
                     );
                 }
@@ -342,21 +320,15 @@ impl PlannerNode {
     /// carries its goal id, final knot (the goal) and T_F. The goal then restarts from the next
     /// state, from the measured state, as after an intervention. Each (goal, T_F) is tried
     /// once; one that can no longer be met (T_F too close) is left alone. Returns whether it
-    /// took the goal.
-    pub fn on_reference(&mut self, t: &TrajectoryMsg) -> bool {
-        if let Err(e) = t.validate() {
-            self.dropped.references += 1;
-            if let Some(n) = self.warn_reference.ready() {
-                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.references, "reference dropped");
-            }
-            return false;
-        }
+    /// took the goal; a reference that fails its checks is refused (`Err`) and changes nothing.
+    pub fn on_reference(&mut self, t: &TrajectoryMsg) -> Result<bool, MsgError> {
+        t.validate()?;
         if self.goal.is_some() || self.latest.is_none() || t.goal_id == 0 {
-            return false;
+            return Ok(false);
         }
         let key = (t.goal_id, t.goal_t_f.to_bits());
         if self.reference_tried == Some(key) {
-            return false;
+            return Ok(false);
         }
         self.reference_tried = Some(key);
         let req = GoalRequest {
@@ -372,7 +344,7 @@ impl PlannerNode {
                     "goal in force taken from the shaper's reference (the planner started again)"
                 );
                 self.accept_goal(&req);
-                true
+                Ok(true)
             }
             Err(reason) => {
                 tracing::info!(
@@ -380,7 +352,7 @@ impl PlannerNode {
                     %reason,
                     "the shaper's goal in force cannot be taken up again"
                 );
-                false
+                Ok(false)
             }
         }
     }
@@ -448,37 +420,27 @@ impl PlannerNode {
     }
 
     /// Takes one mode event (drained from `mode`); it applies at the first state sample whose
-    /// tick is at or after the event's. A bad or stale one is dropped.
+    /// tick is at or after the event's. A bad or stale one, or one that finds the queue of
+    /// events ahead of the state full, is refused (`Err`).
     pub fn on_mode(&mut self, ev: &ModeEvent) -> Result<(), MsgError> {
-        let r = ev
-            .validate()
-            .and_then(|_| self.mode_order.accept("mode", ev.tick));
-        if let Err(e) = r {
-            self.dropped.modes += 1;
-            if let Some(n) = self.warn_mode.ready() {
-                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.modes, "mode event dropped");
+        ev.validate()?;
+        self.mode_order.accept("mode", ev.tick)?;
+        let queued = match self.modes.iter_mut().find(|m| m.is_none()) {
+            Some(slot) => {
+                *slot = Some(*ev);
+                Ok(())
             }
-            return Err(e);
-        }
-        match self.modes.iter_mut().find(|m| m.is_none()) {
-            Some(slot) => *slot = Some(*ev),
-            None => {
-                self.dropped.modes += 1;
-                if let Some(n) = self.warn_mode.ready() {
-                    tracing::warn!(
-                        tick = ev.tick,
-                        suppressed = n,
-                        dropped = self.dropped.modes,
-                        "mode event dropped: mode.tick: queue full ({MODE_QUEUE} events ahead of the state)"
-                    );
-                }
-            }
-        }
+            None => Err(MsgError::Invalid {
+                msg: "mode",
+                field: "tick",
+                detail: format!("queue full ({MODE_QUEUE} events ahead of the state)"),
+            }),
+        };
         // Before any state (or for a tick already seen), apply now.
         if self.latest.is_none_or(|s| ev.tick <= s.tick) {
             self.apply_modes(self.latest.map_or(u64::MAX, |s| s.tick));
         }
-        Ok(())
+        queued
     }
 
     fn apply_modes(&mut self, upto: u64) {
@@ -513,27 +475,37 @@ impl PlannerNode {
     }
 
     /// Checks a state sample and makes it the latest, with the mode events due at its tick; a
-    /// bad one is dropped, counted, logged (throttled) and changes nothing.
-    fn take_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
-        if let Err(e) = self.accept_state(s) {
-            self.dropped.states += 1;
-            if let Some(n) = self.warn_state.ready() {
-                tracing::warn!(error = %e, suppressed = n, dropped = self.dropped.states, "state dropped");
-            }
-            return Err(e);
-        }
+    /// bad one is refused (`Err`) and changes nothing. Then [`PlannerNode::answer`] it.
+    pub fn take_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
+        self.accept_state(s)?;
         self.latest = Some(*s);
         self.last_tick = s.tick;
         self.apply_modes(s.tick);
         Ok(())
     }
 
-    /// Handles one state sample: checks it, applies due mode events, (re)starts the goal or runs
-    /// a due replan, and returns what to publish. A bad sample is dropped (`Err`), counted and
+    /// Handles one state sample: [`PlannerNode::take_state`], then what to publish for it as
+    /// for the newest waiting ([`PlannerNode::answer`]). A bad sample is refused (`Err`) and
     /// changes nothing.
     pub fn on_state(&mut self, s: &StateMsg) -> Result<Output, MsgError> {
         self.take_state(s)?;
+        Ok(self.answer(s, false))
+    }
 
+    /// What to publish for state `s`, just taken ([`PlannerNode::take_state`]); `newer_waiting`:
+    /// another state is already queued behind it. In realtime such a state gets no replan and
+    /// no status (counted in [`PlannerNode::skipped`]): the newest one replans, the [`Mpc`]
+    /// skipping the slots whose deployment has passed, so a planner that once fell behind
+    /// replans from the newest state instead of working through a backlog of stale ones (with a
+    /// replan on every tick it would never catch up). Its tick was taken all the same (a bridge
+    /// restart at tick 0 is seen) with the mode events due. Lockstep never has a backlog (the
+    /// bridge waits for the acknowledgement of every state): there every state is answered.
+    /// Otherwise: (re)starts the goal or runs a due replan.
+    pub fn answer(&mut self, s: &StateMsg, newer_waiting: bool) -> Output {
+        if !self.lockstep && newer_waiting {
+            self.skipped += 1;
+            return Output::default();
+        }
         let mut out = Output::default();
         let mut replanned = false;
         if !self.suspended {
@@ -570,21 +542,7 @@ impl PlannerNode {
             self.last_signature = Some(sig);
             out.status = Some(status);
         }
-        Ok(out)
-    }
-
-    /// Takes a state that a newer one already follows in the queue (realtime, the planner fell
-    /// behind): checked, its tick accepted (a bridge restart at tick 0 is seen), due mode events
-    /// applied, but no replan and no status. The newest state then replans: the [`Mpc`] skips
-    /// the slots whose deployment has passed and runs the next one from that state, so a
-    /// planner that once fell behind replans from the newest state instead of working through
-    /// a backlog of stale ones (with a replan on every tick it would never catch up). Lockstep
-    /// never has a backlog (the bridge waits for the acknowledgement of every state): there
-    /// every state goes to [`PlannerNode::on_state`].
-    pub fn skip_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
-        self.take_state(s)?;
-        self.skipped += 1;
-        Ok(())
+        out
     }
 
     fn accept_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
@@ -733,6 +691,66 @@ impl PlannerNode {
     }
 }
 
+/// What the loop does after a pass over its inputs ([`Announce::after_pass`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Pass {
+    /// The first states arrived: log "state flowing".
+    pub first_state: bool,
+    /// Send the status again: a subscriber that joined late gets it (iceoryx2 delivers
+    /// history on a send), and a bridge started again learns the newest tick this planner saw.
+    pub resend: bool,
+    /// Log "waiting for state".
+    pub log_waiting: bool,
+}
+
+/// When the planner announces its status while no states flow, and when it says that it
+/// waits. Until states flow, every pass re-announces (a lockstep bridge with `wait_for_planner`
+/// waits for exactly this); once states stopped (the bridge died or stalls) for
+/// [`RESEND_PERIOD`], every [`RESEND_PERIOD`], so that a bridge started again continues the
+/// stack's clock after the status's `tick`. "waiting" at most every [`IDLE_PERIOD`].
+#[derive(Debug, Clone, Copy)]
+pub struct Announce {
+    seen_state: bool,
+    last_state: Instant,
+    last_idle: Instant,
+    last_resend: Instant,
+}
+
+impl Announce {
+    /// Nothing seen yet, at `now` (the start).
+    pub fn new(now: Instant) -> Self {
+        Announce {
+            seen_state: false,
+            last_state: now,
+            last_idle: now,
+            last_resend: now,
+        }
+    }
+
+    /// A pass at `now` took states (`got`) or none.
+    pub fn after_pass(&mut self, got: bool, now: Instant) -> Pass {
+        let mut pass = Pass::default();
+        if got {
+            self.last_state = now;
+            pass.first_state = !std::mem::replace(&mut self.seen_state, true);
+            return pass;
+        }
+        if self.seen_state {
+            let due = |t: Instant| now.duration_since(t) >= RESEND_PERIOD;
+            if !(due(self.last_state) && due(self.last_resend)) {
+                return pass;
+            }
+            self.last_resend = now;
+        }
+        pass.resend = true;
+        if now.duration_since(self.last_idle) >= IDLE_PERIOD {
+            self.last_idle = now;
+            pass.log_waiting = true;
+        }
+        pass
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -817,7 +835,7 @@ mod tests {
             e.contains("now + delay + min_remaining = 0.001 + 0.02 + 0.05"),
             "{e}"
         );
-        assert_eq!(n.dropped().goals, 6);
+        assert_eq!(n.rejected_goals(), 6);
         // The same request again is accepted without a restart; a new one replaces the goal.
         assert_eq!(
             n.on_goal(&goal(5, QF, 2.0)).goal_status().unwrap(),
@@ -843,13 +861,13 @@ mod tests {
         for _ in 0..1000 {
             assert!(reject(&mut n, bad).contains("goal.q_f[3]: NaN"));
         }
-        assert_eq!(n.dropped().goals, 1000);
-        // One warning went out; the other 999 wait for the next one's `suppressed`.
-        assert_eq!(n.warn_goal.suppressed, 999);
+        assert_eq!(n.rejected_goals(), 1000);
+        // One warning went out; the limiter holds back the rest of the second.
+        assert_eq!(n.warn_goal.allow(), None);
     }
 
     #[test]
-    fn a_flood_of_mode_events_ahead_of_the_state_is_counted_and_logged_once_a_second() {
+    fn a_flood_of_mode_events_ahead_of_the_state_is_refused_beyond_the_queue() {
         let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
         n.on_state(&at(5, Q0)).unwrap();
         let ev = |tick| ModeEvent {
@@ -861,11 +879,18 @@ mod tests {
             tau_ext_max: 0.0,
             switches: 1,
         };
-        for k in 0..1000 {
-            n.on_mode(&ev(100 + k)).unwrap();
-        }
-        assert_eq!(n.dropped().modes, 1000 - MODE_QUEUE as u64);
-        assert_eq!(n.warn_mode.suppressed, 1000 - MODE_QUEUE as u64 - 1);
+        let refused: Vec<String> = (0..1000)
+            .filter_map(|k| n.on_mode(&ev(100 + k)).err())
+            .map(|e| e.to_string())
+            .collect();
+        assert_eq!(refused.len(), 1000 - MODE_QUEUE);
+        assert_eq!(
+            refused[0],
+            format!("mode.tick: queue full ({MODE_QUEUE} events ahead of the state)")
+        );
+        // The queued ones apply at their ticks; the refused ones were never queued.
+        n.on_state(&at(100 + MODE_QUEUE as u64, Q0)).unwrap();
+        assert!(n.modes.iter().all(Option::is_none));
     }
 
     #[test]
@@ -879,7 +904,6 @@ mod tests {
         assert!(n.on_state(&at(5, Q0)).is_err(), "repeated tick");
         assert!(n.on_state(&at(3, Q0)).is_err(), "stale tick");
         assert_eq!(n.status(), before);
-        assert_eq!(n.dropped().states, 3);
         let mut ev = ModeEvent {
             tick: 6,
             mode: 9,
@@ -893,7 +917,6 @@ mod tests {
         ev.mode = Mode::Admittance as u32;
         n.on_mode(&ev).unwrap();
         assert!(n.on_mode(&ev).is_err(), "same tick again");
-        assert_eq!(n.dropped().modes, 2);
         // Takes effect at its tick, not before.
         assert_eq!(n.state(), PlannerState::Idle);
         n.on_state(&at(6, Q0)).unwrap();
@@ -933,6 +956,42 @@ mod tests {
             st.last_error
         );
         assert_eq!(n.state(), PlannerState::Finishing);
+    }
+
+    #[test]
+    fn the_status_is_announced_until_states_flow_and_again_once_they_stop() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + std::time::Duration::from_millis(ms);
+        let mut a = Announce::new(t0);
+        // No state yet: every pass re-announces; "waiting" every IDLE_PERIOD.
+        let p = a.after_pass(false, at(20));
+        assert!(p.resend && !p.log_waiting && !p.first_state);
+        let idle = IDLE_PERIOD.as_millis() as u64;
+        assert!(a.after_pass(false, at(idle)).log_waiting);
+        assert!(!a.after_pass(false, at(idle + 20)).log_waiting);
+        // States flow: the first pass says so, none re-announces.
+        assert_eq!(
+            a.after_pass(true, at(3000)),
+            Pass {
+                first_state: true,
+                ..Pass::default()
+            }
+        );
+        assert_eq!(a.after_pass(true, at(3001)), Pass::default());
+        // States stopped: nothing until RESEND_PERIOD, then every RESEND_PERIOD.
+        let resend = RESEND_PERIOD.as_millis() as u64;
+        assert_eq!(a.after_pass(false, at(3001 + resend - 1)), Pass::default());
+        let p = a.after_pass(false, at(3001 + resend));
+        assert!(
+            p.resend && !p.log_waiting,
+            "{p:?}: waiting was logged at {idle} ms"
+        );
+        assert!(!a.after_pass(false, at(3001 + resend + 20)).resend);
+        assert!(a.after_pass(false, at(3001 + 2 * resend)).resend);
+        let p = a.after_pass(false, at(2 * idle + 2 * resend + 100));
+        assert!(p.resend && p.log_waiting, "{p:?}");
+        // States again: no second "state flowing".
+        assert!(!a.after_pass(true, at(5000)).first_state);
     }
 
     fn every_tick() -> PlannerSection {
@@ -1004,23 +1063,26 @@ mod tests {
         n.on_goal(&goal(1, QF, 1.0));
         let first = n.on_state(&at(0, Q0)).unwrap().plan.expect("first plan");
         assert_eq!(first.deploy_tick, 1);
-        // The planner fell behind: states 1..=4 are queued; 1..=3 are skipped.
+        // The planner fell behind: states 1..=4 are queued; 1..=3, each with a newer one
+        // behind it, are taken but not answered.
         for k in 1..=3 {
-            n.skip_state(&on_plan(k, &first.plan)).unwrap();
+            n.take_state(&on_plan(k, &first.plan)).unwrap();
+            assert_eq!(n.answer(&on_plan(k, &first.plan), true), Output::default());
         }
         assert_eq!(n.skipped(), 3);
-        let out = n.on_state(&on_plan(4, &first.plan)).unwrap();
+        n.take_state(&on_plan(4, &first.plan)).unwrap();
+        let out = n.answer(&on_plan(4, &first.plan), false);
         let p = out.plan.expect("one replan, from the newest state");
         assert_eq!((p.deploy_tick, p.plan.state_tick), (5, 4));
         assert_eq!(n.status().replans, 2);
-        // A skipped state is checked like any other.
+        // A state with a newer one behind it is checked like any other.
         assert!(
-            n.skip_state(&on_plan(4, &first.plan)).is_err(),
+            n.take_state(&on_plan(4, &first.plan)).is_err(),
             "repeated tick"
         );
-        assert_eq!(n.dropped().states, 1);
         // A bridge restart (tick 0) seen in a skipped state restarts the goal.
-        n.skip_state(&at(0, Q0)).unwrap();
+        n.take_state(&at(0, Q0)).unwrap();
+        assert_eq!(n.answer(&at(0, Q0), true), Output::default());
         assert_eq!(n.state(), PlannerState::Pending);
         let p = n.on_state(&at(1, Q0)).unwrap().plan.expect("restart plan");
         assert_eq!((p.deploy_tick, p.plan.state_tick), (2, 1));
@@ -1065,17 +1127,17 @@ mod tests {
         // Started again at 1.5 s of a motion to QF at T_F = 4 s.
         let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
         assert!(
-            !n.on_reference(&reference(1499, 7, QF, 4.0)),
+            !n.on_reference(&reference(1499, 7, QF, 4.0)).unwrap(),
             "no state yet: no time"
         );
         let mut s = at(1500, Q0);
         s.time = 1.5;
         n.on_state(&s).unwrap();
         assert!(
-            !n.on_reference(&reference(1500, 0, QF, 4.0)),
+            !n.on_reference(&reference(1500, 0, QF, 4.0)).unwrap(),
             "no plan in force"
         );
-        assert!(n.on_reference(&reference(1500, 7, QF, 4.0)));
+        assert!(n.on_reference(&reference(1500, 7, QF, 4.0)).unwrap());
         assert_eq!(n.state(), PlannerState::Pending);
         assert_eq!(
             (n.status().goal_id, n.status().goal_q, n.status().t_f),
@@ -1092,7 +1154,7 @@ mod tests {
             assert!((q[unstuck_msgs::KNOTS - 1] - qf).abs() < 1e-9);
         }
         // With a goal in force, references change nothing.
-        assert!(!n.on_reference(&reference(1501, 8, Q0, 5.0)));
+        assert!(!n.on_reference(&reference(1501, 8, Q0, 5.0)).unwrap());
         assert_eq!(n.status().goal_id, 7);
 
         // Too close to T_F: left alone, and tried only once.
@@ -1100,10 +1162,14 @@ mod tests {
         let mut s = at(3990, Q0);
         s.time = 3.99;
         n.on_state(&s).unwrap();
-        assert!(!n.on_reference(&reference(3990, 7, QF, 4.0)));
-        assert!(!n.on_reference(&reference(3991, 7, QF, 4.0)));
+        assert!(!n.on_reference(&reference(3990, 7, QF, 4.0)).unwrap());
+        assert!(!n.on_reference(&reference(3991, 7, QF, 4.0)).unwrap());
         assert_eq!(n.state(), PlannerState::Idle);
-        assert_eq!(n.dropped().goals, 0, "not a client's goal: nothing refused");
+        assert_eq!(
+            n.rejected_goals(),
+            0,
+            "not a client's goal: nothing refused"
+        );
     }
 
     #[test]
@@ -1114,15 +1180,13 @@ mod tests {
         n.on_state(&s).unwrap();
         let mut bad = reference(1500, 7, QF, 4.0);
         bad.goal_q[2] = f64::NAN;
-        assert!(!n.on_reference(&bad));
+        assert!(n.on_reference(&bad).is_err());
         bad.goal_q[2] = 0.0;
         bad.dq_ref[0] = 1e6;
-        assert!(!n.on_reference(&bad));
-        assert_eq!(n.dropped().references, 2);
+        assert!(n.on_reference(&bad).is_err());
         assert_eq!(n.state(), PlannerState::Idle);
-        // With a goal in force a bad one is counted too (it is read all the same).
-        assert!(n.on_reference(&reference(1500, 7, QF, 4.0)));
-        assert!(!n.on_reference(&bad));
-        assert_eq!(n.dropped().references, 3);
+        // With a goal in force a bad one is refused too (it is read all the same).
+        assert!(n.on_reference(&reference(1500, 7, QF, 4.0)).unwrap());
+        assert!(n.on_reference(&bad).is_err());
     }
 }

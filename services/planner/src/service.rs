@@ -1,16 +1,17 @@
 //! The `unstuck-planner` process: the iceoryx2 adapter around [`PlannerNode`]. It waits on
 //! `state` with a short timeout, and at every wake-up (or timeout) answers goal requests, drains
-//! `mode`, then drains `state`, publishing each plan before the status that acknowledges it. In
-//! realtime, of several queued states only the newest replans.
+//! `mode`, then drains `state`, publishing each plan before the status that acknowledges it. Its
+//! intakes count and log what the node refuses; the node decides which state to answer
+//! ([`PlannerNode::answer`]) and [`Announce`] when to announce the status while no state flows.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use unstuck_msgs::{service as names, ModeEvent, PlanMsg, PlannerStatus, StateMsg, TrajectoryMsg};
-use unstuck_runtime::{ClockSetting, Ipc, StackSection};
+use unstuck_msgs::{ModeEvent, PlanMsg, PlannerStatus, StateMsg, TrajectoryMsg};
+use unstuck_runtime::{ClockSetting, Ipc, Message, StackSection};
 
-use crate::node::PlannerNode;
+use crate::node::{Announce, Dropped, PlannerNode};
 use crate::section::PlannerSection;
 
 /// Longest wait on `state` before goal requests are checked again.
@@ -27,10 +28,10 @@ pub const RESEND_PERIOD: Duration = Duration::from_millis(50);
 pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicBool) -> Result<()> {
     let lockstep = stack.clock == ClockSetting::Lockstep;
     let mut node = PlannerNode::new(*cfg, lockstep).context("planner config")?;
-    let states = ipc.subscriber::<StateMsg>()?;
-    let modes = ipc.subscriber::<ModeEvent>()?;
+    let mut states = ipc.intake::<StateMsg>()?;
+    let mut modes = ipc.intake::<ModeEvent>()?;
     // The shaper's reference carries the goal in force: what a restarted planner takes up.
-    let references = ipc.subscriber::<TrajectoryMsg>()?;
+    let mut references = ipc.intake::<TrajectoryMsg>()?;
     let plans = ipc.publisher::<PlanMsg>()?;
     let statuses = ipc.publisher::<PlannerStatus>()?;
     let goals = ipc.goal_server()?;
@@ -49,14 +50,17 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
     // Announce: a bridge started later gets it from the history.
     statuses.send(&node.status())?;
 
-    let mut last_state = Instant::now();
-    let mut last_idle = Instant::now();
-    let mut last_resend = Instant::now();
-    let mut seen_state = false;
+    let mut announce = Announce::new(Instant::now());
     loop {
         if stop.load(Ordering::Relaxed) || ipc.shutdown_requested() {
+            let dropped = Dropped {
+                states: states.refused(),
+                modes: modes.refused(),
+                goals: node.rejected_goals(),
+                references: references.refused(),
+            };
             tracing::info!(
-                dropped = ?node.dropped(),
+                ?dropped,
                 skipped = node.skipped(),
                 goal_moves = ?node.goal_moves(),
                 "planner stopping"
@@ -70,67 +74,39 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
         if let Some(s) = node.take_status_change() {
             statuses.send(&s)?;
         }
-        while let Some(ev) = modes.receive()? {
-            let _ = node.on_mode(&ev);
-        }
+        modes.drain(|ev| node.on_mode(ev))?;
         let mut got = false;
-        let mut next = states.receive()?;
-        while let Some(s) = next {
+        while let Some(s) = states.next(|s| node.take_state(s).map(|()| *s))? {
             got = true;
-            next = states.receive()?;
-            if !lockstep && next.is_some() {
-                // Realtime and a newer state is queued: this one gets no replan (see
-                // `PlannerNode::skip_state`); the newest one does.
-                let _ = node.skip_state(&s);
-                continue;
+            let newer_waiting = states.subscriber().has_samples();
+            let out = node.answer(&s, newer_waiting);
+            if let Some(p) = &out.plan {
+                plans.send(p)?;
             }
-            if let Ok(out) = node.on_state(&s) {
-                if let Some(p) = &out.plan {
-                    plans.send(p)?;
-                }
-                if let Some(st) = &out.status {
-                    statuses.send(st)?;
-                }
+            if let Some(st) = &out.status {
+                statuses.send(st)?;
             }
             // Mode events published while this state was handled, before the next one.
-            while let Some(ev) = modes.receive()? {
-                let _ = node.on_mode(&ev);
-            }
+            modes.drain(|ev| node.on_mode(ev))?;
         }
-        while let Some(t) = references.receive()? {
-            if node.on_reference(&t) {
-                statuses.send(&node.status())?;
-            }
+        let mut took_goal = false;
+        references.drain(|t| {
+            took_goal |= node.on_reference(t)?;
+            Ok::<(), unstuck_msgs::MsgError>(())
+        })?;
+        if took_goal {
+            statuses.send(&node.status())?;
         }
-        if got {
-            last_state = Instant::now();
-            if !seen_state {
-                seen_state = true;
-                tracing::info!(tick = node.latest_state().map(|s| s.tick), "state flowing");
-            }
-        } else if !seen_state {
-            // Until states flow, re-announce every poll: a bridge that subscribed after the
-            // first announcement receives it (iceoryx2 delivers history on a send), and a
-            // lockstep bridge with `wait_for_planner` waits for exactly this.
+        let pass = announce.after_pass(got, Instant::now());
+        if pass.first_state {
+            tracing::info!(tick = node.latest_state().map(|s| s.tick), "state flowing");
+        }
+        if pass.resend {
             statuses.send(&node.status())?;
-            if last_idle.elapsed() >= IDLE_PERIOD {
-                last_idle = Instant::now();
-                tracing::info!(state = ?node.state(), "waiting for state on {}", names::STATE);
-            }
-        } else if last_state.elapsed() >= RESEND_PERIOD && last_resend.elapsed() >= RESEND_PERIOD {
-            // States stopped (the bridge died or stalls): re-announce, so that a bridge started
-            // again learns the newest tick this planner saw (the status's `tick`) from the
-            // history and continues the stack's clock.
-            last_resend = Instant::now();
-            statuses.send(&node.status())?;
-            if last_idle.elapsed() >= IDLE_PERIOD {
-                last_idle = Instant::now();
-                tracing::info!(
-                    state = ?node.state(),
-                    "waiting for state on {}",
-                    names::STATE
-                );
-            }
+        }
+        if pass.log_waiting {
+            let topic = StateMsg::TOPIC.name();
+            tracing::info!(state = ?node.state(), "waiting for state on {topic}");
         }
     }
 }
