@@ -1,4 +1,5 @@
-//! [`PlannerConfig`]: every choice of the planner that is not fixed by ARCHITECTURE §4.1.
+//! [`PlannerConfig`]: every choice of the planner that is not fixed by ARCHITECTURE §4.1, for the
+//! library and the process alike.
 
 use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
@@ -81,40 +82,55 @@ impl std::fmt::Display for SolverKind {
     }
 }
 
-/// Planner settings. Every field has a default; see the crate README for each choice.
+/// The planner's settings: the library's ([`crate::Planner`], [`crate::Mpc`]) and the
+/// `unstuck-planner` process's `[planner]` section alike ([`crate::PlannerSection`] is this type),
+/// with one set of defaults, the ones in effect in runs. Every field has a default; unknown
+/// fields are an error; see the crate README for each choice.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerConfig {
-    /// Replanning period (s); ARCHITECTURE §3.1: 0.1.
+    /// Replanning period (s), a whole number of 1 ms ticks. Default 0.1 (ARCHITECTURE §3.1).
     pub metaperiod: f64,
-    /// Planning delay δ (s): the state is read at `t_s = t_k − δ`. Default 0.01.
+    /// Planning delay δ (s), a whole number of 1 ms ticks in [0.001, metaperiod]: the state is
+    /// read at `t_s = t_k − δ`. Default 0.02 (one 7-joint replan measured p99 11.5 ms on the
+    /// loaded 2-core machine with Clarabel; a shorter δ would miss deadlines in realtime).
+    /// `metaperiod = delay = 0.001` replans on every state: the plan answering state `k` deploys
+    /// at tick `k + 1`.
     pub delay: f64,
     /// No replan is started when `T_F − t_k` is below this (s); the plan in force then runs
     /// out. Default 0.05 s, i.e. `h ≥ 2 ms`.
     pub min_remaining: f64,
-    /// Per-joint reduction of the velocity bound (rad/s): the largest null-space velocity the
-    /// shaper may add (`α`, since `q̇_nsu` is a unit vector, eq. 18). 0 when null space is off.
+    /// Per-joint reduction of the planning velocity bound (rad/s): the largest null-space
+    /// velocity the shaper may add (`α`, since `q̇_nsu` is a unit vector, eq. 18), set by the
+    /// launcher; 0 when null space is off. Each in [0, 0.75·q̇_max].
     pub dq_margin: [f64; NJ],
     /// Fraction of the datasheet acceleration limit used for planning, in (0, 1]. Default 1.
     pub ddq_scale: f64,
     /// Fraction of the datasheet jerk limit used for planning, in (0, 1]. Default 1.
     pub jerk_scale: f64,
-    /// How the initial state of each replan is estimated.
+    /// How the initial state of each replan is estimated: `"closed"` (measured q carried over
+    /// δ, default) or `"open"` (the plan in force).
     pub initial_state: InitialStateMode,
-    /// What a closed-loop replan does with the goal (needs [`crate::Mpc::with_kinematics`]).
+    /// What a closed-loop replan does with the goal (needs [`crate::Mpc::with_kinematics`]):
+    /// `"self-motion"` (default: the goal moves along the self-motion manifold of its pose, so
+    /// the null-space motion is not undone) or `"fixed"` (the paper).
     pub goal_update: GoalUpdate,
-    /// The QP solver.
+    /// The QP solver: `"active-set"` (default) or `"clarabel"` (the reference).
     pub solver: SolverKind,
     /// Iteration limit per joint QP: Clarabel's interior-point iterations, or the active-set
-    /// solver's constraint additions and removals. Past it the solve is a `Solver` failure.
+    /// solver's constraint additions and removals, ≥ 1. Past it the solve is a `Solver` failure.
     pub max_iter: u32,
+    /// A measured state is "at rest" when every `|q̇ᵢ|` is below this (rad/s); the first plan
+    /// after a goal or an intervention then starts from `q̇ = 0` instead of the sensor noise.
+    /// In [0, 0.1]; default 0.005 (10× the simulator's velocity noise).
+    pub rest_speed: f64,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
             metaperiod: 0.1,
-            delay: 0.01,
+            delay: 0.02,
             min_remaining: 0.05,
             dq_margin: [0.0; NJ],
             ddq_scale: 1.0,
@@ -123,6 +139,7 @@ impl Default for PlannerConfig {
             goal_update: GoalUpdate::SelfMotion,
             solver: SolverKind::ActiveSet,
             max_iter: 100,
+            rest_speed: 0.005,
         }
     }
 }
@@ -149,8 +166,10 @@ impl PlannerConfig {
         }
     }
 
-    /// Checks every field against its range (and the margins against the limits).
-    pub fn validate(&self, limits: &Limits) -> Result<(), ConfigError> {
+    /// The checks the solver itself needs ([`crate::Planner::new`] makes them): every field in
+    /// its range, the margins below the velocity limits. The process checks more
+    /// ([`PlannerConfig::validate`]: whole ticks, margins that leave a quarter of q̇_max).
+    pub fn check(&self, limits: &Limits) -> Result<(), ConfigError> {
         let err = |field: &str, value: f64, range: &str| ConfigError {
             field: field.to_string(),
             value,

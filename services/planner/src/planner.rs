@@ -346,7 +346,7 @@ pub struct Planner {
 impl Planner {
     /// Builds the 7 QPs (allocates; do it once).
     pub fn new(limits: &Limits, cfg: PlannerConfig) -> Result<Planner, ConfigError> {
-        cfg.validate(limits)?;
+        cfg.check(limits)?;
         let st = Structure::new();
         let backend = match cfg.solver {
             SolverKind::ActiveSet => {

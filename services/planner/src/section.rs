@@ -1,72 +1,18 @@
 //! [`PlannerSection`]: the `[planner]` section of the stack's config file, read by the
-//! `unstuck-planner` process. It holds every [`PlannerConfig`] field (with the service's own
-//! defaults) and the few settings of the service itself.
+//! `unstuck-planner` process. It is [`PlannerConfig`] itself (one type, one set of defaults);
+//! this module adds what the process checks beyond the solver's needs and its tick counts.
 
-use serde::{Deserialize, Serialize};
-use unstuck_model::{Limits, NJ};
+use unstuck_model::Limits;
 use unstuck_msgs::TICK;
 
-use crate::config::{GoalUpdate, InitialStateMode, PlannerConfig, SolverKind};
+use crate::config::PlannerConfig;
 
 /// Largest velocity margin, as a fraction of the joint's `q̇_max`: the planning bound
 /// `q̇_max − dq_margin` must keep at least a quarter of the datasheet limit.
 pub const MAX_MARGIN_FRACTION: f64 = 0.75;
 
-/// `[planner]`. Every field has a default; unknown fields are an error.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PlannerSection {
-    /// Replanning period (s), a whole number of 1 ms ticks. Default 0.1 (ARCHITECTURE §3.1).
-    pub metaperiod: f64,
-    /// Planning delay δ (s), a whole number of 1 ms ticks in [0.001, metaperiod]: the state is
-    /// read at `t_s = t_k − δ`. Default 0.02 (one 7-joint replan measured p99 11.5 ms on the
-    /// loaded 2-core machine; the library's 0.01 would miss deadlines in realtime).
-    /// `metaperiod = delay = 0.001` replans on every state: the plan answering state `k` deploys
-    /// at tick `k + 1`.
-    pub delay: f64,
-    /// No replan starts when `T_F − t_k` is below this (s). Default 0.05.
-    pub min_remaining: f64,
-    /// Per-joint reduction of the planning velocity bound (rad/s): the shaper's null-space
-    /// amplitude α (eq. 18), set by the launcher. Each in [0, 0.75·q̇_max].
-    pub dq_margin: [f64; NJ],
-    /// Fraction of the datasheet acceleration limit used for planning, in (0, 1].
-    pub ddq_scale: f64,
-    /// Fraction of the datasheet jerk limit used for planning, in (0, 1].
-    pub jerk_scale: f64,
-    /// `"closed"` (measured q carried over δ, default) or `"open"` (the plan in force).
-    pub initial_state: InitialStateMode,
-    /// `"self-motion"` (default: a closed-loop replan moves the goal along the self-motion
-    /// manifold of its pose, so the null-space motion is not undone) or `"fixed"` (the paper).
-    pub goal_update: GoalUpdate,
-    /// `"active-set"` (default) or `"clarabel"` (the reference).
-    pub solver: SolverKind,
-    /// Iteration limit per joint QP (Clarabel: interior-point iterations; active set: constraint
-    /// additions and removals), ≥ 1.
-    pub max_iter: u32,
-    /// A measured state is "at rest" when every `|q̇ᵢ|` is below this (rad/s); the first plan
-    /// after a goal or an intervention then starts from `q̇ = 0` instead of the sensor noise.
-    /// In [0, 0.1]; default 0.005 (10× the simulator's velocity noise).
-    pub rest_speed: f64,
-}
-
-impl Default for PlannerSection {
-    fn default() -> Self {
-        let lib = PlannerConfig::default();
-        PlannerSection {
-            metaperiod: lib.metaperiod,
-            delay: 0.02,
-            min_remaining: lib.min_remaining,
-            dq_margin: lib.dq_margin,
-            ddq_scale: lib.ddq_scale,
-            jerk_scale: lib.jerk_scale,
-            initial_state: lib.initial_state,
-            goal_update: lib.goal_update,
-            solver: lib.solver,
-            max_iter: lib.max_iter,
-            rest_speed: 0.005,
-        }
-    }
-}
+/// `[planner]`: the planner's config. Every field has a default; unknown fields are an error.
+pub type PlannerSection = PlannerConfig;
 
 /// Whether `x` is a whole number ≥ 1 of ticks.
 fn whole_ticks(x: f64) -> bool {
@@ -74,21 +20,11 @@ fn whole_ticks(x: f64) -> bool {
     x.is_finite() && n >= 1.0 - 1e-9 && (n - n.round()).abs() < 1e-6
 }
 
-impl PlannerSection {
-    /// The library config.
+impl PlannerConfig {
+    /// The library config: the section itself since the two are one type (the process's
+    /// node still asks for it by this name).
     pub fn planner_config(&self) -> PlannerConfig {
-        PlannerConfig {
-            metaperiod: self.metaperiod,
-            delay: self.delay,
-            min_remaining: self.min_remaining,
-            dq_margin: self.dq_margin,
-            ddq_scale: self.ddq_scale,
-            jerk_scale: self.jerk_scale,
-            initial_state: self.initial_state,
-            goal_update: self.goal_update,
-            solver: self.solver,
-            max_iter: self.max_iter,
-        }
+        *self
     }
 
     /// Whether the planner replans on every state (`metaperiod` of one tick).
@@ -106,7 +42,8 @@ impl PlannerSection {
         (self.delay / TICK).round() as u32
     }
 
-    /// Checks every field; the message names the field and its accepted range.
+    /// Checks every field as the process does (the solver's [`PlannerConfig::check`] and the
+    /// process's own ranges); the message names the field and its accepted range.
     pub fn validate(&self) -> Result<(), String> {
         self.validate_with(&Limits::panda())
     }
@@ -144,8 +81,7 @@ impl PlannerSection {
                 self.rest_speed
             ));
         }
-        self.planner_config()
-            .validate(limits)
+        self.check(limits)
             .map_err(|e| format!("{} = {} is outside {}", e.field, e.value, e.range))
     }
 }
@@ -153,6 +89,8 @@ impl PlannerSection {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::InitialStateMode;
+    use unstuck_model::NJ;
 
     #[test]
     fn default_is_valid_and_round_trips() {

@@ -4,7 +4,7 @@
 //! Random goals (start and goal positions uniform in the middle 80 % of every joint's range, as
 //! the planner's `cargo bench` draws them; `T_F` uniform in [0.3, 6] s), each run through every
 //! replan of its shrinking horizon (the [`Schedule`] of the default [`PlannerConfig`], first plan
-//! deployed at δ = 10 ms, replans every metaperiod until `T_F − t_k < min_remaining`). The initial
+//! deployed at δ = 20 ms, replans every metaperiod until `T_F − t_k < min_remaining`). The initial
 //! state of each replan is the default solver's plan in force at `t_k` (perfect tracking; a failed
 //! replan keeps the plan in force, as the MPC does). At every replan BOTH solvers solve the very
 //! same `(x0, q_f, t_k, t_f)`, each timed with [`Instant`] around the whole 7-joint

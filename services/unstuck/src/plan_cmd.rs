@@ -114,7 +114,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         solver,
         ..PlannerConfig::with_nullspace_alpha(args.alpha)
     };
-    if cfg.validate(&limits).is_err() {
+    if cfg.check(&limits).is_err() {
         let smallest = limits.dq_max.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         bail!(
             "--alpha: {} rad/s is outside [0, {smallest}) rad/s",
