@@ -3,8 +3,8 @@
 
 use unstuck_model::Panda;
 use unstuck_msgs::{
-    FrictionMsg, FrictionStatsMsg, MsgError, RobotModeCode, SessionChange, SessionWatch, StateMsg,
-    TickOrder,
+    BridgeEvent, BridgeEventKind, FrictionMsg, FrictionStatsMsg, MsgError, RobotModeCode,
+    SessionChange, SessionWatch, StateMsg, TickOrder,
 };
 
 use crate::config::FrictionConfig;
@@ -30,6 +30,15 @@ pub struct NodeCounters {
     pub restarts: u64,
 }
 
+/// Filter restarts not yet reported ([`FrictionNode::take_restarts`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Restarts {
+    /// States were lost (the service fell behind, or the bridge skipped ticks).
+    pub gaps: bool,
+    /// The bridge restarted its clock (or another bridge's session began).
+    pub clock: bool,
+}
+
 /// Validation, tick order, the estimator and the statistics.
 #[derive(Debug, Clone)]
 pub struct FrictionNode {
@@ -43,6 +52,8 @@ pub struct FrictionNode {
     counters: NodeCounters,
     /// The session of the states taken.
     session: SessionWatch,
+    /// Gaps and clock restarts already reported by [`FrictionNode::take_restarts`].
+    reported: (u64, u64),
 }
 
 impl FrictionNode {
@@ -60,6 +71,7 @@ impl FrictionNode {
             next_stats: None,
             counters: NodeCounters::default(),
             session: SessionWatch::new(),
+            reported: (0, 0),
         })
     }
 
@@ -162,6 +174,23 @@ impl FrictionNode {
         Some(self.stats_msg())
     }
 
+    /// A bridge event: whether it ends the run (`Finished`, which follows the run's last state:
+    /// every state is in, and the final statistics are due). A bad one is refused.
+    pub fn on_bridge_event(&mut self, ev: &BridgeEvent) -> Result<bool, MsgError> {
+        Ok(ev.event_kind()? == BridgeEventKind::Finished)
+    }
+
+    /// The filter restarts since the last call, for the log.
+    pub fn take_restarts(&mut self) -> Restarts {
+        let now = (self.gaps(), self.counters.restarts);
+        let r = Restarts {
+            gaps: now.0 > self.reported.0,
+            clock: now.1 > self.reported.1,
+        };
+        self.reported = now;
+        r
+    }
+
     /// The statistics now, stamped with the newest state tick (they cover the estimates up to
     /// that tick − window).
     pub fn stats_msg(&self) -> FrictionStatsMsg {
@@ -211,6 +240,45 @@ mod tests {
         // The next good state continues the window without a gap.
         assert!(n.on_state(&state(5)).expect("valid").is_some());
         assert_eq!(n.gaps(), 0);
+    }
+
+    #[test]
+    fn finished_ends_the_run_and_restarts_are_reported_once() {
+        let mut n = node();
+        let ev = |kind: BridgeEventKind| BridgeEvent {
+            tick: 7,
+            kind: kind as u32,
+            reserved: 0,
+            count: 1,
+            detail: unstuck_msgs::Text::empty(),
+        };
+        assert!(n
+            .on_bridge_event(&ev(BridgeEventKind::Finished))
+            .expect("valid"));
+        assert!(!n
+            .on_bridge_event(&ev(BridgeEventKind::SafeStop))
+            .expect("valid"));
+        let mut bad = ev(BridgeEventKind::Finished);
+        bad.kind = 99;
+        let e = n.on_bridge_event(&bad).unwrap_err().to_string();
+        assert!(e.starts_with("bridge_event.kind"), "{e}");
+
+        for k in 1000..1005 {
+            n.on_state(&state(k)).expect("valid");
+        }
+        assert_eq!(n.take_restarts(), Restarts::default());
+        // A lost state restarts the filter: reported once.
+        n.on_state(&state(1007)).expect("valid");
+        let r = n.take_restarts();
+        assert!(r.gaps && !r.clock, "{r:?}");
+        assert_eq!(n.take_restarts(), Restarts::default());
+        // The bridge restarted its clock: reported once, when it is recognised.
+        for k in 0..RESTART_TICKS as u64 {
+            let _ = n.on_state(&state(k));
+        }
+        let r = n.take_restarts();
+        assert!(r.clock && !r.gaps, "{r:?}");
+        assert_eq!(n.take_restarts(), Restarts::default());
     }
 
     #[test]

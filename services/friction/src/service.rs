@@ -1,14 +1,13 @@
 //! The iceoryx2 adapter: woken by `state`, processes every state in order, publishes `friction`
 //! for each estimate and `friction_stats` every `stats_period` of state time, when the bridge
-//! reports the end of the run, and before exiting. An observer: nobody waits for it.
+//! reports the end of the run, and before exiting. An observer: nobody waits for it. What a
+//! message means is [`FrictionNode`]'s; its intakes count and log what it refuses.
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
 use unstuck_model::Panda;
-use unstuck_msgs::{
-    service, BridgeEvent, BridgeEventKind, FrictionMsg, FrictionStatsMsg, StateMsg,
-};
-use unstuck_runtime::{InputWatch, Ipc, Publisher, WAIT_SLICE};
+use unstuck_msgs::{service, BridgeEvent, FrictionMsg, FrictionStatsMsg, StateMsg};
+use unstuck_runtime::{Ipc, Publisher, WAIT_SLICE};
 
 use crate::stats::dispersion;
 use crate::{FrictionConfig, FrictionNode, RateLimited};
@@ -17,11 +16,11 @@ use crate::{FrictionConfig, FrictionNode, RateLimited};
 pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
     let panda = Panda::from_embedded().context("robot model")?;
     let mut node = Box::new(FrictionNode::new(panda, config).map_err(anyhow::Error::msg)?);
-    let events = ipc.subscriber::<BridgeEvent>()?;
+    let mut events = ipc.intake::<BridgeEvent>()?;
     let estimates = ipc.publisher::<FrictionMsg>()?;
     let stats = ipc.publisher::<FrictionStatsMsg>()?;
     // Last: a launcher counts `state` subscribers to see that the observers are connected.
-    let states = ipc.subscriber_polled::<StateMsg>()?;
+    let mut states = ipc.intake_polled::<StateMsg>()?;
     let c = node.config();
     info!(
         namespace = ipc.namespace(),
@@ -34,54 +33,36 @@ pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
         "friction ready"
     );
 
-    let mut bad_state = RateLimited::default();
-    let mut bad_event = RateLimited::default();
     let mut gap_log = RateLimited::default();
-    let mut watch = InputWatch::new();
-    let mut gaps_logged = 0;
-    let mut restarts_logged = 0;
 
     loop {
-        let woke = !ipc.shutdown_requested() && states.wait(WAIT_SLICE)?;
+        if !ipc.shutdown_requested() {
+            states.wait_logged(WAIT_SLICE)?;
+        }
         // A signal may have ended the wait: this pass drains what is in, then stops.
         let stopping = ipc.shutdown_requested();
-        if !stopping && !woke && watch.idle() {
-            info!(
-                topic = service::STATE,
-                "waiting for state on {}",
-                service::STATE
-            );
-        }
         // Every state, in order: the filter needs consecutive ticks.
-        while let Some(s) = states.receive()? {
-            if watch.arrived() {
+        while let Some((tick, est)) = states.next(|s| node.on_state(s).map(|e| (s.tick, e)))? {
+            if states.arrived() {
                 info!(
-                    tick = s.tick,
+                    tick,
                     "state arrived; publishing estimates on {} once the filter window is full",
                     service::FRICTION
                 );
             }
-            match node.on_state(&s) {
-                Ok(Some(est)) => {
+            match est {
+                Some(est) => {
                     estimates.send(&est)?;
                     debug!(tick = est.tick, tau_fric = ?est.tau_fric, "friction");
                 }
-                Ok(None) => debug!(tick = s.tick, "filling the filter window"),
-                Err(e) => {
-                    if let Some(n) = bad_state.allow() {
-                        warn!(
-                            dropped = node.counters().dropped,
-                            suppressed = n,
-                            "state dropped: {e}"
-                        );
-                    }
-                }
+                None => debug!(tick, "filling the filter window"),
             }
             if let Some(m) = node.stats_due() {
                 publish_stats(&stats, &m, node.config().near_zero, false)?;
             }
         }
-        if node.gaps() > gaps_logged {
+        let restarts = node.take_restarts();
+        if restarts.gaps {
             if let Some(n) = gap_log.allow() {
                 warn!(
                     gaps = node.gaps(),
@@ -89,29 +70,21 @@ pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
                     "states lost (fell behind or the bridge skipped ticks): filter restarted"
                 );
             }
-            gaps_logged = node.gaps();
         }
-        if node.counters().restarts > restarts_logged {
-            restarts_logged = node.counters().restarts;
+        if restarts.clock {
             info!(
                 tick = node.last_tick(),
-                restarts = restarts_logged,
+                restarts = node.counters().restarts,
                 "the bridge restarted its clock: filter restarted"
             );
         }
-        // End of the run: the bridge's `Finished` follows its last state, so every state is in.
-        while let Some(ev) = events.receive()? {
-            match ev.event_kind() {
-                Ok(BridgeEventKind::Finished) => {
-                    info!(tick = ev.tick, "bridge finished the run");
-                    publish_stats(&stats, &node.stats_msg(), node.config().near_zero, true)?;
-                }
-                Ok(_) => {}
-                Err(e) => {
-                    if let Some(n) = bad_event.allow() {
-                        warn!(suppressed = n, "bridge event dropped: {e}");
-                    }
-                }
+        // End of the run: every state is in (`FrictionNode::on_bridge_event`).
+        while let Some((tick, finished)) =
+            events.next(|ev| node.on_bridge_event(ev).map(|f| (ev.tick, f)))?
+        {
+            if finished {
+                info!(tick, "bridge finished the run");
+                publish_stats(&stats, &node.stats_msg(), node.config().near_zero, true)?;
             }
         }
         if stopping {
