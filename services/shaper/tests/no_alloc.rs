@@ -3,9 +3,9 @@
 //! so the allocator only affects this test.
 
 use unstuck_model::Panda;
-use unstuck_msgs::{PlanMsg, PlanStatus, StateMsg, NJ, NO_TICK, TICK};
+use unstuck_msgs::{NJ, NO_TICK, TICK};
 use unstuck_shaper::{Shaper, ShaperConfig};
-use unstuck_trajectory::Plan;
+use unstuck_testkit::build;
 
 #[global_allocator]
 static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
@@ -25,16 +25,12 @@ fn the_tick_path_does_not_allocate() {
         )
         .expect("config"),
     );
-    let plan = |deploy: u64, next: u64| PlanMsg {
-        session: 0,
-        goal_id: 1,
-        deploy_tick: deploy,
-        next_deploy_tick: next,
-        status: PlanStatus::Solved as u32,
-        closed_loop: 1,
-        solve_time_us: 1.0,
-        cost: 0.0,
-        plan: Plan::hold(Q0, deploy as f64 * TICK),
+    let plan = |deploy: u64, next: u64| {
+        build::plan(deploy)
+            .hold(Q0)
+            .next_deploy_tick(next)
+            .solve_time_us(1.0)
+            .build()
     };
     let mut q = Q0;
     let before = allocs();
@@ -47,9 +43,7 @@ fn the_tick_path_does_not_allocate() {
         if k == 250 {
             shaper.on_plan(&plan(200, NO_TICK)).expect("valid");
         }
-        let mut s = StateMsg::zeroed(k);
-        s.q = q;
-        let t = shaper.step(&s).expect("valid");
+        let t = shaper.step(&build::state(k).q(q).build()).expect("valid");
         for (qi, v) in q.iter_mut().zip(t.dq_ref) {
             *qi += v * TICK;
         }

@@ -7,8 +7,9 @@ static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocat
 
 use unstuck_bench::allocations as allocs;
 
-use unstuck_msgs::{Mode, ModeRequest, RobotModeCode, StateMsg, TrajectoryMsg, NJ, NO_TICK};
+use unstuck_msgs::{Mode, RobotModeCode, NJ, NO_TICK};
 use unstuck_supervisor::{Supervisor, SupervisorConfig};
+use unstuck_testkit::build;
 
 #[test]
 fn the_tick_path_does_not_allocate() {
@@ -21,31 +22,27 @@ fn the_tick_path_does_not_allocate() {
     let before = allocs();
     let mut applied = NO_TICK;
     for k in 0..600u64 {
-        let mut s = StateMsg::zeroed(k);
-        s.q = q0;
-        s.q_d = q0;
-        s.robot_mode = RobotModeCode::Move as u32;
-        s.applied_command_tick = applied;
+        let mut s = build::state(k)
+            .q(q0)
+            .q_d(q0)
+            .mode(RobotModeCode::Move)
+            .applied_command_tick(applied)
+            .build();
         if (100..200).contains(&k) {
             s.tau_ext_hat[1] = 6.0; // a push: admittance after 20 ms
         }
         sup.on_state(&s).expect("valid");
         if k == 550 {
-            sup.request(&ModeRequest {
-                id: 1,
-                mode: Mode::Admittance as u32,
-                reserved: 0,
-            })
-            .expect("valid");
+            sup.request(&build::mode_request(Mode::Admittance).build())
+                .expect("valid");
         }
-        let t = TrajectoryMsg {
-            goal_id: 1,
-            q_mpc: q0,
-            dq_mpc: [0.2; NJ],
-            dq_ref: [0.2; NJ],
-            jacobian_rank: 6,
-            ..TrajectoryMsg::zeroed(k)
-        };
+        let t = build::trajectory(k)
+            .goal_id(1)
+            .q_mpc(q0)
+            .dq_mpc([0.2; NJ])
+            .dq_ref([0.2; NJ])
+            .jacobian_rank(6)
+            .build();
         let out = sup.step(&t).expect("answered");
         applied = out.command.tick;
     }

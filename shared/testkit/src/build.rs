@@ -471,6 +471,7 @@ pub fn goal_request(id: u64) -> Build<GoalRequest> {
 }
 
 fields!(GoalRequest {
+    id: u64,
     q_f: [f64; NJ],
     t_f: f64,
 });
