@@ -178,16 +178,24 @@ pub fn rate_limit(
     target: &JointVec,
     limits: &Limits,
 ) -> (JointVec, bool) {
-    let mut out = *target;
-    let mut changed = false;
-    for i in 0..NJ {
+    per_joint(target, |i| {
         let amax = limits.ddq_max[i];
         let da = limits.jerk_max[i] * DT;
         let (lo, hi) = window(a[i], amax, da);
         let want = (target[i] - v[i]) / DT;
         let eps = 1e-9 * amax;
-        if !(want >= lo - eps && want <= hi + eps) {
-            out[i] = v[i] + want.clamp(lo, hi) * DT;
+        (!(want >= lo - eps && want <= hi + eps)).then(|| v[i] + want.clamp(lo, hi) * DT)
+    })
+}
+
+/// `target` with joint i replaced by `limit(i)` where that is `Some`, and whether any was: the
+/// loop of every limiter here.
+fn per_joint(target: &JointVec, mut limit: impl FnMut(usize) -> Option<f64>) -> (JointVec, bool) {
+    let mut out = *target;
+    let mut changed = false;
+    for i in 0..NJ {
+        if let Some(v) = limit(i) {
+            out[i] = v;
             changed = true;
         }
     }
@@ -213,9 +221,7 @@ pub fn position_guard(
     target: &JointVec,
     limits: &Limits,
 ) -> (JointVec, bool) {
-    let mut out = *target;
-    let mut changed = false;
-    for i in 0..NJ {
+    per_joint(target, |i| {
         let reach = |d: f64| (limits.ddq_max[i] * (d - POSITION_GUARD_MARGIN).max(0.0)).sqrt();
         let v = target[i];
         let bound = if v > 0.0 {
@@ -223,12 +229,8 @@ pub fn position_guard(
         } else {
             -reach(q[i].min(q_d[i]) - limits.q_min[i])
         };
-        if v.abs() > bound.abs() {
-            out[i] = bound;
-            changed = true;
-        }
-    }
-    (out, changed)
+        (v.abs() > bound.abs()).then_some(bound)
+    })
 }
 
 /// Share of q̈_max·Δ by which a clamped first velocity command of a motion differs from the
@@ -243,17 +245,11 @@ pub const MOTION_START_SCALE: f64 = 0.7;
 /// publisher racing it with torque commands) does not. Returns the command and whether it
 /// changed.
 pub fn start_limit(dq: &JointVec, target: &JointVec, limits: &Limits) -> (JointVec, bool) {
-    let mut out = *target;
-    let mut changed = false;
-    for i in 0..NJ {
+    per_joint(target, |i| {
         let reach = limits.ddq_max[i] * DT;
-        if (target[i] - dq[i]).abs() > reach {
-            let step = MOTION_START_SCALE * reach;
-            out[i] = target[i].clamp(dq[i] - step, dq[i] + step);
-            changed = true;
-        }
-    }
-    (out, changed)
+        let step = MOTION_START_SCALE * reach;
+        ((target[i] - dq[i]).abs() > reach).then(|| target[i].clamp(dq[i] - step, dq[i] + step))
+    })
 }
 
 #[cfg(test)]
