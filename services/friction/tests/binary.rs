@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use unstuck_friction::validate_stats;
 use unstuck_msgs::{FrictionMsg, FrictionStatsMsg, RobotModeCode, StateMsg};
 use unstuck_runtime::Ipc;
-use unstuck_testkit::{terminate, wait_for_line, LIMIT};
+use unstuck_testkit::{build, terminate, wait_for_line, LIMIT};
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-friction");
 fn namespace(tag: &str) -> String {
@@ -105,11 +105,11 @@ fn waits_for_state_then_estimates_and_stops_cleanly() {
         .expect("model")
         .gravity(&q.into());
     let state = |k: u64| {
-        let mut s = StateMsg::zeroed(k);
-        s.q = q;
-        s.gravity = g.into();
-        s.robot_mode = RobotModeCode::Move as u32;
-        s
+        build::state(k)
+            .q(q)
+            .gravity(g.into())
+            .mode(RobotModeCode::Move)
+            .build()
     };
     // Connections form lazily: let the subscribers connect, then resend tick 0 until it
     // reached the process.

@@ -70,3 +70,14 @@ fn without_variation_stiction_still_spreads_the_estimate() {
     let d = joint1_dispersion(1, true, false);
     assert!(d.near_zero.expect("near") > 2.5 * d.elsewhere.expect("far"));
 }
+
+#[test]
+fn the_testkit_statistics_message_passes_validate_stats() {
+    use unstuck_testkit::build;
+    unstuck_friction::validate_stats(&build::friction_stats(3).build()).expect("the default");
+    let m = build::friction_stats(3)
+        .edges(&[-0.1, 0.0, 0.1])
+        .bin(6, 1, 5, -0.2, 0.01)
+        .build();
+    unstuck_friction::validate_stats(&m).expect("two bins, one filled");
+}
