@@ -1,9 +1,13 @@
 //! `[recorder]`: the sinks (file, viewer), the reduced rates of the 3D arm and the end-effector
-//! path, and how often the per-tick series are handed to Rerun.
+//! path, and how often the per-tick series are handed to Rerun; and, from the run's `[friction]`
+//! section, the velocity below which the friction dispersion counts as near zero.
 
 use std::net::IpAddr;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+use unstuck_friction::FrictionConfig;
+use unstuck_runtime::config::{load_config, ConfigError};
 
 /// `[recorder]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,6 +41,12 @@ pub struct RecorderConfig {
     /// Longest wait (s) for the sinks to take everything at a flush (end of run, SIGTERM),
     /// [0.1, 600].
     pub flush_timeout: f64,
+    /// The run's `[friction] near_zero` (rad/s): the bins inside ±`near_zero` are "near zero
+    /// velocity" in the logged dispersion, as in the friction estimator's and the launcher's
+    /// summary. Not a `[recorder]` field: [`RecorderConfig::with_friction`] reads it from the
+    /// config file's `[friction]` section; the friction estimator's default until then.
+    #[serde(skip)]
+    pub near_zero: f64,
 }
 
 impl Default for RecorderConfig {
@@ -51,6 +61,7 @@ impl Default for RecorderConfig {
             batch_period: 0.1,
             final_wait: 1.0,
             flush_timeout: 10.0,
+            near_zero: FrictionConfig::default().near_zero,
         }
     }
 }
@@ -91,6 +102,18 @@ impl RecorderConfig {
         range("final_wait", self.final_wait, 0.0, 60.0, "s")?;
         range("flush_timeout", self.flush_timeout, 0.1, 600.0, "s")?;
         Ok(())
+    }
+
+    /// With `near_zero` from the `[friction]` section of the config file at `path` (none: the
+    /// defaults), read and checked as the friction estimator reads it: the dispersion the
+    /// recorder logs is the one the run's estimator and summary mean.
+    pub fn with_friction(self, path: Option<&Path>) -> Result<Self, ConfigError> {
+        let (_, friction) =
+            load_config::<FrictionConfig>(path, "friction", FrictionConfig::validate)?;
+        Ok(RecorderConfig {
+            near_zero: friction.near_zero,
+            ..self
+        })
     }
 
     /// `arm_period` in ticks (≥ 1).
@@ -195,6 +218,43 @@ mod tests {
             ..Default::default()
         };
         assert!(c.validate().unwrap_err().contains("nothing to record to"));
+    }
+
+    #[test]
+    fn near_zero_comes_from_the_runs_friction_section() {
+        let dir = std::env::temp_dir().join(format!("unstuck-recorder-nz-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("config.toml");
+        std::fs::write(
+            &file,
+            "[friction]\nnear_zero = 0.05\n[recorder]\nfile = \"x.rrd\"\n",
+        )
+        .unwrap();
+        let c = RecorderConfig::default()
+            .with_friction(Some(&file))
+            .unwrap();
+        assert_eq!(c.near_zero, 0.05);
+        let none = RecorderConfig::default().with_friction(None).unwrap();
+        assert_eq!(none.near_zero, FrictionConfig::default().near_zero);
+        // A bad value is the friction estimator's own refusal, naming the section and field.
+        std::fs::write(&file, "[friction]\nnear_zero = -1.0\n").unwrap();
+        let e = RecorderConfig::default()
+            .with_friction(Some(&file))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("[friction] near_zero = -1 rad/s is outside"),
+            "{e}"
+        );
+        // Not a [recorder] field.
+        let e = unstuck_runtime::config::parse_config::<RecorderConfig>(
+            "[recorder]\nnear_zero = 0.05\n",
+            "recorder",
+            RecorderConfig::validate,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("unknown field `near_zero`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -569,8 +569,7 @@ impl Recorder {
         let widths: Vec<f32> = (0..bins)
             .map(|b| (m.edges[b + 1] - m.edges[b]) as f32)
             .collect();
-        let near_zero = unstuck_friction::FrictionConfig::default().near_zero;
-        let dispersion = unstuck_friction::dispersion(m, near_zero);
+        let dispersion = unstuck_friction::dispersion(m, self.config.near_zero);
         for (j, paths) in self.friction_paths.iter().enumerate() {
             let mean: Vec<f64> = m.mean[j][..bins].to_vec();
             let std: Vec<f64> = (0..bins)
@@ -1345,5 +1344,43 @@ mod tests {
         assert_eq!(r.on_trajectory(&t).unwrap(), Outcome::Logged);
         assert_eq!(r.counters().bad, 4);
         assert_eq!(r.counters().mode_events, 1);
+    }
+
+    #[test]
+    fn the_dispersion_is_logged_for_the_runs_near_zero() {
+        // Four bins, σ 1, 2, 4, 8 Nm: with the run's near_zero = 0.05 rad/s the middle two are
+        // near zero (3 Nm) and the outer two elsewhere (4.5 Nm); the default 0.02 would put
+        // every bin elsewhere.
+        let (rec, storage) = RecordingStreamBuilder::new("unstuck-test")
+            .memory()
+            .expect("memory stream");
+        let config = RecorderConfig {
+            near_zero: 0.05,
+            ..Default::default()
+        };
+        let mut r = Recorder::new(rec, Panda::from_embedded().unwrap(), config).unwrap();
+        let mut m = FrictionStatsMsg {
+            tick: 500,
+            bins: 4,
+            reserved: 0,
+            edges: [0.0; unstuck_msgs::MAX_VELOCITY_BINS + 1],
+            count: [[0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
+            mean: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
+            std: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
+        };
+        m.edges[..5].copy_from_slice(&[-0.1, -0.04, 0.0, 0.04, 0.1]);
+        for j in 0..NJ {
+            m.count[j][..4].copy_from_slice(&[10; 4]);
+            m.std[j][..4].copy_from_slice(&[1.0, 2.0, 4.0, 8.0]);
+        }
+        assert_eq!(r.on_friction_stats(&m).unwrap(), Outcome::Logged);
+        r.finish(Duration::from_secs(5)).unwrap();
+        let names = [
+            "friction/dispersion/j1/near_zero",
+            "friction/dispersion/j1/elsewhere",
+        ];
+        let logged = scalars(&storage, &names);
+        assert_eq!(logged[names[0]], vec![3.0]);
+        assert_eq!(logged[names[1]], vec![4.5]);
     }
 }
