@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use unstuck_dashboards::{Series, SERIES_FILE};
-use unstuck_msgs::StateMsg;
+use unstuck_testkit::build;
 
 fn dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("unstuck-fig-{}-{tag}", std::process::id()));
@@ -52,10 +52,10 @@ fn a_series_renders_to_pngs_and_the_friction_figure_is_skipped_without_stats() {
     let d = dir("ok");
     let mut series = Series::new(200).unwrap();
     for k in 0..200 {
-        let mut s = StateMsg::zeroed(k);
-        s.q = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
-        s.q[0] = 0.001 * k as f64;
-        s.dq[0] = 1.0;
+        let s = build::state(k)
+            .q([0.001 * k as f64, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+            .dq([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .build();
         series.on_state(&s);
     }
     series.save(&d).unwrap();
