@@ -420,8 +420,11 @@ impl PlannerNode {
     }
 
     /// Takes one mode event (drained from `mode`); it applies at the first state sample whose
-    /// tick is at or after the event's. A bad or stale one, or one that finds the queue of
-    /// events ahead of the state full, is refused (`Err`).
+    /// tick is after the event's. The supervisor publishes the event of tick `k` while this
+    /// planner may still be answering state `k` (both follow state `k`), so state `k` is always
+    /// answered in the mode before, whichever of the two arrives first: in lockstep the replan
+    /// that resumes the goal answers state `k + 1` in every run. A bad or stale one, or one that
+    /// finds the queue of events ahead of the state full, is refused (`Err`).
     pub fn on_mode(&mut self, ev: &ModeEvent) -> Result<(), MsgError> {
         ev.validate()?;
         self.mode_order.accept("mode", ev.tick)?;
@@ -436,21 +439,22 @@ impl PlannerNode {
                 detail: format!("queue full ({MODE_QUEUE} events ahead of the state)"),
             }),
         };
-        // Before any state (or for a tick already seen), apply now.
+        // Before any state (or for a tick already seen: it is for the next state), apply now.
         if self.latest.is_none_or(|s| ev.tick <= s.tick) {
-            self.apply_modes(self.latest.map_or(u64::MAX, |s| s.tick));
+            self.apply_modes(self.latest.map_or(u64::MAX, |s| s.tick.saturating_add(1)));
         }
         queued
     }
 
-    fn apply_modes(&mut self, upto: u64) {
+    /// Applies the queued mode events of the ticks before `before`, oldest first.
+    fn apply_modes(&mut self, before: u64) {
         loop {
             // The oldest due event first.
             let next = self
                 .modes
                 .iter()
                 .enumerate()
-                .filter_map(|(i, m)| m.filter(|e| e.tick <= upto).map(|e| (i, e)))
+                .filter_map(|(i, m)| m.filter(|e| e.tick < before).map(|e| (i, e)))
                 .min_by_key(|(_, e)| e.tick);
             let Some((i, ev)) = next else { return };
             self.modes[i] = None;
@@ -474,8 +478,8 @@ impl PlannerNode {
         }
     }
 
-    /// Checks a state sample and makes it the latest, with the mode events due at its tick; a
-    /// bad one is refused (`Err`) and changes nothing. Then [`PlannerNode::answer`] it.
+    /// Checks a state sample and makes it the latest, with the mode events of the ticks before
+    /// it; a bad one is refused (`Err`) and changes nothing. Then [`PlannerNode::answer`] it.
     pub fn take_state(&mut self, s: &StateMsg) -> Result<(), MsgError> {
         self.accept_state(s)?;
         self.latest = Some(*s);
@@ -917,10 +921,59 @@ mod tests {
         ev.mode = Mode::Admittance as u32;
         n.on_mode(&ev).unwrap();
         assert!(n.on_mode(&ev).is_err(), "same tick again");
-        // Takes effect at its tick, not before.
+        // Takes effect after its tick: state 6 is answered in the mode before.
         assert_eq!(n.state(), PlannerState::Idle);
         n.on_state(&at(6, Q0)).unwrap();
+        assert_eq!(n.state(), PlannerState::Idle);
+        n.on_state(&at(7, Q0)).unwrap();
         assert_eq!(n.state(), PlannerState::Suspended);
+    }
+
+    #[test]
+    fn a_mode_event_applies_from_the_state_after_its_tick_whether_it_comes_before_or_after_it() {
+        // The supervisor publishes the event of tick k while the planner may be answering state
+        // k: both orders answer alike. Admittance at a replan slot, back to trajectory at 250.
+        let ev = |tick, mode: Mode| ModeEvent {
+            tick,
+            mode: mode as u32,
+            previous: 1 - mode as u32,
+            reason: 1,
+            reserved: 0,
+            tau_ext_max: 0.0,
+            switches: 1,
+        };
+        let run = |event_first: bool| {
+            let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+            n.on_goal(&goal(1, QF, 5.0));
+            let mut answers = Vec::new();
+            for k in 0..=400 {
+                let e = match k {
+                    100 => Some(ev(100, Mode::Admittance)),
+                    250 => Some(ev(250, Mode::Trajectory)),
+                    _ => None,
+                };
+                if let (true, Some(e)) = (event_first, &e) {
+                    n.on_mode(e).unwrap();
+                }
+                let out = n.on_state(&at(k, Q0)).unwrap();
+                answers.push((out.plan.map(|p| (p.deploy_tick, p.plan)), n.state()));
+                if let (false, Some(e)) = (event_first, &e) {
+                    n.on_mode(e).unwrap();
+                }
+            }
+            answers
+        };
+        let (early, late) = (run(true), run(false));
+        assert_eq!(early, late);
+        let deploy = |k: usize| late[k].0.map(|(d, _)| d);
+        assert_eq!(
+            deploy(100),
+            Some(120),
+            "the slot at the switch is replanned"
+        );
+        assert_eq!(late[101].1, PlannerState::Suspended);
+        assert_eq!(deploy(250), None);
+        assert_eq!(deploy(251), Some(271), "the goal resumes from state 251");
     }
 
     #[test]

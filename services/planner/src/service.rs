@@ -1,8 +1,9 @@
 //! The `unstuck-planner` process: the iceoryx2 adapter around [`PlannerNode`]. It waits on
-//! `state` with a short timeout, and at every wake-up (or timeout) answers goal requests, drains
-//! `mode`, then drains `state`, publishing each plan before the status that acknowledges it. Its
-//! intakes count and log what the node refuses; the node decides which state to answer
-//! ([`PlannerNode::answer`]) and [`Announce`] when to announce the status while no state flows.
+//! `state` with a short timeout, and at every wake-up (or timeout) answers goal requests, then
+//! drains `state`, draining `mode` before each state it takes, publishing each plan before the
+//! status that acknowledges it. Its intakes count and log what the node refuses; the node
+//! decides which state to answer ([`PlannerNode::answer`]) and [`Announce`] when to announce the
+//! status while no state flows.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -74,9 +75,20 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
         if let Some(s) = node.take_status_change() {
             statuses.send(&s)?;
         }
-        modes.drain(|ev| node.on_mode(ev))?;
         let mut got = false;
-        while let Some(s) = states.next(|s| node.take_state(s).map(|()| *s))? {
+        loop {
+            // Mode events after a state is seen waiting, before it is taken: the supervisor
+            // publishes the event of tick k before the command that lets state k + 1 exist, so
+            // every event of an earlier tick is in by then (one drained before looking could
+            // miss an event published in between, and state k + 1 be answered without it).
+            let waiting = states.subscriber().has_samples();
+            modes.drain(|ev| node.on_mode(ev))?;
+            if !waiting {
+                break;
+            }
+            let Some(s) = states.next(|s| node.take_state(s).map(|()| *s))? else {
+                break;
+            };
             got = true;
             let newer_waiting = states.subscriber().has_samples();
             let out = node.answer(&s, newer_waiting);
@@ -86,8 +98,6 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicB
             if let Some(st) = &out.status {
                 statuses.send(st)?;
             }
-            // Mode events published while this state was handled, before the next one.
-            modes.drain(|ev| node.on_mode(ev))?;
         }
         let mut took_goal = false;
         references.drain(|t| {
