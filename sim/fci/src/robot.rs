@@ -384,17 +384,7 @@ impl Robot {
         let s = &mut self.settings;
         match request {
             Request::SetCollisionBehavior(c) => {
-                let all = [
-                    &c.lower_torque_thresholds_acceleration[..],
-                    &c.upper_torque_thresholds_acceleration,
-                    &c.lower_torque_thresholds_nominal,
-                    &c.upper_torque_thresholds_nominal,
-                    &c.lower_force_thresholds_acceleration,
-                    &c.upper_force_thresholds_acceleration,
-                    &c.lower_force_thresholds_nominal,
-                    &c.upper_force_thresholds_nominal,
-                ];
-                non_negative("thresholds", all.iter().flat_map(|a| a.iter()))?;
+                // Each lower threshold with its upper one.
                 let pairs = [
                     (
                         &c.lower_torque_thresholds_acceleration[..],
@@ -413,6 +403,8 @@ impl Robot {
                         &c.upper_force_thresholds_nominal,
                     ),
                 ];
+                let all = pairs.iter().flat_map(|(l, u)| l.iter().chain(u.iter()));
+                non_negative("thresholds", all)?;
                 if pairs
                     .iter()
                     .any(|(l, u)| l.iter().zip(u.iter()).any(|(l, u)| l > u))
