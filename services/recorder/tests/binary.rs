@@ -10,10 +10,11 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use unstuck_msgs::{
-    BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent, StateMsg,
-    Text, TrajectoryMsg, NJ, TICK,
+    BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent,
+    RobotModeCode, StateMsg, TrajectoryMsg, NJ, TICK,
 };
 use unstuck_runtime::{Ipc, Publisher, Topic};
+use unstuck_testkit::build;
 
 const HOME: [f64; NJ] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
 
@@ -46,37 +47,22 @@ impl FakeBridge {
     /// One tick: state, trajectory, command, friction estimate. Returns the longest send.
     fn tick(&self, k: u64) -> Duration {
         let t = k as f64 * TICK;
-        let mut s = StateMsg::zeroed(k);
-        s.robot_mode = 1;
+        let mut s = build::state(k).mode(RobotModeCode::Move).build();
         for (i, home) in HOME.iter().enumerate() {
             s.q[i] = home + 0.2 * (t + i as f64).sin();
             s.dq[i] = 0.2 * (t + i as f64).cos();
         }
-        let tr = TrajectoryMsg {
-            goal_id: 1,
-            q_mpc: s.q,
-            dq_mpc: s.dq,
-            dq_ns: [0.01; NJ],
-            dq_ref: s.dq,
-            jacobian_rank: 6,
-            nullspace_on: 1,
-            ..TrajectoryMsg::zeroed(k)
-        };
-        let c = CommandMsg {
-            session: 0,
-            tick: k,
-            kind: 0,
-            mode: 0,
-            gated_joints: 0,
-            reserved: 0,
-            values: s.dq,
-        };
-        let f = FrictionMsg {
-            tick: k,
-            tau_fric: [0.1; NJ],
-            dq: s.dq,
-            ddq: [0.0; NJ],
-        };
+        let tr = build::trajectory(k)
+            .goal_id(1)
+            .q_mpc(s.q)
+            .dq_mpc(s.dq)
+            .dq_ns([0.01; NJ])
+            .dq_ref(s.dq)
+            .jacobian_rank(6)
+            .nullspace_on(true)
+            .build();
+        let c = build::command(k).velocity(s.dq).build();
+        let f = build::friction(k).tau_fric([0.1; NJ]).dq(s.dq).build();
         let mut longest = Duration::ZERO;
         let mut timed = |f: &dyn Fn()| {
             let t0 = Instant::now();
@@ -100,48 +86,23 @@ impl FakeBridge {
 
     fn mode(&self, k: u64) {
         self.modes
-            .send(&ModeEvent {
-                tick: k,
-                mode: 1,
-                previous: 0,
-                reason: 0,
-                reserved: 0,
-                tau_ext_max: 12.5,
-                switches: 1,
-            })
+            .send(&build::mode_event(k).tau_ext_max(12.5).build())
             .unwrap();
     }
 
     fn stats(&self, k: u64) {
-        let mut m = FrictionStatsMsg {
-            tick: k,
-            bins: 3,
-            reserved: 0,
-            edges: [0.0; unstuck_msgs::MAX_VELOCITY_BINS + 1],
-            count: [[0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
-            mean: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
-            std: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
-        };
-        m.edges[..4].copy_from_slice(&[-0.1, -0.01, 0.01, 0.1]);
+        let mut m = build::friction_stats(k).edges(&[-0.1, -0.01, 0.01, 0.1]);
         for j in 0..NJ {
             for b in 0..3 {
-                m.count[j][b] = 10;
-                m.mean[j][b] = 0.1 * (b as f64 - 1.0);
-                m.std[j][b] = 0.01 * (b + 1) as f64;
+                m = m.bin(j, b, 10, 0.1 * (b as f64 - 1.0), 0.01 * (b + 1) as f64);
             }
         }
-        self.stats.send(&m).unwrap();
+        self.stats.send(&m.build()).unwrap();
     }
 
     fn event(&self, k: u64, kind: BridgeEventKind) {
         self.events
-            .send(&BridgeEvent {
-                tick: k,
-                kind: kind as u32,
-                reserved: 0,
-                count: 1,
-                detail: Text::new("fake bridge"),
-            })
+            .send(&build::bridge_event(k, kind).detail("fake bridge").build())
             .unwrap();
     }
 }
