@@ -5,8 +5,9 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use unstuck_msgs::{GoalRequest, GoalStatus, PlannerState, PlannerStatus, NJ, NO_TICK};
+use unstuck_msgs::{GoalStatus, PlannerState, PlannerStatus, NJ, NO_TICK};
 use unstuck_runtime::Ipc;
+use unstuck_testkit::build;
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-planner");
 
@@ -22,15 +23,9 @@ fn answers_goals_before_any_state_and_stops_on_sigterm() {
         .expect("starts");
     let goals = ipc.goal_client().expect("client");
     let q_f = [0.3, -0.6, 0.0, -2.1, 0.0, 1.8, 0.3];
+    let goal = build::goal_request(1).q_f(q_f).t_f(3.0);
     let r = goals
-        .request(
-            &GoalRequest {
-                id: 1,
-                q_f,
-                t_f: 3.0,
-            },
-            Duration::from_secs(60),
-        )
+        .request(&goal.build(), Duration::from_secs(60))
         .expect("request")
         .expect("the planner answers");
     assert_eq!(
@@ -41,30 +36,15 @@ fn answers_goals_before_any_state_and_stops_on_sigterm() {
     );
     assert_eq!(r.now, 0.0);
 
-    let mut bad = q_f;
-    bad[1] = f64::NAN;
+    let bad = goal.id(2).with(|g| g.q_f[1] = f64::NAN).build();
     let r = goals
-        .request(
-            &GoalRequest {
-                id: 2,
-                q_f: bad,
-                t_f: 3.0,
-            },
-            Duration::from_secs(60),
-        )
+        .request(&bad, Duration::from_secs(60))
         .expect("request")
         .expect("answer");
     assert_eq!(r.goal_status().unwrap(), GoalStatus::Rejected);
     assert_eq!(r.reason.as_str(), "goal.q_f[2]: NaN is not a finite number");
     let r = goals
-        .request(
-            &GoalRequest {
-                id: 3,
-                q_f,
-                t_f: 0.05,
-            },
-            Duration::from_secs(60),
-        )
+        .request(&goal.id(3).t_f(0.05).build(), Duration::from_secs(60))
         .expect("request")
         .expect("answer");
     assert_eq!(r.goal_status().unwrap(), GoalStatus::Rejected);

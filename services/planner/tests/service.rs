@@ -12,36 +12,24 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use unstuck_msgs::{
-    GoalRequest, GoalStatus, Mode, ModeEvent, ModeReason, PlanMsg, PlanStatus, PlannerState,
-    PlannerStatus, StateMsg, NJ, NO_TICK, TICK,
+    GoalStatus, Mode, ModeEvent, ModeReason, PlanMsg, PlanStatus, PlannerState, PlannerStatus,
+    StateMsg, NJ, NO_TICK, TICK,
 };
 use unstuck_planner::{service, PlannerSection};
 use unstuck_runtime::{ClockSetting, Ipc, StackSection};
+use unstuck_testkit::build;
 use unstuck_trajectory::Plan;
 
 const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 const WHOLE_TEST: Duration = Duration::from_secs(240);
 
-fn state(tick: u64, q: [f64; NJ], dq: [f64; NJ]) -> StateMsg {
-    let mut s = StateMsg::zeroed(tick);
-    s.q = q;
-    s.dq = dq;
-    s
-}
-
+/// An operator's switch to `mode` at `tick`, the `switches`-th.
 fn mode_event(tick: u64, mode: Mode, switches: u64) -> ModeEvent {
-    ModeEvent {
-        tick,
-        mode: mode as u32,
-        previous: match mode {
-            Mode::Admittance => Mode::Trajectory as u32,
-            Mode::Trajectory => Mode::Admittance as u32,
-        },
-        reason: ModeReason::OperatorRequest as u32,
-        reserved: 0,
-        tau_ext_max: 0.0,
-        switches,
-    }
+    build::mode_event(tick)
+        .to(mode)
+        .reason(ModeReason::OperatorRequest)
+        .switches(switches)
+        .build()
 }
 
 struct Bridge {
@@ -128,8 +116,9 @@ fn lockstep_replans_acks_keeps_previous_and_suspends() {
     // A goal before any state: accepted, Pending.
     let t_f = 1.5;
     let q_f = [0.3, -0.6, 0.0, -2.1, 0.0, 1.8, 0.3];
+    let goal = build::goal_request(7).q_f(q_f).t_f(t_f);
     let r = goals
-        .request(&GoalRequest { id: 7, q_f, t_f }, Duration::from_secs(20))
+        .request(&goal.build(), Duration::from_secs(20))
         .expect("request")
         .expect("an answer");
     assert_eq!(
@@ -144,17 +133,9 @@ fn lockstep_replans_acks_keeps_previous_and_suspends() {
     assert_eq!((last.goal_id, last.goal_q, last.t_f), (7, q_f, t_f));
 
     // A bad goal: rejected with the joint and limit; nothing changes.
-    let mut bad_q = q_f;
-    bad_q[3] = 1.0;
+    let bad = goal.id(8).with(|g| g.q_f[3] = 1.0).build();
     let r = goals
-        .request(
-            &GoalRequest {
-                id: 8,
-                q_f: bad_q,
-                t_f,
-            },
-            Duration::from_secs(20),
-        )
+        .request(&bad, Duration::from_secs(20))
         .expect("request")
         .expect("an answer");
     assert_eq!(r.goal_status().unwrap(), GoalStatus::Rejected);
@@ -197,16 +178,17 @@ fn lockstep_replans_acks_keeps_previous_and_suspends() {
         if k == enter {
             hand_moving = true;
         }
-        let mut s = state(k, q, dq);
+        let state = |tick| build::state(tick).q(q).dq(dq).build();
+        let mut s = state(k);
         if k == perturb_tick {
             s.q[0] += 1.0; // a jump the remaining time cannot absorb
         }
         if k == 300 {
             // Bad states first: NaN, then a stale tick. Dropped, never acknowledged.
-            let mut nan = state(k, q, dq);
+            let mut nan = state(k);
             nan.q[2] = f64::NAN;
             bridge.states.send(&nan).expect("send");
-            bridge.states.send(&state(k - 5, q, dq)).expect("send");
+            bridge.states.send(&state(k - 5)).expect("send");
         }
         bridge.states.send(&s).expect("send state");
         let got = bridge.wait_status(Some(k));
