@@ -325,7 +325,7 @@ fn write_file(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use unstuck_msgs::ModeReason;
+    use unstuck_testkit::build;
 
     fn state(tick: u64, q0: f64) -> StateMsg {
         let mut s = StateMsg::zeroed(tick);
@@ -407,24 +407,9 @@ mod tests {
         for k in 0..5 {
             s.on_state(&state(k, 0.1 * k as f64));
         }
-        s.on_mode(&ModeEvent {
-            tick: 3,
-            mode: Mode::Admittance as u32,
-            previous: Mode::Trajectory as u32,
-            reason: ModeReason::ExternalTorque as u32,
-            reserved: 0,
-            tau_ext_max: 9.0,
-            switches: 1,
-        });
-        s.on_mode(&ModeEvent {
-            tick: 3,
-            mode: 7,
-            previous: 0,
-            reason: 0,
-            reserved: 0,
-            tau_ext_max: 0.0,
-            switches: 2,
-        });
+        s.on_mode(&build::mode_event(3).tau_ext_max(9.0).build());
+        // An unknown mode code: counted, not recorded.
+        s.on_mode(&build::mode_event(3).switches(2).with(|e| e.mode = 7).build());
         let dir = std::env::temp_dir().join(format!("dash-series-{}", std::process::id()));
         let files = s.save(&dir).unwrap();
         assert!(files.friction.is_none());

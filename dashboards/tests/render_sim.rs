@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 use unstuck_dashboards::{render, FigureSet, RenderError, Series, FRICTION_FILE, SERIES_FILE};
 use unstuck_friction::{FrictionConfig, FrictionNode};
 use unstuck_model::{JointVec, Panda};
-use unstuck_msgs::{Mode, ModeEvent, ModeReason, TrajectoryMsg, NJ};
+use unstuck_msgs::{Mode, TrajectoryMsg, NJ};
 use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
-use unstuck_testkit::state_msg;
+use unstuck_testkit::{build, state_msg};
 
 const TICKS: u64 = 2000;
 
@@ -61,26 +61,11 @@ fn record(dir: &Path) -> Series {
         let traj = reference(state.tick);
         series.on_trajectory(&traj);
         if state.tick == 1200 {
-            series.on_mode(&ModeEvent {
-                tick: 1200,
-                mode: Mode::Admittance as u32,
-                previous: Mode::Trajectory as u32,
-                reason: ModeReason::ExternalTorque as u32,
-                reserved: 0,
-                tau_ext_max: 8.0,
-                switches: 1,
-            });
+            series.on_mode(&build::mode_event(1200).tau_ext_max(8.0).build());
         }
         if state.tick == 1500 {
-            series.on_mode(&ModeEvent {
-                tick: 1500,
-                mode: Mode::Trajectory as u32,
-                previous: Mode::Admittance as u32,
-                reason: ModeReason::ExternalTorque as u32,
-                reserved: 0,
-                tau_ext_max: 0.5,
-                switches: 2,
-            });
+            let back = build::mode_event(1500).to(Mode::Trajectory);
+            series.on_mode(&back.tau_ext_max(0.5).switches(2).build());
         }
         let s = *sim.step(&Command::Velocity(JointVec::from(traj.dq_ref)));
         assert_eq!(s.mode, RobotMode::Move, "tick {}: {:?}", s.tick, s.error);
