@@ -1,6 +1,7 @@
 //! The iceoryx2 adapter: woken by `state`, drains every topic at every wake-up and hands each
-//! message to the [`Recorder`]. An observer: nobody waits for it, and the topics' safe-overflow
-//! buffers overwrite what it has not read when it falls behind (counted by tick gaps).
+//! message to the [`Recorder`] (its intakes count and log what the recorder refuses). An
+//! observer: nobody waits for it, and the topics' safe-overflow buffers overwrite what it has
+//! not read when it falls behind (counted by tick gaps). When it ends is [`Ending`]'s.
 
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
@@ -11,10 +12,10 @@ use rerun::{RecordingStream, RecordingStreamBuilder};
 use tracing::{debug, info, warn};
 use unstuck_model::Panda;
 use unstuck_msgs::{
-    service, BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent,
+    BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent, MsgError,
     PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
 };
-use unstuck_runtime::{InputWatch, Ipc, Message, RateLimited, Subscriber, Topic, WAIT_SLICE};
+use unstuck_runtime::{Intake, Ipc, Message, RateLimited, WAIT_SLICE};
 
 use crate::recorder::{Outcome, Recorder, Stream};
 use crate::{check_loopback_url, RecorderConfig, APPLICATION_ID};
@@ -150,23 +151,66 @@ pub fn open_stream(config: &RecorderConfig) -> anyhow::Result<RecordingStream> {
         .context("open the recording")
 }
 
-/// Warn about a refused message or lost ticks, at most once a second per topic.
-#[derive(Debug, Default)]
-struct Warnings {
-    bad: [RateLimited; 10],
-    gap: [RateLimited; 4],
+/// When the recorder ends: at the bridge's `Finished` it waits for the final friction
+/// statistics (the estimator publishes them on the same event), at most `final_wait`.
+#[derive(Debug, Clone, Copy)]
+struct Ending {
+    final_wait: Duration,
+    /// When the bridge finished the run.
+    finished: Option<Instant>,
+    /// Friction statistics were logged since.
+    final_stats: bool,
+}
+
+impl Ending {
+    fn new(final_wait: Duration) -> Self {
+        Ending {
+            final_wait,
+            finished: None,
+            final_stats: false,
+        }
+    }
+
+    /// A bridge event of `kind` at `now`: whether it is the end of the run (the first
+    /// `Finished`).
+    fn on_event(&mut self, kind: BridgeEventKind, now: Instant) -> bool {
+        let end = kind == BridgeEventKind::Finished && self.finished.is_none();
+        if end {
+            self.finished = Some(now);
+        }
+        end
+    }
+
+    /// Friction statistics handled with `outcome`: logged after the end, they are the final
+    /// ones.
+    fn on_stats(&mut self, outcome: &Outcome) {
+        if self.finished.is_some() && *outcome == Outcome::Logged {
+            self.final_stats = true;
+        }
+    }
+
+    /// Whether the bridge finished.
+    fn finished(&self) -> bool {
+        self.finished.is_some()
+    }
+
+    /// Whether the recording is complete at `now`: the final statistics are in, or waited for
+    /// long enough.
+    fn done(&self, now: Instant) -> bool {
+        self.finished
+            .is_some_and(|t| self.final_stats || now.duration_since(t) >= self.final_wait)
+    }
 }
 
 /// After a drain of a per-tick stream: a warning when the recorder lost ticks (its buffer
-/// overflowed), a debug line when the publisher skipped some.
-fn gaps(w: &mut Warnings, r: &mut Recorder, s: Stream, topic: Topic, read: usize) {
-    let Some((n, ours)) = r.end_drain(s, read, topic.qos().buffer) else {
+/// overflowed; at most one a second per stream), a debug line when the publisher skipped some.
+fn gaps<T: Message>(log: &mut [RateLimited; 4], r: &mut Recorder, s: Stream, read: usize) {
+    let Some((n, ours)) = r.end_drain(s, read, T::TOPIC.qos().buffer) else {
         return;
     };
     let name = s.name();
-    let i = s as usize;
     if ours {
-        if let Some(sup) = w.gap[i].allow() {
+        if let Some(sup) = log[s as usize].allow() {
             warn!(
                 topic = name,
                 lost = n,
@@ -184,28 +228,22 @@ fn gaps(w: &mut Warnings, r: &mut Recorder, s: Stream, topic: Topic, read: usize
     }
 }
 
-fn drain<T: Message>(
-    sub: &Subscriber<T>,
-    mut f: impl FnMut(&T) -> anyhow::Result<()>,
-) -> anyhow::Result<usize> {
-    let mut n = 0;
-    while let Some(m) = sub.receive()? {
-        f(&m)?;
-        n += 1;
-    }
-    Ok(n)
-}
-
-fn report(w: &mut Warnings, topic: usize, name: &str, outcome: Outcome) {
+/// The recorder's answer as the intake reads it: a refusal, or taken.
+fn refusal(outcome: Outcome) -> Result<(), MsgError> {
     match outcome {
         // Gaps are reported at the end of the drain (`gaps`), when it is known whose they are.
-        Outcome::Logged | Outcome::Gap(_) => {}
-        Outcome::Refused(e) => {
-            if let Some(s) = w.bad[topic].allow() {
-                warn!(topic = name, suppressed = s, "{name} dropped: {e}");
-            }
-        }
+        Outcome::Logged | Outcome::Gap(_) => Ok(()),
+        Outcome::Refused(e) => Err(e),
     }
+}
+
+/// Every waiting message of `intake` to `take`; a failure of the recording (a sink) ends the
+/// run. Returns how many messages were read.
+fn drain<T: Message>(
+    intake: &mut Intake<T>,
+    mut take: impl FnMut(&T) -> anyhow::Result<Outcome>,
+) -> anyhow::Result<usize> {
+    intake.try_drain(|m| take(m).map(refusal))
 }
 
 /// Records until the bridge finishes the run (then waits up to `final_wait` for the final
@@ -219,17 +257,17 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
     let c = config.clone();
     let mut r = Recorder::new(rec, panda, config)?;
 
-    let trajectories = ipc.subscriber_polled::<TrajectoryMsg>()?;
-    let commands = ipc.subscriber_polled::<CommandMsg>()?;
-    let friction = ipc.subscriber_polled::<FrictionMsg>()?;
-    let friction_stats = ipc.subscriber_polled::<FrictionStatsMsg>()?;
-    let plans = ipc.subscriber_polled::<PlanMsg>()?;
-    let planner_status = ipc.subscriber_polled::<PlannerStatus>()?;
-    let modes = ipc.subscriber_polled::<ModeEvent>()?;
-    let bridge_events = ipc.subscriber_polled::<BridgeEvent>()?;
-    let run_reports = ipc.subscriber_polled::<RunReport>()?;
+    let mut trajectories = ipc.intake_polled::<TrajectoryMsg>()?;
+    let mut commands = ipc.intake_polled::<CommandMsg>()?;
+    let mut friction = ipc.intake_polled::<FrictionMsg>()?;
+    let mut friction_stats = ipc.intake_polled::<FrictionStatsMsg>()?;
+    let mut plans = ipc.intake_polled::<PlanMsg>()?;
+    let mut planner_status = ipc.intake_polled::<PlannerStatus>()?;
+    let mut modes = ipc.intake_polled::<ModeEvent>()?;
+    let mut bridge_events = ipc.intake_polled::<BridgeEvent>()?;
+    let mut run_reports = ipc.intake_polled::<RunReport>()?;
     // Last: a launcher counts `state` subscribers to see that the recorder is connected.
-    let states = ipc.subscriber_polled::<StateMsg>()?;
+    let mut states = ipc.intake_polled::<StateMsg>()?;
     info!(
         namespace = ipc.namespace(),
         file = c.file,
@@ -240,105 +278,64 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
         "recorder ready"
     );
 
-    let mut w = Warnings::default();
-    let mut watch = InputWatch::new();
-    // Set at the bridge's `Finished`: when, and whether the final friction stats came since.
-    let mut finished: Option<Instant> = None;
-    let mut final_stats = false;
+    let mut gap_log = [RateLimited::default(); 4];
+    let mut ending = Ending::new(final_wait);
 
     loop {
         // A signal ends the wait early: SIGINT/SIGTERM stop after this pass's drain; any other
-        // (SIGCONT after a SIGSTOP, SIGWINCH, …) just starts the next wait.
-        let woke = !ipc.shutdown_requested() && states.wait(WAIT_SLICE)?;
-        let stopping = ipc.shutdown_requested();
-        if !stopping && !woke && finished.is_none() && watch.idle() {
-            info!(
-                topic = service::STATE,
-                "waiting for state on {}",
-                service::STATE
-            );
+        // (SIGCONT after a SIGSTOP, SIGWINCH, …) just starts the next wait. After the run's end
+        // no more states come: nothing to say about waiting for them.
+        if !ipc.shutdown_requested() {
+            if ending.finished() {
+                states.wait(WAIT_SLICE)?;
+            } else {
+                states.wait_logged(WAIT_SLICE)?;
+            }
         }
+        let stopping = ipc.shutdown_requested();
 
         // Every subscriber, every wake-up: one that is not read loses what is sent meanwhile.
-        let n = drain(&states, |m| {
-            let o = r.on_state(m)?;
-            report(&mut w, 0, "state", o);
-            Ok(())
-        })?;
-        gaps(&mut w, &mut r, Stream::State, Topic::State, n);
+        let n = drain(&mut states, |m| r.on_state(m))?;
+        gaps::<StateMsg>(&mut gap_log, &mut r, Stream::State, n);
         if n > 0 {
-            if watch.arrived() {
+            if states.arrived() {
                 info!(tick = r.last_tick(), "state arrived; recording");
             }
             debug!(states = n, tick = r.last_tick(), "drained");
         }
-        let nt = drain(&trajectories, |m| {
-            let o = r.on_trajectory(m)?;
-            report(&mut w, 1, "trajectory", o);
-            Ok(())
-        })?;
-        gaps(&mut w, &mut r, Stream::Trajectory, Topic::Trajectory, nt);
-        let nc = drain(&commands, |m| {
-            let o = r.on_command(m)?;
-            report(&mut w, 2, "command", o);
-            Ok(())
-        })?;
-        gaps(&mut w, &mut r, Stream::Command, Topic::Command, nc);
-        let nf = drain(&friction, |m| {
-            let o = r.on_friction(m)?;
-            report(&mut w, 3, "friction", o);
-            Ok(())
-        })?;
-        gaps(&mut w, &mut r, Stream::Friction, Topic::Friction, nf);
-        drain(&friction_stats, |m| {
+        let nt = drain(&mut trajectories, |m| r.on_trajectory(m))?;
+        gaps::<TrajectoryMsg>(&mut gap_log, &mut r, Stream::Trajectory, nt);
+        let nc = drain(&mut commands, |m| r.on_command(m))?;
+        gaps::<CommandMsg>(&mut gap_log, &mut r, Stream::Command, nc);
+        let nf = drain(&mut friction, |m| r.on_friction(m))?;
+        gaps::<FrictionMsg>(&mut gap_log, &mut r, Stream::Friction, nf);
+        drain(&mut friction_stats, |m| {
             let o = r.on_friction_stats(m)?;
-            if finished.is_some() && o == Outcome::Logged {
-                final_stats = true;
+            ending.on_stats(&o);
+            Ok(o)
+        })?;
+        drain(&mut plans, |m| r.on_plan(m))?;
+        drain(&mut planner_status, |m| r.on_planner_status(m))?;
+        drain(&mut modes, |m| r.on_mode(m))?;
+        run_reports.try_drain(|m| Ok::<_, anyhow::Error>(r.on_run_report(m)?.map(|_| ())))?;
+        bridge_events.try_drain(|m| {
+            let kind = match r.on_bridge_event(m)? {
+                Ok(kind) => kind,
+                Err(e) => return Ok(Err(e)),
+            };
+            if ending.on_event(kind, Instant::now()) {
+                info!(
+                    tick = m.tick,
+                    "bridge finished the run; waiting up to {:.1} s for the final friction \
+                     statistics",
+                    final_wait.as_secs_f64()
+                );
+                r.send_buffers()?;
             }
-            report(&mut w, 4, "friction_stats", o);
-            Ok(())
-        })?;
-        drain(&plans, |m| {
-            let o = r.on_plan(m)?;
-            report(&mut w, 5, "plan", o);
-            Ok(())
-        })?;
-        drain(&planner_status, |m| {
-            let o = r.on_planner_status(m)?;
-            report(&mut w, 6, "planner_status", o);
-            Ok(())
-        })?;
-        drain(&modes, |m| {
-            let o = r.on_mode(m)?;
-            report(&mut w, 7, "mode", o);
-            Ok(())
-        })?;
-        drain(&run_reports, |m| {
-            if let Err(e) = r.on_run_report(m)? {
-                report(&mut w, 9, "run_report", Outcome::Refused(e));
-            }
-            Ok(())
-        })?;
-        drain(&bridge_events, |m| {
-            match r.on_bridge_event(m)? {
-                Ok(BridgeEventKind::Finished) if finished.is_none() => {
-                    info!(
-                        tick = m.tick,
-                        "bridge finished the run; waiting up to {:.1} s for the final friction \
-                         statistics",
-                        final_wait.as_secs_f64()
-                    );
-                    finished = Some(Instant::now());
-                    r.send_buffers()?;
-                }
-                Ok(_) => {}
-                Err(e) => report(&mut w, 8, "bridge_event", Outcome::Refused(e)),
-            }
-            Ok(())
+            Ok::<_, anyhow::Error>(Ok(()))
         })?;
 
-        let done = finished.is_some_and(|t| final_stats || t.elapsed() >= final_wait);
-        if stopping || done {
+        if stopping || ending.done(Instant::now()) {
             if stopping {
                 info!("shutdown requested; flushing the recording");
             }
@@ -357,5 +354,42 @@ pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
         if n < BUSY_DRAIN {
             std::thread::sleep(DRAIN_PERIOD);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_recording_ends_at_the_final_statistics_or_after_final_wait() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let mut e = Ending::new(Duration::from_secs(1));
+        e.on_stats(&Outcome::Logged);
+        assert!(
+            !e.done(ms(10_000)),
+            "the run goes on: statistics are not the final ones"
+        );
+        assert!(!e.on_event(BridgeEventKind::SafeStop, t0));
+        assert!(e.on_event(BridgeEventKind::Finished, t0));
+        assert!(
+            !e.on_event(BridgeEventKind::Finished, ms(500)),
+            "the first Finished ends the run"
+        );
+        assert!(e.finished() && !e.done(ms(999)));
+        assert!(e.done(ms(1000)), "waited final_wait");
+        let refused = MsgError::Invalid {
+            msg: "friction_stats",
+            field: "tick",
+            detail: "stale".to_string(),
+        };
+        e.on_stats(&Outcome::Refused(refused));
+        assert!(
+            !e.done(ms(500)),
+            "refused statistics are not the final ones"
+        );
+        e.on_stats(&Outcome::Logged);
+        assert!(e.done(t0), "the final statistics are in");
     }
 }
