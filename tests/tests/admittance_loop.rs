@@ -8,13 +8,11 @@ use unstuck_model::{Limits, Panda};
 use unstuck_msgs::{ClockMode, Mode, RobotModeCode, TrajectoryMsg, NJ};
 use unstuck_sim::{Push, Sim, SimConfig};
 use unstuck_supervisor::{Supervisor, SupervisorConfig};
+use unstuck_testkit::build;
 use unstuck_testkit::fuzz::SplitMix64;
 
 fn hold(tick: u64) -> TrajectoryMsg {
-    TrajectoryMsg {
-        jacobian_rank: 6,
-        ..TrajectoryMsg::zeroed(tick)
-    }
+    build::trajectory(tick).jacobian_rank(6).build()
 }
 
 /// The real bridge on the simulator from `q0`, pushed by `push`, and the real supervisor, in
@@ -124,11 +122,10 @@ fn pushed_fast_motion(q0: [f64; NJ], dir: [f64; NJ], peak: f64, push: Push) -> H
         let x = (s.tick as f64 * 1e-3 / ramp).min(1.0);
         let shape = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
         let dq_ref: [f64; NJ] = std::array::from_fn(|i| dir[i] * peak * limits.dq_max[i] * shape);
-        let reference = TrajectoryMsg {
-            dq_ref,
-            dq_mpc: dq_ref,
-            ..hold(s.tick)
-        };
+        let reference = build::from(hold(s.tick))
+            .dq_ref(dq_ref)
+            .dq_mpc(dq_ref)
+            .build();
         let cmd = sup.step(&reference).expect("command");
         if sup.mode() == Mode::Admittance && out.speed_at_switch.is_none() {
             out.speed_at_switch = Some(speed.iter().fold(0.0f64, |m, v| m.max(*v)));
