@@ -409,7 +409,8 @@ mod tests {
         }
         s.on_mode(&build::mode_event(3).tau_ext_max(9.0).build());
         // An unknown mode code: counted, not recorded.
-        s.on_mode(&build::mode_event(3).switches(2).with(|e| e.mode = 7).build());
+        let unknown = build::mode_event(3).switches(2).with(|e| e.mode = 7);
+        s.on_mode(&unknown.build());
         let dir = std::env::temp_dir().join(format!("dash-series-{}", std::process::id()));
         let files = s.save(&dir).unwrap();
         assert!(files.friction.is_none());
