@@ -6,40 +6,25 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::validate::decode;
 use crate::{MsgError, Text};
 
-/// Kinds of bridge events.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum BridgeEventKind {
-    /// The clock started.
-    Started = 0,
-    /// Commands stopped arriving (20 ticks in a row in realtime): the robot decelerates to rest
-    /// within its acceleration and jerk limits and holds.
-    SafeStop = 1,
-    /// Commands arrive again after a safe stop: the bridge applies them again.
-    Resumed = 2,
-    /// The robot refused a command (a libfranka reflex) and stopped; `detail` says why.
-    Reflex = 3,
-    /// Lockstep: a participant did not answer within the timeout; the run stops.
-    LockstepTimeout = 4,
-    /// The bridge reached its configured end (`max_ticks`) and stopped the clock.
-    Finished = 5,
-    /// A message from another process was refused (bad values, stale tick); `detail` says which.
-    BadInput = 6,
-}
-
-impl BridgeEventKind {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Started),
-            1 => Some(Self::SafeStop),
-            2 => Some(Self::Resumed),
-            3 => Some(Self::Reflex),
-            4 => Some(Self::LockstepTimeout),
-            5 => Some(Self::Finished),
-            6 => Some(Self::BadInput),
-            _ => None,
-        }
+codes! {
+    /// Kinds of bridge events.
+    pub enum BridgeEventKind {
+        /// The clock started.
+        Started = 0,
+        /// Commands stopped arriving (20 ticks in a row in realtime): the robot decelerates to rest
+        /// within its acceleration and jerk limits and holds.
+        SafeStop = 1,
+        /// Commands arrive again after a safe stop: the bridge applies them again.
+        Resumed = 2,
+        /// The robot refused a command (a libfranka reflex) and stopped; `detail` says why.
+        Reflex = 3,
+        /// Lockstep: a participant did not answer within the timeout; the run stops.
+        LockstepTimeout = 4,
+        /// The bridge reached its configured end (`max_ticks`) and stopped the clock.
+        Finished = 5,
+        /// A message from another process was refused (bad values, stale tick); `detail` says
+        /// which.
+        BadInput = 6,
     }
 }
 

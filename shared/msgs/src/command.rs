@@ -6,24 +6,13 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::validate::{check_finite, decode};
 use crate::{Mode, MsgError, NJ};
 
-/// Which robot interface a command uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum CommandKind {
-    /// Joint velocities (rad/s), the trajectory mode.
-    Velocity = 0,
-    /// Joint torques without gravity (Nm), the admittance mode (eq. 21).
-    Torque = 1,
-}
-
-impl CommandKind {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Velocity),
-            1 => Some(Self::Torque),
-            _ => None,
-        }
+codes! {
+    /// Which robot interface a command uses.
+    pub enum CommandKind {
+        /// Joint velocities (rad/s), the trajectory mode.
+        Velocity = 0,
+        /// Joint torques without gravity (Nm), the admittance mode (eq. 21).
+        Torque = 1,
     }
 }
 

@@ -35,24 +35,13 @@ impl GoalRequest {
     }
 }
 
-/// Whether the planner took the goal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum GoalStatus {
-    /// Accepted: plans for it follow.
-    Accepted = 0,
-    /// Rejected: `reason` says why; nothing changed.
-    Rejected = 1,
-}
-
-impl GoalStatus {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Accepted),
-            1 => Some(Self::Rejected),
-            _ => None,
-        }
+codes! {
+    /// Whether the planner took the goal.
+    pub enum GoalStatus {
+        /// Accepted: plans for it follow.
+        Accepted = 0,
+        /// Rejected: `reason` says why; nothing changed.
+        Rejected = 1,
     }
 }
 

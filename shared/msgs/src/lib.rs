@@ -1,5 +1,34 @@
 #![doc = include_str!("../README.md")]
 
+/// A message's code enum: `#[repr(u32)]`, every variant with its code, and `from_code`, the
+/// code back to its variant (`None` for a code no variant has), made from the same list so
+/// that the two cannot disagree.
+macro_rules! codes {
+    (
+        $(#[$doc:meta])*
+        pub enum $name:ident {
+            $($(#[$vdoc:meta])* $variant:ident = $code:literal,)+
+        }
+    ) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        #[repr(u32)]
+        pub enum $name {
+            $($(#[$vdoc])* $variant = $code,)+
+        }
+
+        impl $name {
+            /// From the wire code.
+            pub fn from_code(c: u32) -> Option<Self> {
+                match c {
+                    $($code => Some(Self::$variant),)+
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
 mod bridge;
 mod command;
 mod friction;
@@ -67,4 +96,71 @@ pub mod service {
     pub const FRICTION_STATS: &str = "unstuck/friction_stats";
     /// Suffix of the event service that wakes a topic's subscribers.
     pub const EVENT_SUFFIX: &str = "/event";
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every variant comes back from its own code; the code after the last is no variant.
+    fn round_trip<E: Copy + PartialEq + std::fmt::Debug>(
+        all: &[E],
+        code: impl Fn(E) -> u32,
+        from: impl Fn(u32) -> Option<E>,
+    ) {
+        for &e in all {
+            assert_eq!(from(code(e)), Some(e));
+        }
+        assert_eq!(from(all.len() as u32), None);
+        assert_eq!(from(u32::MAX), None);
+    }
+
+    #[test]
+    fn every_code_decodes_to_its_variant_and_no_other_code_does() {
+        use BridgeEventKind as B;
+        round_trip(
+            &[
+                B::Started,
+                B::SafeStop,
+                B::Resumed,
+                B::Reflex,
+                B::LockstepTimeout,
+                B::Finished,
+                B::BadInput,
+            ],
+            |e| e as u32,
+            B::from_code,
+        );
+        use CommandKind as C;
+        round_trip(&[C::Velocity, C::Torque], |e| e as u32, C::from_code);
+        use GoalStatus as G;
+        round_trip(&[G::Accepted, G::Rejected], |e| e as u32, G::from_code);
+        round_trip(
+            &[Mode::Trajectory, Mode::Admittance],
+            |e| e as u32,
+            Mode::from_code,
+        );
+        use ModeReason as R;
+        round_trip(
+            &[R::ExternalTorque, R::OperatorRequest],
+            |e| e as u32,
+            R::from_code,
+        );
+        use PlanStatus as P;
+        round_trip(&[P::Solved, P::KeptPrevious], |e| e as u32, P::from_code);
+        use PlannerState as S;
+        round_trip(
+            &[S::Idle, S::Pending, S::Active, S::Suspended, S::Finishing],
+            |e| e as u32,
+            S::from_code,
+        );
+        use ClockMode as K;
+        round_trip(&[K::Lockstep, K::Realtime], |e| e as u32, K::from_code);
+        use RobotModeCode as M;
+        round_trip(
+            &[M::Idle, M::Move, M::Reflex, M::SafeStop],
+            |e| e as u32,
+            M::from_code,
+        );
+    }
 }

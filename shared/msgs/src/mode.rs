@@ -6,26 +6,17 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::validate::decode;
 use crate::MsgError;
 
-/// The supervisor's mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum Mode {
-    /// Trajectory following: the shaper's velocity reference (Algorithm 1, line 4).
-    Trajectory = 0,
-    /// Admittance (HRI): τ_mot = τ_ext through the torque interface (line 2, eq. 21).
-    Admittance = 1,
+codes! {
+    /// The supervisor's mode.
+    pub enum Mode {
+        /// Trajectory following: the shaper's velocity reference (Algorithm 1, line 4).
+        Trajectory = 0,
+        /// Admittance (HRI): τ_mot = τ_ext through the torque interface (line 2, eq. 21).
+        Admittance = 1,
+    }
 }
 
 impl Mode {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Trajectory),
-            1 => Some(Self::Admittance),
-            _ => None,
-        }
-    }
-
     /// Lower-case name.
     pub fn name(self) -> &'static str {
         match self {
@@ -35,24 +26,13 @@ impl Mode {
     }
 }
 
-/// Why the mode changed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum ModeReason {
-    /// The sensed external torque crossed its threshold for the dwell time.
-    ExternalTorque = 0,
-    /// An operator asked for it.
-    OperatorRequest = 1,
-}
-
-impl ModeReason {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::ExternalTorque),
-            1 => Some(Self::OperatorRequest),
-            _ => None,
-        }
+codes! {
+    /// Why the mode changed.
+    pub enum ModeReason {
+        /// The sensed external torque crossed its threshold for the dwell time.
+        ExternalTorque = 0,
+        /// An operator asked for it.
+        OperatorRequest = 1,
     }
 }
 

@@ -7,25 +7,14 @@ use unstuck_trajectory::Plan;
 use crate::validate::{check_tick, decode};
 use crate::{MsgError, Text, MAX_ABS_DDQ, MAX_ABS_DQ, MAX_ABS_JERK, MAX_ABS_Q, NJ};
 
-/// What a plan message carries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum PlanStatus {
-    /// A new plan, to be used from its deployment time.
-    Solved = 0,
-    /// The replan failed (infeasible or solver failure); the plan in force stays. `plan` holds
-    /// the plan in force, unchanged.
-    KeptPrevious = 1,
-}
-
-impl PlanStatus {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Solved),
-            1 => Some(Self::KeptPrevious),
-            _ => None,
-        }
+codes! {
+    /// What a plan message carries.
+    pub enum PlanStatus {
+        /// A new plan, to be used from its deployment time.
+        Solved = 0,
+        /// The replan failed (infeasible or solver failure); the plan in force stays. `plan` holds
+        /// the plan in force, unchanged.
+        KeptPrevious = 1,
     }
 }
 
@@ -104,20 +93,20 @@ impl PlanMsg {
     }
 }
 
-/// What the planner is doing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum PlannerState {
-    /// No goal.
-    Idle = 0,
-    /// A goal accepted, waiting for the first state to plan from.
-    Pending = 1,
-    /// Replanning every metaperiod towards the goal.
-    Active = 2,
-    /// Replanning suspended while a person guides the arm (admittance mode).
-    Suspended = 3,
-    /// The last replan is done; the plan in force runs out at T_F.
-    Finishing = 4,
+codes! {
+    /// What the planner is doing.
+    pub enum PlannerState {
+        /// No goal.
+        Idle = 0,
+        /// A goal accepted, waiting for the first state to plan from.
+        Pending = 1,
+        /// Replanning every metaperiod towards the goal.
+        Active = 2,
+        /// Replanning suspended while a person guides the arm (admittance mode).
+        Suspended = 3,
+        /// The last replan is done; the plan in force runs out at T_F.
+        Finishing = 4,
+    }
 }
 
 impl PlannerState {
@@ -129,18 +118,6 @@ impl PlannerState {
             Self::Active => "active",
             Self::Suspended => "suspended",
             Self::Finishing => "finishing",
-        }
-    }
-
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Idle),
-            1 => Some(Self::Pending),
-            2 => Some(Self::Active),
-            3 => Some(Self::Suspended),
-            4 => Some(Self::Finishing),
-            _ => None,
         }
     }
 }

@@ -8,40 +8,29 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::validate::{check_joints, check_range, check_tick, decode};
 use crate::{MsgError, MAX_ABS_DQ, MAX_ABS_Q, MAX_ABS_TAU, NJ, PROTOCOL_VERSION, TICK};
 
-/// How the bridge's clock runs (ARCHITECTURE §3.3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum ClockMode {
-    /// A tick advances only when every answer it needs has arrived; deterministic.
-    Lockstep = 0,
-    /// 1 kHz wall clock, like the real robot.
-    Realtime = 1,
-}
-
-impl ClockMode {
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Lockstep),
-            1 => Some(Self::Realtime),
-            _ => None,
-        }
+codes! {
+    /// How the bridge's clock runs (ARCHITECTURE §3.3).
+    pub enum ClockMode {
+        /// A tick advances only when every answer it needs has arrived; deterministic.
+        Lockstep = 0,
+        /// 1 kHz wall clock, like the real robot.
+        Realtime = 1,
     }
 }
 
-/// The robot's mode as the bridge reports it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum RobotModeCode {
-    /// Holding position, no command applied yet.
-    Idle = 0,
-    /// Applying commands.
-    Move = 1,
-    /// The robot refused a command (a libfranka reflex) and stopped.
-    Reflex = 2,
-    /// The bridge stopped the robot: commands missing (ARCHITECTURE §3.3) or a participant timed
-    /// out.
-    SafeStop = 3,
+codes! {
+    /// The robot's mode as the bridge reports it.
+    pub enum RobotModeCode {
+        /// Holding position, no command applied yet.
+        Idle = 0,
+        /// Applying commands.
+        Move = 1,
+        /// The robot refused a command (a libfranka reflex) and stopped.
+        Reflex = 2,
+        /// The bridge stopped the robot: commands missing (ARCHITECTURE §3.3) or a participant
+        /// timed out.
+        SafeStop = 3,
+    }
 }
 
 impl RobotModeCode {
@@ -52,17 +41,6 @@ impl RobotModeCode {
             Self::Move => "move",
             Self::Reflex => "reflex",
             Self::SafeStop => "safe_stop",
-        }
-    }
-
-    /// From the wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        match c {
-            0 => Some(Self::Idle),
-            1 => Some(Self::Move),
-            2 => Some(Self::Reflex),
-            3 => Some(Self::SafeStop),
-            _ => None,
         }
     }
 }
