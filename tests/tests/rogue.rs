@@ -660,10 +660,9 @@ fn garbage_commands_are_refused_by_the_bridge_and_the_motion_completes() {
         burst
     });
     let n = e.summary["bad_commands"].as_u64().expect("bad_commands");
-    let w = assert_named_at_a_bounded_rate(&e, "bridge", "refused a message from shared memory");
+    let w = assert_named_at_a_bounded_rate(&e, "bridge", "command dropped: command.");
     assert!(n >= bad as u64, "{n} of {sent}\n{}", e.explain());
     let log = e.log("bridge");
-    assert!(log.contains("error=command."), "{log}");
     // The bridge's BadInput events are paced as its warnings are.
     let events = e.summary["events"].to_string();
     let bad_inputs = events.matches("BadInput").count();

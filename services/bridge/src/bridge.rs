@@ -38,6 +38,36 @@ pub enum Advance {
     Recover,
 }
 
+/// What lockstep waits for before the step from the current state ([`Policy::lockstep_wait`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LockstepWait {
+    /// Command k (and, once a planner announced itself, its acknowledgement of k) are in: step.
+    Go,
+    /// Start-up: the planner the launcher started has not announced itself (waited for without
+    /// limit, with `wait_for_planner`).
+    Planner,
+    /// Start-up: the very first command (waited for without limit).
+    FirstCommand,
+    /// The answers to state k: the command, or with it in the planner's acknowledgement; at
+    /// most `[stack] lockstep_timeout`.
+    Answers,
+}
+
+/// The stack tick a new session starts at ([`Policy::start_session`]), and the newest tick a
+/// planner saw. `seen`: the planner statuses read as the bridge starts; one with a tick means a
+/// bridge ran before this one, and the clock continues after that tick (the time without a
+/// bridge does not count, as while a bridge is stopped), so goals keep their T_F. `after`: the
+/// newest tick this process published in a session before (a link made again): the clock
+/// never goes back behind it. Otherwise 0.
+pub fn session_tick(seen: &[PlannerStatus], after: Option<u64>) -> (u64, Option<u64>) {
+    let planner = seen
+        .iter()
+        .filter(|st| st.tick != NO_TICK && st.planner_state().is_ok())
+        .map(|st| st.tick)
+        .max();
+    (planner.max(after).map_or(0, |t| t + 1), planner)
+}
+
 /// Commands in a row that must pass the rate limiter unchanged to end a hand-over: one makes
 /// the robot's velocity the command's, the second its acceleration too, so that from then on
 /// the robot sees the commands' own jerk.
@@ -540,6 +570,36 @@ impl Policy {
         self.wait_for_planner
     }
 
+    /// What lockstep waits for now (protocol step 4). Nothing here depends on wall time; the
+    /// service bounds the [`LockstepWait::Answers`] wait.
+    pub fn lockstep_wait(&self) -> LockstepWait {
+        let planner_known = !self.wait_for_planner || self.planner_announced;
+        if self.has_command() && self.planner_ready() && planner_known {
+            LockstepWait::Go
+        } else if !planner_known {
+            LockstepWait::Planner
+        } else if !self.first_seen {
+            LockstepWait::FirstCommand
+        } else {
+            LockstepWait::Answers
+        }
+    }
+
+    /// Who did not answer the current state within `timeout` s in lockstep: the planner when
+    /// the command is in, otherwise the supervisor, with `last_refusal`, why its last command
+    /// was refused, if one was.
+    pub fn unanswered(&self, timeout: f64, last_refusal: Option<&str>) -> String {
+        let who = match (self.has_command(), last_refusal) {
+            (true, _) => "planner (planner_status)".to_string(),
+            (false, Some(r)) => format!("supervisor (command); last command refused: {r}"),
+            (false, None) => "supervisor (command)".to_string(),
+        };
+        format!(
+            "{who} did not answer state {} within {timeout} s",
+            self.state.tick
+        )
+    }
+
     /// Whether a planner has announced itself.
     pub fn planner_announced(&self) -> bool {
         self.planner_announced
@@ -1015,12 +1075,10 @@ mod tests {
         assert_eq!(b.stats().bad_commands(), 1);
     }
 
-    #[test]
-    fn planner_acknowledgements() {
-        let mut b = bridge(ClockMode::Lockstep, BridgeConfig::default());
-        assert!(b.planner_ready());
-        let mut s = PlannerStatus {
-            tick: NO_TICK,
+    /// A pending planner's status answering `tick`.
+    fn planner_status(tick: u64) -> PlannerStatus {
+        PlannerStatus {
+            tick,
             state: PlannerState::Pending as u32,
             metaperiod_ticks: 100,
             delay_ticks: 10,
@@ -1032,7 +1090,14 @@ mod tests {
             failures: 0,
             next_slot_tick: NO_TICK,
             last_error: Text::empty(),
-        };
+        }
+    }
+
+    #[test]
+    fn planner_acknowledgements() {
+        let mut b = bridge(ClockMode::Lockstep, BridgeConfig::default());
+        assert!(b.planner_ready());
+        let mut s = planner_status(NO_TICK);
         b.offer_planner_status(&s).expect("announce");
         assert!(b.planner_announced() && !b.planner_ready());
         s.tick = 0;
@@ -1319,6 +1384,66 @@ mod tests {
             b.offer_command(&velocity(k, 0.0)).expect("valid");
             b.step().expect("step");
         }
+
+    #[test]
+    fn a_session_continues_after_the_newest_tick_the_planner_saw_or_this_bridge_published() {
+        assert_eq!(session_tick(&[], None), (0, None), "nobody ran before");
+        let mut bad = planner_status(900);
+        bad.state = 42;
+        let seen = [
+            planner_status(NO_TICK),
+            planner_status(120),
+            planner_status(80),
+            bad,
+        ];
+        assert_eq!(
+            session_tick(&seen, None),
+            (121, Some(120)),
+            "a bad status or one without a tick tells nothing"
+        );
+        assert_eq!(session_tick(&seen, Some(300)), (301, Some(120)));
+        assert_eq!(session_tick(&seen[..1], Some(7)), (8, None));
+    }
+
+    #[test]
+    fn lockstep_waits_for_the_planner_then_the_first_command_then_each_answer() {
+        let config = BridgeConfig {
+            wait_for_planner: true,
+            ..BridgeConfig::default()
+        };
+        let mut b = bridge(ClockMode::Lockstep, config);
+        assert_eq!(b.lockstep_wait(), LockstepWait::Planner);
+        b.offer_command(&velocity(0, 0.0)).expect("cmd");
+        assert_eq!(b.lockstep_wait(), LockstepWait::Planner, "a command alone");
+        b.offer_planner_status(&planner_status(NO_TICK))
+            .expect("announce");
+        assert_eq!(
+            b.lockstep_wait(),
+            LockstepWait::FirstCommand,
+            "until the first command is applied, the wait has no limit"
+        );
+        assert_eq!(
+            b.unanswered(5.0, Some("ignored")),
+            "planner (planner_status) did not answer state 0 within 5 s"
+        );
+        b.offer_planner_status(&planner_status(0)).expect("ack");
+        assert_eq!(b.lockstep_wait(), LockstepWait::Go);
+        b.step().expect("step");
+        b.offer_planner_status(&planner_status(1)).expect("ack");
+        assert_eq!(b.lockstep_wait(), LockstepWait::Answers, "command 1");
+        assert_eq!(
+            b.unanswered(5.0, None),
+            "supervisor (command) did not answer state 1 within 5 s"
+        );
+        assert_eq!(
+            b.unanswered(0.5, Some("command.tick: stale")),
+            "supervisor (command); last command refused: command.tick: stale did not answer \
+             state 1 within 0.5 s"
+        );
+        // Without a planner to wait for, the first command is waited for first.
+        let b = bridge(ClockMode::Lockstep, BridgeConfig::default());
+        assert_eq!(b.lockstep_wait(), LockstepWait::FirstCommand);
+    }
         let e = b.pop_event().expect("recovery");
         assert_eq!(e.event_kind(), Ok(BridgeEventKind::Resumed));
         assert_eq!(e.tick, 52);

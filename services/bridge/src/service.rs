@@ -1,5 +1,6 @@
 //! The iceoryx2 adapter: moves messages between shared memory and [`Bridge`], and owns the
-//! waiting (lockstep: for the answers; realtime: for the deadlines).
+//! waiting (lockstep: for the answers; realtime: for the deadlines). What a message means, and
+//! what lockstep waits for, is the [`Policy`]'s; the intakes count and log what it refuses.
 
 use std::time::{Duration, Instant};
 
@@ -7,14 +8,16 @@ use anyhow::{bail, Context, Result};
 use tracing::{debug, error, info, warn};
 use unstuck_model::Panda;
 use unstuck_msgs::{
-    service as names, BridgeEvent, BridgeEventKind, ClockMode, CommandMsg, MsgError, PlannerStatus,
-    RunReport, StateMsg, NO_TICK,
+    BridgeEvent, BridgeEventKind, ClockMode, CommandMsg, MsgError, PlannerStatus, RunReport,
+    StateMsg,
 };
-use unstuck_runtime::{ClockSetting, Ipc, Publisher, StackSection, Subscriber, TickClock};
+use unstuck_runtime::{
+    ClockSetting, Intake, Ipc, Message, Publisher, RateLimited, StackSection, TickClock,
+};
 use unstuck_sim::Sim;
 
 use crate::backend::{Backend, SimBackend};
-use crate::bridge::{Bridge, Policy};
+use crate::bridge::{session_tick, Bridge, LockstepWait, Policy};
 use crate::config::{BackendKind, BridgeConfig};
 
 /// How a run ended.
@@ -42,8 +45,6 @@ impl Outcome {
 const WAIT_LOG_PERIOD: Duration = Duration::from_secs(5);
 /// Lockstep: longest single wait before checking timeouts and signals.
 const POLL: Duration = Duration::from_millis(100);
-/// At most one warning (and one `BadInput` event) per this period.
-const BAD_INPUT_PERIOD: Duration = Duration::from_secs(1);
 /// Ticks between signal checks while running.
 const SIGNAL_CHECK_TICKS: u64 = 128;
 /// Ticks between periodic run reports (also at least once a wall-clock second).
@@ -109,10 +110,12 @@ struct Io {
     state: Publisher<StateMsg>,
     events: Publisher<BridgeEvent>,
     reports: Publisher<RunReport>,
-    commands: Subscriber<CommandMsg>,
-    statuses: Subscriber<PlannerStatus>,
-    last_warn: Option<Instant>,
-    suppressed: u64,
+    commands: Intake<CommandMsg>,
+    statuses: Intake<PlannerStatus>,
+    /// At most one `BadInput` event a second (as the intakes' warnings).
+    bad_input_events: RateLimited,
+    /// When a start-up wait last said what it waits for.
+    last_wait_log: Instant,
     last_report: Instant,
     last_report_tick: u64,
     /// Realtime: when the current state was published (for the latency).
@@ -126,10 +129,10 @@ impl Io {
             state: ipc.publisher()?,
             events: ipc.publisher()?,
             reports: ipc.publisher()?,
-            commands: ipc.subscriber()?,
-            statuses: ipc.subscriber()?,
-            last_warn: None,
-            suppressed: 0,
+            commands: ipc.intake()?,
+            statuses: ipc.intake()?,
+            bad_input_events: RateLimited::default(),
+            last_wait_log: Instant::now(),
             last_report: Instant::now(),
             last_report_tick: 0,
             published_at: None,
@@ -137,29 +140,21 @@ impl Io {
         })
     }
 
-    /// Starts this bridge's session: a fresh id, and the stack's clock where it is. A planner
-    /// that has seen states (its status carries the newest tick it saw) means a bridge ran
-    /// before this one: the clock continues after that tick (the time without a bridge does
-    /// not count, as while a bridge is stopped), so goals keep their T_F. Otherwise tick 0.
-    /// The statuses read here are offered to the bridge as usual. `after`: the newest tick this
-    /// process published in a session before (a Panda link made again): the clock never goes
-    /// back behind it.
+    /// Starts this bridge's session: a fresh id, and the stack's clock where it is
+    /// ([`session_tick`] of the planner statuses read for [`CLOCK_WAIT`] and `after`, the newest
+    /// tick this process published in a session before: a Panda link made again). The statuses
+    /// read here are offered to the bridge as usual.
     fn start_session(&mut self, b: &mut Policy, after: Option<u64>) -> Result<()> {
         let session = new_session_id();
         let deadline = Instant::now() + CLOCK_WAIT;
         let mut seen = vec![];
         while seen.is_empty() && Instant::now() < deadline {
             self.statuses.wait(Duration::from_millis(20))?;
-            while let Some(st) = self.statuses.receive()? {
+            while let Some(st) = self.statuses.subscriber().receive()? {
                 seen.push(st);
             }
         }
-        let last = seen
-            .iter()
-            .filter(|st| st.tick != NO_TICK && st.planner_state().is_ok())
-            .map(|st| st.tick)
-            .max();
-        let tick = last.max(after).map_or(0, |t| t + 1);
+        let (tick, last) = session_tick(&seen, after);
         b.start_session(session, tick);
         if let Some(t) = after {
             info!(
@@ -174,12 +169,14 @@ impl Io {
         } else {
             info!(session, "session started at tick 0");
         }
+        let mut refused = None;
         for st in &seen {
             if let Err(e) = b.offer_planner_status(st) {
-                self.bad_input(b, "planner_status", &e)?;
+                refused = Some(e.to_string());
+                self.statuses.tally().refuse(e);
             }
         }
-        Ok(())
+        self.bad_input(b, refused.as_deref())
     }
 
     /// The start of a run: `bridge ready` in the log, the `Started` event ("`robot`, `clock`
@@ -208,50 +205,53 @@ impl Io {
         Ok(())
     }
 
-    /// Reads every waiting command and planner status into the bridge.
+    /// Reads every waiting command and planner status into the bridge (the intakes count and
+    /// log the refused ones; the bridge counts refused commands for the run report).
     fn drain(&mut self, b: &mut Policy) -> Result<()> {
-        while let Some(c) = self.commands.receive()? {
-            match b.offer_command(&c) {
-                Ok(()) => {
-                    if let Some(t) = self.published_at {
-                        b.record_latency(t.elapsed().as_secs_f64() * 1e6);
-                    }
-                }
-                Err(e) => self.bad_input(b, "command", &e)?,
+        let published_at = self.published_at;
+        let mut refused = None;
+        self.commands.drain(|c| {
+            b.offer_command(c)
+                .inspect_err(|e| refused = Some(e.to_string()))?;
+            if let Some(t) = published_at {
+                b.record_latency(t.elapsed().as_secs_f64() * 1e6);
             }
+            Ok::<(), MsgError>(())
+        })?;
+        if refused.is_some() {
+            self.last_refusal.clone_from(&refused);
         }
-        while let Some(s) = self.statuses.receive()? {
-            if let Err(e) = b.offer_planner_status(&s) {
-                self.bad_input(b, "planner_status", &e)?;
-            }
+        self.statuses.drain(|s| {
+            b.offer_planner_status(s)
+                .inspect_err(|e| refused = Some(e.to_string()))
+        })?;
+        self.bad_input(b, refused.as_deref())
+    }
+
+    /// After a drain that refused messages (`refused`: why the last one was): a `BadInput`
+    /// event, at most once a second.
+    fn bad_input(&mut self, b: &mut Policy, refused: Option<&str>) -> Result<()> {
+        let Some(why) = refused else { return Ok(()) };
+        if self.bad_input_events.allow().is_some() {
+            let ev = b.event(BridgeEventKind::BadInput, why);
+            self.events.send(&ev)?;
         }
         Ok(())
     }
 
-    /// A refused message: counted by the bridge; a warning and a `BadInput` event at most once a
-    /// second.
-    fn bad_input(&mut self, b: &mut Policy, topic: &str, e: &MsgError) -> Result<()> {
-        let now = Instant::now();
-        if topic == "command" {
-            self.last_refusal = Some(e.to_string());
+    /// At a start-up wait (without a limit) for `what`: "waiting for <what> on <topic>", at
+    /// most every [`WAIT_LOG_PERIOD`].
+    fn log_waiting<T: Message>(&mut self, b: &Policy) {
+        if self.last_wait_log.elapsed() >= WAIT_LOG_PERIOD {
+            let topic = T::TOPIC.name();
+            let what = if T::TOPIC == PlannerStatus::TOPIC {
+                "the planner"
+            } else {
+                T::NOUN
+            };
+            info!(tick = b.tick(), "waiting for {what} on {topic}");
+            self.last_wait_log = Instant::now();
         }
-        if self.last_warn.is_some_and(|t| now - t < BAD_INPUT_PERIOD) {
-            self.suppressed += 1;
-            return Ok(());
-        }
-        let suppressed = std::mem::take(&mut self.suppressed);
-        warn!(
-            topic,
-            tick = b.tick(),
-            error = %e,
-            refused_commands = b.stats().bad_commands(),
-            suppressed,
-            "refused a message from shared memory"
-        );
-        self.last_warn = Some(now);
-        let ev = b.event(BridgeEventKind::BadInput, &e.to_string());
-        self.events.send(&ev)?;
-        Ok(())
     }
 
     /// After a step: state k+1, the step's events, and the periodic run report.
@@ -349,67 +349,41 @@ enum Wait {
     Shutdown,
 }
 
-/// Lockstep's wait (protocol step 4): for command k and the planner's acknowledgement of k.
-/// Nothing here that affects a state depends on wall time; wall time only bounds the wait.
-fn lockstep_wait(
-    ipc: &Ipc,
-    stack: &StackSection,
-    io: &mut Io,
-    b: &mut Policy,
-    last_log: &mut Instant,
-) -> Result<Wait> {
+/// Lockstep's wait (protocol step 4) for what [`Policy::lockstep_wait`] names: the planner
+/// and the first command without limit, then the answers to each state at most
+/// `[stack] lockstep_timeout`. Nothing here that affects a state depends on wall time; wall
+/// time only bounds the wait.
+fn lockstep_wait(ipc: &Ipc, stack: &StackSection, io: &mut Io, b: &mut Policy) -> Result<Wait> {
     let timeout = Duration::from_secs_f64(stack.lockstep_timeout);
-    let wait_for_planner = b.wait_for_planner();
     let mut since = Instant::now();
     loop {
         io.drain(b)?;
-        let planner_known = !wait_for_planner || b.planner_announced();
-        if b.has_command() && b.planner_ready() && planner_known {
-            return Ok(Wait::Go);
-        }
+        let wait = b.lockstep_wait();
         let now = Instant::now();
-        if !planner_known {
-            // Start-up: wait (without limit) for the planner the launcher started.
-            since = now;
-            if now - *last_log >= WAIT_LOG_PERIOD {
-                info!(
-                    tick = b.tick(),
-                    "waiting for the planner on {}",
-                    names::PLANNER_STATUS
-                );
-                *last_log = now;
+        match wait {
+            LockstepWait::Go => return Ok(Wait::Go),
+            LockstepWait::Planner => {
+                since = now;
+                io.log_waiting::<PlannerStatus>(b);
             }
-        } else if !b.first_command_seen() {
-            // Start-up: the very first command is waited for without limit.
-            since = now;
-            if now - *last_log >= WAIT_LOG_PERIOD {
-                info!(tick = b.tick(), "waiting for command on {}", names::COMMAND);
-                *last_log = now;
+            LockstepWait::FirstCommand => {
+                since = now;
+                io.log_waiting::<CommandMsg>(b);
             }
-        } else if now - since >= timeout {
-            let who = if b.has_command() {
-                "planner (planner_status)".to_string()
-            } else {
-                match &io.last_refusal {
-                    Some(r) => format!("supervisor (command); last command refused: {r}"),
-                    None => "supervisor (command)".to_string(),
-                }
-            };
-            let detail = format!(
-                "{who} did not answer state {} within {} s",
-                b.tick(),
-                stack.lockstep_timeout
-            );
-            error!(tick = b.tick(), "lockstep timeout: {detail}");
-            io.finish(b, Some((BridgeEventKind::LockstepTimeout, &detail)))?;
-            return Ok(Wait::Timeout);
+            LockstepWait::Answers if now - since >= timeout => {
+                let detail = b.unanswered(stack.lockstep_timeout, io.last_refusal.as_deref());
+                error!(tick = b.tick(), "lockstep timeout: {detail}");
+                io.finish(b, Some((BridgeEventKind::LockstepTimeout, &detail)))?;
+                return Ok(Wait::Timeout);
+            }
+            LockstepWait::Answers => {}
         }
         let left = if b.first_command_seen() {
             timeout.saturating_sub(now - since).min(POLL)
         } else {
             POLL
         };
-        let got = if b.has_command() || !planner_known {
+        let got = if b.has_command() || wait == LockstepWait::Planner {
             io.statuses.wait(left)?
         } else {
             io.commands.wait(left)?
@@ -442,12 +416,11 @@ fn lockstep<B: Backend>(
     io: &mut Io,
     b: &mut Bridge<B>,
 ) -> Result<Outcome> {
-    let mut last_log = Instant::now();
     loop {
         if b.finished() {
             return finished(io, b);
         }
-        match lockstep_wait(ipc, stack, io, b, &mut last_log)? {
+        match lockstep_wait(ipc, stack, io, b)? {
             Wait::Go => {}
             Wait::Timeout => return Ok(Outcome::LockstepTimeout),
             Wait::Shutdown => return shutdown(io, b),
@@ -472,7 +445,6 @@ fn realtime<B: Backend>(
     let margin = Duration::from_micros(u64::from(config.command_margin_us));
     let clock = TickClock::start(period);
     io.published_at = Some(Instant::now());
-    let mut last_log = Instant::now();
     let mut overruns = 0u64;
     loop {
         if b.finished() {
@@ -480,9 +452,8 @@ fn realtime<B: Backend>(
         }
         let k = b.tick();
         realtime_wait(io, b, clock.deadline(k + 1) - margin)?;
-        if !b.first_command_seen() && last_log.elapsed() >= WAIT_LOG_PERIOD {
-            info!(tick = k, "waiting for command on {}", names::COMMAND);
-            last_log = Instant::now();
+        if !b.first_command_seen() {
+            io.log_waiting::<CommandMsg>(b);
         }
         b.step()?;
         let late = clock.wait_for(k + 1);
@@ -538,7 +509,6 @@ mod panda_loop {
         command_wait: Duration,
         io: Io,
         p: Policy,
-        last_log: Instant,
         end: Option<End>,
         /// The end was decided: the callback stops the arm to rest, then finishes the motion
         /// (a run never ends with the arm moving).
@@ -630,13 +600,9 @@ mod panda_loop {
             }
             if self.end.is_none() {
                 let waited = match self.p.clock() {
-                    ClockMode::Lockstep => lockstep_wait(
-                        self.ipc,
-                        self.stack,
-                        &mut self.io,
-                        &mut self.p,
-                        &mut self.last_log,
-                    ),
+                    ClockMode::Lockstep => {
+                        lockstep_wait(self.ipc, self.stack, &mut self.io, &mut self.p)
+                    }
                     ClockMode::Realtime => {
                         let until = entered + self.command_wait;
                         realtime_wait(&mut self.io, &mut self.p, until).map(|()| Wait::Go)
@@ -648,16 +614,8 @@ mod panda_loop {
                     Ok(Wait::Shutdown) => self.end = Some(End::Shutdown),
                     Err(e) => self.fail(e),
                 }
-                if self.p.clock() == ClockMode::Realtime
-                    && !self.p.first_command_seen()
-                    && self.last_log.elapsed() >= WAIT_LOG_PERIOD
-                {
-                    info!(
-                        tick = self.p.tick(),
-                        "waiting for command on {}",
-                        names::COMMAND
-                    );
-                    self.last_log = Instant::now();
+                if self.p.clock() == ClockMode::Realtime && !self.p.first_command_seen() {
+                    self.io.log_waiting::<CommandMsg>(&self.p);
                 }
             }
             self.p.decide()
@@ -827,7 +785,6 @@ mod panda_loop {
             command_wait: Duration::from_micros(u64::from(pc.command_wait_us)),
             io,
             p,
-            last_log: Instant::now(),
             end: None,
             winding_down: false,
             applied: BackendCommand::Idle,
