@@ -1077,20 +1077,9 @@ mod tests {
 
     /// A pending planner's status answering `tick`.
     fn planner_status(tick: u64) -> PlannerStatus {
-        PlannerStatus {
-            tick,
-            state: PlannerState::Pending as u32,
-            metaperiod_ticks: 100,
-            delay_ticks: 10,
-            reserved: 0,
-            goal_id: 1,
-            goal_q: [0.0; NJ],
-            t_f: 5.0,
-            replans: 0,
-            failures: 0,
-            next_slot_tick: NO_TICK,
-            last_error: Text::empty(),
-        }
+        unstuck_testkit::build::planner_status(tick)
+            .state(PlannerState::Pending)
+            .build()
     }
 
     #[test]
@@ -1384,6 +1373,15 @@ mod tests {
             b.offer_command(&velocity(k, 0.0)).expect("valid");
             b.step().expect("step");
         }
+        let e = b.pop_event().expect("recovery");
+        assert_eq!(e.event_kind(), Ok(BridgeEventKind::Resumed));
+        assert_eq!(e.tick, 52);
+        assert_eq!(b.state().robot_mode, RobotModeCode::Idle as u32);
+        b.offer_command(&velocity(52, 0.0)).expect("valid");
+        b.step().expect("step");
+        assert_eq!(b.state().robot_mode, RobotModeCode::Move as u32);
+        assert_eq!(b.report(false).reflexes, 1);
+    }
 
     #[test]
     fn a_session_continues_after_the_newest_tick_the_planner_saw_or_this_bridge_published() {
@@ -1443,14 +1441,5 @@ mod tests {
         // Without a planner to wait for, the first command is waited for first.
         let b = bridge(ClockMode::Lockstep, BridgeConfig::default());
         assert_eq!(b.lockstep_wait(), LockstepWait::FirstCommand);
-    }
-        let e = b.pop_event().expect("recovery");
-        assert_eq!(e.event_kind(), Ok(BridgeEventKind::Resumed));
-        assert_eq!(e.tick, 52);
-        assert_eq!(b.state().robot_mode, RobotModeCode::Idle as u32);
-        b.offer_command(&velocity(52, 0.0)).expect("valid");
-        b.step().expect("step");
-        assert_eq!(b.state().robot_mode, RobotModeCode::Move as u32);
-        assert_eq!(b.report(false).reflexes, 1);
     }
 }
