@@ -4,12 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
+use unstuck_bridge::{Backend, BackendCommand, BackendMode, SimBackend};
 use unstuck_dashboards::{render, FigureSet, RenderError, Series, FRICTION_FILE, SERIES_FILE};
 use unstuck_friction::{FrictionConfig, FrictionNode};
 use unstuck_model::{JointVec, Panda};
 use unstuck_msgs::{Mode, TrajectoryMsg, NJ};
-use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
-use unstuck_testkit::{build, state_msg};
+use unstuck_sim::{Sim, SimConfig};
+use unstuck_testkit::build;
 
 const TICKS: u64 = 2000;
 
@@ -47,10 +48,11 @@ fn run_dir(tag: &str) -> PathBuf {
 /// Drives the simulator for 2 s and saves the series (and friction statistics) into `dir`.
 fn record(dir: &Path) -> Series {
     let panda = Panda::from_embedded().unwrap();
-    let mut sim = Sim::new(panda.clone(), SimConfig::default()).unwrap();
+    let mut robot = SimBackend::new(Sim::new(panda.clone(), SimConfig::default()).unwrap());
     let mut node = FrictionNode::new(panda.clone(), FrictionConfig::default()).unwrap();
     let mut series = Series::with_panda(panda.clone(), TICKS as usize + 1);
-    let mut state = state_msg(&panda, sim.state());
+    // The bridge's own state message of each simulator state.
+    let mut state = robot.state().state_msg(0);
     let mut max_dq3: f64 = 0.0;
     for _ in 0..TICKS {
         series.on_state(&state);
@@ -67,9 +69,11 @@ fn record(dir: &Path) -> Series {
             let back = build::mode_event(1500).to(Mode::Trajectory);
             series.on_mode(&back.tau_ext_max(0.5).switches(2).build());
         }
-        let s = *sim.step(&Command::Velocity(JointVec::from(traj.dq_ref)));
-        assert_eq!(s.mode, RobotMode::Move, "tick {}: {:?}", s.tick, s.error);
-        state = state_msg(&panda, &s);
+        let s = *robot
+            .step(&BackendCommand::Velocity(JointVec::from(traj.dq_ref)))
+            .unwrap();
+        assert_eq!(s.mode, BackendMode::Move, "tick {}: {:?}", s.tick, s.error);
+        state = s.state_msg(s.tick);
         max_dq3 = max_dq3.max(s.dq[2].abs());
     }
     series.on_state(&state);

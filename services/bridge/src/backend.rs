@@ -18,8 +18,8 @@
 //!   whether to recover. [`BackendError`] is for the link to the robot failing, after which no
 //!   state can be had.
 
-use unstuck_model::{JointVec, Limits};
-use unstuck_msgs::Text;
+use unstuck_model::{JointVec, Limits, NJ};
+use unstuck_msgs::{RobotModeCode, StateMsg, Text};
 use unstuck_sim::{Command, RobotMode, Sim};
 
 /// What a backend can and cannot do.
@@ -92,6 +92,32 @@ impl BackendState {
     /// `dq_d`, `ddq_d`) is zero.
     pub fn at_rest(&self) -> bool {
         self.dq_d.amax() < 1e-9 && self.ddq_d.amax() < 1e-9
+    }
+
+    /// This reading as the state message of stack tick `tick`, as the bridge publishes it with
+    /// nothing of its own on it: lockstep, session 0, nothing missed, no command applied, no
+    /// safe stop ([`crate::Bridge`] stamps its own). With [`SimBackend`] it is the one mapping
+    /// of a simulator state to a state message: tests that drive the simulator without a
+    /// bridge take their states from here.
+    pub fn state_msg(&self, tick: u64) -> StateMsg {
+        let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
+        let mode = match self.mode {
+            BackendMode::Idle => RobotModeCode::Idle,
+            BackendMode::Move => RobotModeCode::Move,
+            BackendMode::Reflex => RobotModeCode::Reflex,
+        };
+        StateMsg {
+            q: a(&self.q),
+            dq: a(&self.dq),
+            tau_j: a(&self.tau_j),
+            tau_ext_hat: a(&self.tau_ext_hat),
+            q_d: a(&self.q_d),
+            dq_d: a(&self.dq_d),
+            tau_d: a(&self.tau_d),
+            gravity: a(&self.gravity),
+            robot_mode: mode as u32,
+            ..StateMsg::zeroed(tick)
+        }
     }
 }
 
@@ -275,5 +301,31 @@ mod tests {
         b.recover().expect("recover");
         assert_eq!(b.state().mode, BackendMode::Idle);
         assert!(b.state().error.is_none());
+    }
+
+    #[test]
+    fn a_simulator_state_maps_to_the_state_message_field_by_field() {
+        let sim =
+            Sim::new(Panda::from_embedded().expect("model"), SimConfig::default()).expect("sim");
+        let mut b = SimBackend::new(sim);
+        let reading = *b
+            .step(&BackendCommand::Velocity(JointVec::from_element(0.001)))
+            .expect("step");
+        let s = *b.sim().state();
+        let m = reading.state_msg(42);
+        m.validate().expect("valid");
+        assert_eq!((m.tick, m.time, m.session), (42, 0.042, 0));
+        assert_eq!(m.applied_command_tick, unstuck_msgs::NO_TICK);
+        let a = |v: JointVec| -> [f64; NJ] { v.into() };
+        assert_eq!((m.q, m.dq, m.tau_j), (a(s.q), a(s.dq), a(s.tau_j)));
+        assert_eq!((m.q_d, m.dq_d), (a(s.q_d), a(s.dq_d)));
+        assert_eq!(m.tau_ext_hat, a(s.tau_ext_hat));
+        assert_eq!(
+            m.tau_d,
+            a(s.tau_j_d),
+            "without gravity, as the robot reports it"
+        );
+        assert_eq!(m.gravity, a(b.sim().panda().gravity(&s.q)));
+        assert_eq!(m.mode(), Ok(unstuck_msgs::RobotModeCode::Move));
     }
 }

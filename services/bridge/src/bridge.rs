@@ -5,7 +5,7 @@
 use unstuck_model::{JointVec, LimitKind, Limits, Panda, NJ};
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, ClockMode, CommandKind, CommandMsg, MsgError, PlannerStatus,
-    RobotModeCode, RunReport, StateMsg, Text, NO_TICK, PROTOCOL_VERSION, TICK,
+    RobotModeCode, RunReport, StateMsg, Text, NO_TICK, TICK,
 };
 
 use crate::backend::{Backend, BackendCommand, BackendError, BackendMode, BackendState};
@@ -879,32 +879,23 @@ impl Policy {
         self.push_event(BridgeEventKind::SafeStop, why);
     }
 
+    /// The robot's reading as a state message ([`BackendState::state_msg`]) with this bridge's
+    /// clock, session, counts and safe stop on it.
     fn state_msg(&self, s: &BackendState, tick: u64, applied: u64) -> StateMsg {
-        let mode = match s.mode {
-            BackendMode::Reflex => RobotModeCode::Reflex,
-            _ if self.safe_stop.is_some() => RobotModeCode::SafeStop,
-            BackendMode::Move => RobotModeCode::Move,
-            BackendMode::Idle => RobotModeCode::Idle,
+        let m = s.state_msg(tick);
+        let robot_mode = if self.safe_stop.is_some() && s.mode != BackendMode::Reflex {
+            RobotModeCode::SafeStop as u32
+        } else {
+            m.robot_mode
         };
-        let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
         StateMsg {
-            protocol: PROTOCOL_VERSION,
             clock: self.clock as u32,
             session: self.session,
-            tick,
-            time: tick as f64 * TICK,
-            q: a(&s.q),
-            dq: a(&s.dq),
-            tau_j: a(&s.tau_j),
-            tau_ext_hat: a(&s.tau_ext_hat),
-            q_d: a(&s.q_d),
-            dq_d: a(&s.dq_d),
-            tau_d: a(&s.tau_d),
-            gravity: a(&s.gravity),
-            robot_mode: mode as u32,
+            robot_mode,
             missed_in_a_row: self.missed_in_a_row,
             missed_total: self.missed_total,
             applied_command_tick: applied,
+            ..m
         }
     }
 

@@ -6,9 +6,10 @@
 mod common;
 
 use common::run;
+use unstuck_bridge::BackendCommand;
 use unstuck_friction::{dispersion, Dispersion, FrictionConfig};
 use unstuck_model::JointVec;
-use unstuck_sim::{Command, SimConfig};
+use unstuck_sim::SimConfig;
 
 fn joint1_dispersion(seed: u64, stiction: bool, variation: bool) -> Dispersion {
     let mut sim = SimConfig {
@@ -22,7 +23,7 @@ fn joint1_dispersion(seed: u64, stiction: bool, variation: bool) -> Dispersion {
     let (_, node) = run(sim, config, 10_000, |t| {
         let mut v = JointVec::zeros();
         v[0] = 0.1 * (2.0 * std::f64::consts::PI * t / 2.0).sin();
-        Command::Velocity(v)
+        BackendCommand::Velocity(v)
     });
     let m = node.stats_msg();
     unstuck_friction::validate_stats(&m).expect("valid statistics");

@@ -2,10 +2,10 @@
 //! nothing: a counting global allocator watches 2 s of simulated states, a gap and bad states.
 //! Separate test binary, so the allocator only affects this test.
 
+use unstuck_bridge::{Backend, BackendCommand, SimBackend};
 use unstuck_friction::{FrictionConfig, FrictionNode};
 use unstuck_model::{JointVec, Panda};
-use unstuck_msgs::{RobotModeCode, StateMsg};
-use unstuck_sim::{Command, Sim, SimConfig};
+use unstuck_sim::{Sim, SimConfig};
 
 #[global_allocator]
 static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
@@ -15,25 +15,18 @@ use unstuck_bench::allocations as allocs;
 #[test]
 fn the_tick_path_does_not_allocate() {
     let panda = Panda::from_embedded().expect("model");
-    let mut sim = Sim::new(panda.clone(), SimConfig::default()).expect("sim");
-    let mut node =
-        Box::new(FrictionNode::new(panda.clone(), FrictionConfig::default()).expect("n"));
+    let mut robot = SimBackend::new(Sim::new(panda.clone(), SimConfig::default()).expect("sim"));
+    let mut node = Box::new(FrictionNode::new(panda, FrictionConfig::default()).expect("n"));
     // Precompute the states (the simulator and the message mapping are not under test).
     let mut states = Vec::with_capacity(2000);
     for k in 0..2000u64 {
         let mut v = JointVec::zeros();
         v[0] = 0.2 * (k as f64 * 1e-3 * 3.0).sin();
-        let s = *sim.step(&Command::Velocity(v));
-        let mut m = StateMsg::zeroed(s.tick);
-        m.q = s.q.into();
-        m.tau_ext_hat = s.tau_ext_hat.into();
-        m.tau_d = s.tau_j_d.into();
-        m.gravity = panda.gravity(&s.q).into();
-        m.robot_mode = RobotModeCode::Move as u32;
+        let s = robot.step(&BackendCommand::Velocity(v)).expect("step");
         if k == 1000 {
             continue; // a lost state: a gap
         }
-        states.push(m);
+        states.push(s.state_msg(s.tick));
     }
     let mut bad = states[10];
     bad.tau_d[0] = f64::NAN;

@@ -5,21 +5,22 @@
 mod common;
 
 use common::{away_from_zero, error_where, run};
+use unstuck_bridge::BackendCommand;
 use unstuck_friction::{FrictionConfig, TorqueFilter};
 use unstuck_model::JointVec;
 use unstuck_msgs::NJ;
-use unstuck_sim::{Command, SimConfig};
+use unstuck_sim::SimConfig;
 
 /// Every joint on A sin(2πt/T) through the velocity interface (A = 0.3 rad/s, 0.5 on the wrist;
 /// T = 1.6 … 2.8 s so the joints reverse at different times).
-fn sines(t: f64) -> Command {
+fn sines(t: f64) -> BackendCommand {
     let mut v = JointVec::zeros();
     for i in 0..NJ {
         let amp = if i >= 4 { 0.5 } else { 0.3 };
         let period = 1.6 + 0.2 * i as f64;
         v[i] = amp * (2.0 * std::f64::consts::PI * t / period).sin();
     }
-    Command::Velocity(v)
+    BackendCommand::Velocity(v)
 }
 
 fn check(label: &str, sim: SimConfig, config: FrictionConfig, rms_bound: f64, max_bound: f64) {

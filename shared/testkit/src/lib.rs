@@ -8,10 +8,6 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use unstuck_model::{JointVec, Panda};
-use unstuck_msgs::{RobotModeCode, StateMsg, NJ, PROTOCOL_VERSION};
-use unstuck_sim::{RobotMode, RobotState};
-
 /// Whole-test limit for anything that waits on a process.
 pub const LIMIT: Duration = Duration::from_secs(60);
 
@@ -94,26 +90,4 @@ pub fn terminate(child: &mut Child) -> ExitStatus {
         .expect("kill");
     assert!(ok.success(), "kill -TERM {}", child.id());
     wait_exit(child)
-}
-
-/// The state message the bridge publishes for a simulator state (as `services/bridge` maps it:
-/// `tau_d` = the simulator's `tau_j_d`, `gravity` = g(q) of the measured q).
-pub fn state_msg(panda: &Panda, s: &RobotState) -> StateMsg {
-    let a = |v: &JointVec| -> [f64; NJ] { (*v).into() };
-    let mut m = StateMsg::zeroed(s.tick);
-    m.protocol = PROTOCOL_VERSION;
-    m.q = a(&s.q);
-    m.dq = a(&s.dq);
-    m.tau_j = a(&s.tau_j);
-    m.tau_ext_hat = a(&s.tau_ext_hat);
-    m.q_d = a(&s.q_d);
-    m.dq_d = a(&s.dq_d);
-    m.tau_d = a(&s.tau_j_d);
-    m.gravity = a(&panda.gravity(&s.q));
-    m.robot_mode = match s.mode {
-        RobotMode::Idle => RobotModeCode::Idle,
-        RobotMode::Move => RobotModeCode::Move,
-        RobotMode::Reflex => RobotModeCode::Reflex,
-    } as u32;
-    m
 }

@@ -2,12 +2,11 @@
 
 #![allow(dead_code)]
 
+use unstuck_bridge::{Backend, BackendCommand, SimBackend};
 use unstuck_friction::{FrictionConfig, FrictionNode};
 use unstuck_model::Panda;
 use unstuck_msgs::FrictionMsg;
-use unstuck_sim::{Command, Sim, SimConfig, Truth};
-
-pub use unstuck_testkit::state_msg;
+use unstuck_sim::{Sim, SimConfig, Truth};
 
 /// One estimate with the simulator's truth at the estimate's tick.
 #[derive(Debug, Clone, Copy)]
@@ -18,30 +17,27 @@ pub struct Pair {
 
 /// Runs `ticks` ticks of `command(t)` through the sim and the node; returns every estimate with
 /// its truth, and the node.
+/// The states are the bridge's own of the simulator ([`unstuck_bridge::BackendState::state_msg`]).
 pub fn run(
     sim_config: SimConfig,
     config: FrictionConfig,
     ticks: u64,
-    mut command: impl FnMut(f64) -> Command,
+    mut command: impl FnMut(f64) -> BackendCommand,
 ) -> (Vec<Pair>, FrictionNode) {
     let panda = Panda::from_embedded().expect("model");
-    let mut sim = Sim::new(panda.clone(), sim_config).expect("sim");
-    let mut node = FrictionNode::new(panda.clone(), config).expect("node");
-    let mut truths: Vec<Truth> = vec![*sim.truth()];
+    let mut robot = SimBackend::new(Sim::new(panda.clone(), sim_config).expect("sim"));
+    let mut node = FrictionNode::new(panda, config).expect("node");
+    let mut truths: Vec<Truth> = Vec::new();
     let mut out = Vec::new();
-    let first = state_msg(&panda, sim.state());
-    if let Some(e) = node.on_state(&first).expect("valid state") {
-        out.push(Pair {
-            est: e,
-            truth: truths[e.tick as usize],
-        });
-    }
-    for k in 0..ticks {
-        let c = command(k as f64 * 1e-3);
-        let s = *sim.step(&c);
-        truths.push(*sim.truth());
-        let msg = state_msg(&panda, &s);
-        if let Some(e) = node.on_state(&msg).expect("valid state") {
+    for k in 0..=ticks {
+        if k > 0 {
+            robot
+                .step(&command((k - 1) as f64 * 1e-3))
+                .expect("the simulator steps");
+        }
+        truths.push(*robot.sim().truth());
+        let s = robot.state();
+        if let Some(e) = node.on_state(&s.state_msg(s.tick)).expect("valid state") {
             out.push(Pair {
                 est: e,
                 truth: truths[e.tick as usize],
