@@ -26,6 +26,8 @@ use unstuck_planner::{
 };
 use unstuck_trajectory::Plan;
 
+use crate::rng::SplitMix64;
+
 /// Shortest and longest `T_F` drawn (s).
 const TF_RANGE: (f64, f64) = (0.3, 6.0);
 /// Replans run untimed before the timed goals (at least this many, whole goals).
@@ -112,34 +114,6 @@ struct BenchReport {
     ratio_p50: f64,
     /// clarabel / default at the 99th percentile.
     ratio_p99: f64,
-}
-
-/// SplitMix64: a small, seeded, deterministic generator (no dependency needed), for the
-/// benches' draws and the soak's schedule.
-pub(crate) struct SplitMix64(pub(crate) u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[lo, hi)`.
-    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Joint positions uniform in the middle 80 % of every joint's range.
-    fn joints(&mut self, limits: &Limits) -> [f64; NJ] {
-        std::array::from_fn(|i| {
-            let (lo, hi) = (limits.q_min[i], limits.q_max[i]);
-            let (c, w) = (0.5 * (lo + hi), 0.4 * (hi - lo));
-            self.uniform(c - w, c + w)
-        })
-    }
 }
 
 /// Nearest-rank percentile of sorted samples (as the planner's `cargo bench`).

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use unstuck_runtime::realtime::{measure_floor, CpuSetting, Floor, DEFAULT_PRIORITY};
 
-use crate::run_cmd::{priority_in_log, LOOP_PROCESSES};
+use crate::launch::{priority_in_log, Role};
 use crate::scenario::EMBEDDED;
 
 /// The shipped scenario whose motion every case runs.
@@ -205,7 +205,7 @@ fn run_case(
         load.name(),
         if priority { "priority" } else { "no-priority" }
     ));
-    let mut cmd = crate::run_cmd::child_run(exe, scenario, "realtime", namespace, &run_dir);
+    let mut cmd = crate::launch::child_run(exe, scenario, "realtime", namespace, &run_dir);
     if !priority {
         cmd.arg("--no-realtime-priority");
     }
@@ -229,7 +229,7 @@ fn run_case(
     let s: RunSummary =
         serde_json::from_str(&text).with_context(|| format!("reading {}", summary.display()))?;
     let mut granted = Some(true);
-    for p in LOOP_PROCESSES {
+    for p in Role::LOOP {
         let log = std::fs::read_to_string(run_dir.join(format!("{p}.log"))).unwrap_or_default();
         match priority_in_log(&log) {
             Some(true) => {}
@@ -272,7 +272,7 @@ fn load_average() -> Option<f64> {
 pub fn run(args: &LoopBenchArgs) -> Result<()> {
     check(args)?;
     let exe = std::env::current_exe().context("locating the unstuck executable")?;
-    let dir = crate::run_cmd::out_dir(args.out.as_deref(), "bench-loop");
+    let dir = crate::launch::out_dir(args.out.as_deref(), "bench-loop");
     std::fs::create_dir_all(&dir).with_context(|| format!("--out {}", dir.display()))?;
     let scenario = dir.join("bench-loop.toml");
     std::fs::write(&scenario, scenario_text(args.duration)?)

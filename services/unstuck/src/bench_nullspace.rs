@@ -362,7 +362,7 @@ pub fn run(args: &NullspaceBenchArgs) -> Result<()> {
         .iter()
         .map(|n| Scenario::load(n, panda.limits()).with_context(|| format!("--scenario {n}")))
         .collect::<Result<Vec<_>>>()?;
-    let out = crate::run_cmd::out_dir(args.out.as_deref(), "bench-nullspace");
+    let out = crate::launch::out_dir(args.out.as_deref(), "bench-nullspace");
     let mut report = Report { scenarios: vec![] };
     for (k, s) in scenarios.iter().enumerate() {
         let mut cases = vec![];

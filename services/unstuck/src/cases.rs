@@ -1,5 +1,5 @@
 //! One case of a bench or an experiment: a scenario run as a real stack (`unstuck run` as a
-//! child process, [`crate::run_cmd::child_run`]) in a directory of its own, and what it wrote.
+//! child process, [`crate::launch::child_run`]) in a directory of its own, and what it wrote.
 
 use std::path::{Path, PathBuf};
 
@@ -28,7 +28,7 @@ pub fn run_case(
         .with_context(|| format!("writing {}", file.display()))?;
     let run_dir = dir.join("run");
     let exe = unstuck_exe()?;
-    let mut cmd = crate::run_cmd::child_run(&exe, &file, clock, namespace, &run_dir);
+    let mut cmd = crate::launch::child_run(&exe, &file, clock, namespace, &run_dir);
     if let Some(text) = config {
         let path = dir.join("config.toml");
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;

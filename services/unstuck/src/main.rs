@@ -4,18 +4,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-/// `println!` that ends the process quietly when stdout is closed (`unstuck model … | head`),
-/// instead of panicking on the broken pipe.
-macro_rules! out {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        if writeln!(std::io::stdout(), $($t)*).is_err() {
-            std::process::exit(0);
-        }
-    }};
-}
+// `out!`: println that ends quietly on a closed stdout.
+#[macro_use]
+extern crate unstuck;
 
-mod args;
+// The library's modules, as the commands' own (`crate::scenario`, …).
+use unstuck::{args, launch, pose, rng, scenario, summary};
+
 mod bench_cmd;
 mod bench_loop;
 mod bench_nullspace;
@@ -25,12 +20,8 @@ mod figures_cmd;
 mod goal_cmd;
 mod model_cmd;
 mod plan_cmd;
-mod pose;
 mod run_cmd;
-mod scenario;
-mod soak;
 mod status_cmd;
-mod summary;
 
 /// unstuck: fixed-time MPC with null-space motion for the Franka Emika Panda.
 #[derive(Debug, Parser)]

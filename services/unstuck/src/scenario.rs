@@ -23,8 +23,8 @@ use unstuck_runtime::ClockSetting;
 use unstuck_shaper::NullspaceProfile;
 use unstuck_sim::{Guide, Push, SimConfig};
 
+use crate::launch::Role;
 use crate::pose::GoalPose;
-use crate::run_cmd::PROCESSES;
 
 /// A fault the launcher injects at a stack time: SIGKILL a process (`kill`), optionally
 /// starting it again, or stall it (`stop`: SIGSTOP, then SIGCONT `stop_for` s of wall time
@@ -34,13 +34,13 @@ use crate::run_cmd::PROCESSES;
 pub struct Fault {
     /// Stack time (s) at which the fault starts.
     pub at: f64,
-    /// The process to kill (any of the stack's, [`PROCESSES`]).
+    /// The process to kill (any of the stack's, [`Role::STACK`]).
     #[serde(default)]
     pub kill: Option<String>,
     /// With `kill`: start it again this long after (s, stack time); never, when absent.
     #[serde(default)]
     pub restart_after: Option<f64>,
-    /// The process to stall (any of the stack's, [`PROCESSES`]).
+    /// The process to stall (any of the stack's, [`Role::STACK`]).
     #[serde(default)]
     pub stop: Option<String>,
     /// With `stop`: how long it stays stopped (s, wall time).
@@ -337,7 +337,6 @@ impl Scenario {
                 self.goal_tolerance_deg
             );
         }
-        let names = PROCESSES.join(", ");
         for (i, f) in self.faults.iter().enumerate() {
             let (field, name) = match (&f.kill, &f.stop) {
                 (Some(k), None) => ("kill", k),
@@ -346,8 +345,11 @@ impl Scenario {
                     "faults[{i}] needs exactly one of kill = \"<process>\" or stop = \"<process>\""
                 ),
             };
-            if !PROCESSES.contains(&name.as_str()) {
-                bail!("faults[{i}].{field} = {name:?} must be one of {names}");
+            if Role::of_stack(name).is_none() {
+                bail!(
+                    "faults[{i}].{field} = {name:?} must be one of {}",
+                    Role::stack_names()
+                );
             }
             match (f.stop.is_some(), f.stop_for, f.restart_after) {
                 (true, Some(d), None) if d > 0.0 && d <= 60.0 => {}

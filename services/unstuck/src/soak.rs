@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
 use unstuck_sim::Push;
 
-use crate::bench_cmd::SplitMix64;
+use crate::rng::SplitMix64;
 use crate::scenario::Fault;
 
 /// `[soak]`.

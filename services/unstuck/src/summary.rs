@@ -7,6 +7,8 @@ use unstuck_model::{JointVec, Panda, NJ};
 use unstuck_msgs::{Mode, ModeEvent, RunReport, StateMsg, TrajectoryMsg, NO_TICK, TICK};
 use unstuck_sim::Push;
 
+use crate::launch::{Lost, RunStatus};
+
 /// Velocity below which a joint counts as still for the stiction exposure (rad/s); the bridge
 /// counts with the same threshold.
 pub const STILL_VELOCITY: f64 = 0.01;
@@ -250,8 +252,9 @@ pub struct Summary {
     pub clock: String,
     pub namespace: String,
     /// `completed` (the goal was reached at T_F, see [`GoalCheck`]), or what happened instead:
-    /// `goal not reached`, `safe stopped`, `aborted: <process>`, or how the bridge ended.
-    pub status: String,
+    /// `goal not reached`, `safe stopped`, `aborted: <process>`, or how the bridge ended
+    /// ([`RunStatus`], written as its text).
+    pub status: RunStatus,
     /// The end effector against the goal at T_F, and the scenario's tolerance.
     pub goal_check: GoalCheck,
     pub final_q: [f64; NJ],
@@ -302,8 +305,9 @@ pub struct Summary {
     pub recording: Option<String>,
     /// The viewer the run was streamed to (`--connect`).
     pub viewer: Option<String>,
-    /// σ of the friction estimate (eq. 24) per joint near zero velocity (|q̇| < 0.02 rad/s) and
-    /// elsewhere (Nm; the paper's Fig. 8); null where a joint had too few samples.
+    /// σ of the friction estimate (eq. 24) per joint near zero velocity (the bins within the
+    /// run's `[friction] near_zero`, 0.02 rad/s by default) and elsewhere (Nm; the paper's
+    /// Fig. 8); null where a joint had too few samples.
     pub friction_sigma_near_zero_nm: Option<[Option<f64>; NJ]>,
     pub friction_sigma_elsewhere_nm: Option<[Option<f64>; NJ]>,
     /// A soak's goals and resources (`[soak]` scenarios only).
@@ -409,22 +413,19 @@ impl SoakReport {
 
     /// The soak's status: `completed` when every goal was reached, refused with a reason or
     /// interrupted by the operator.
-    pub fn status(&self) -> String {
+    pub fn status(&self) -> RunStatus {
         if self.not_reached == 0 {
-            "completed".into()
+            RunStatus::Completed
         } else {
-            let ids: Vec<String> = self
-                .goals
-                .iter()
-                .filter(|g| g.outcome.starts_with("not reached"))
-                .map(|g| g.id.to_string())
-                .collect();
-            format!(
-                "goals not reached: {} of {} (ids {})",
-                self.not_reached,
-                self.goals.len(),
-                ids.join(", ")
-            )
+            RunStatus::GoalsNotReached {
+                ids: self
+                    .goals
+                    .iter()
+                    .filter(|g| g.outcome.starts_with("not reached"))
+                    .map(|g| g.id)
+                    .collect(),
+                of: self.goals.len(),
+            }
         }
     }
 
@@ -490,21 +491,6 @@ fn pose_error(panda: &Panda, q: &[f64; NJ], goal: &[f64; NJ]) -> (f64, f64) {
     )
 }
 
-/// The status of a run the bridge ended normally: `completed` only when the goal was reached,
-/// else what explains it best — a process that was not running at the end, a safe stop, or
-/// simply the distance.
-fn verdict(check: &GoalCheck, lost: &[String], safe_stops: u64) -> String {
-    if check.reached {
-        "completed".into()
-    } else if let Some(p) = lost.first() {
-        format!("aborted: {p}")
-    } else if safe_stops > 0 {
-        "safe stopped".into()
-    } else {
-        "goal not reached".into()
-    }
-}
-
 /// The parts of a summary that are not in the run report.
 #[derive(Debug, Clone, Default)]
 pub struct RunContext {
@@ -515,16 +501,16 @@ pub struct RunContext {
     pub robot_ip: Option<String>,
     pub clock: String,
     pub namespace: String,
-    /// How the run ended as the launcher saw it (`completed`: the bridge finished normally;
-    /// [`Summary::new`] then checks the goal).
-    pub status: String,
+    /// How the run ended as the launcher saw it ([`RunStatus::Completed`]: the bridge finished
+    /// normally; [`Summary::new`] then judges the goal).
+    pub status: RunStatus,
     pub goal: [f64; NJ],
     /// The measured state the goal is judged at (tick, q), see [`GoalCheck`].
     pub state_at_tf: Option<(u64, [f64; NJ])>,
     /// The scenario's `goal_tolerance_mm`, `goal_tolerance_deg`.
     pub tolerance: (f64, f64),
     /// The stack's processes (the bridge aside) that were not running when the run ended.
-    pub lost: Vec<String>,
+    pub lost: Vec<Lost>,
     pub plan_misses: u64,
     pub mode_switches: u64,
     pub replans: u64,
@@ -559,11 +545,9 @@ impl Summary {
             tolerance_deg: ctx.tolerance.1,
             tick,
         };
-        let status = if ctx.status == "completed" {
-            verdict(&goal_check, &ctx.lost, report.safe_stops)
-        } else {
-            ctx.status
-        };
+        let status = ctx
+            .status
+            .judge(goal_check.reached, &ctx.lost, report.safe_stops);
         let exposure = std::array::from_fn(|i| {
             if report.window_ticks == 0 {
                 0.0
@@ -775,6 +759,7 @@ impl Summary {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::launch::Role;
 
     fn report() -> RunReport {
         RunReport {
@@ -928,7 +913,7 @@ mod tests {
             (r.reached, r.interrupted, r.not_reached, r.refused),
             (1, 1, 1, 1)
         );
-        assert_eq!(r.status(), "goals not reached: 1 of 4 (ids 3)");
+        assert_eq!(r.status().to_string(), "goals not reached: 1 of 4 (ids 3)");
         // Held, but the planner never gave up: missed all the same, and said with the hold.
         let r = SoakReport::new(&p, &o, &goals, &refused, &failures[1..], (1.0, 0.5), vec![]);
         let g2 = &r.goals[1].outcome;
@@ -976,44 +961,51 @@ mod tests {
         let r = report();
         let mut off = r.final_q;
         off[1] += 0.01; // ~1 cm from the goal
-        let ctx = |status: &str, state: [f64; NJ], lost: &[&str]| RunContext {
-            status: status.into(),
+        let ctx = |status: RunStatus, state: [f64; NJ], lost: &[Role]| RunContext {
+            status,
             goal: r.final_q,
             state_at_tf: Some((5000, state)),
             tolerance: (1.0, 0.5),
-            lost: lost.iter().map(|s| s.to_string()).collect(),
+            lost: lost
+                .iter()
+                .map(|&role| Lost {
+                    role,
+                    exit: "signal 9".into(),
+                })
+                .collect(),
             ..RunContext::default()
         };
-        let s = Summary::new(&p, &r, ctx("completed", r.final_q, &[]));
-        assert_eq!(s.status, "completed");
+        let completed = RunStatus::Completed;
+        let s = Summary::new(&p, &r, ctx(completed.clone(), r.final_q, &[]));
+        assert_eq!(s.status.to_string(), "completed");
         assert!(s.goal_check.reached && s.goal_check.tick == 5000);
         // Judged at T_F, not at the run's end: the final state is on the goal, T_F's is not.
-        let s = Summary::new(&p, &r, ctx("completed", off, &[]));
-        assert_eq!(s.status, "goal not reached");
+        let s = Summary::new(&p, &r, ctx(completed.clone(), off, &[]));
+        assert_eq!(s.status.to_string(), "goal not reached");
         assert!(s.goal_check.position_error_mm > 1.0 && s.final_position_error_mm < 1e-9);
-        let s = Summary::new(&p, &r, ctx("completed", off, &["planner (signal 9)"]));
-        assert_eq!(s.status, "aborted: planner (signal 9)");
+        let s = Summary::new(&p, &r, ctx(completed.clone(), off, &[Role::Planner]));
+        assert_eq!(s.status.to_string(), "aborted: planner (signal 9)");
         let mut stopped = r;
         stopped.safe_stops = 1;
-        let s = Summary::new(&p, &stopped, ctx("completed", off, &[]));
-        assert_eq!(s.status, "safe stopped");
+        let s = Summary::new(&p, &stopped, ctx(completed.clone(), off, &[]));
+        assert_eq!(s.status.to_string(), "safe stopped");
         // A reached goal after a safe stop and a restart is still a completed run.
-        let s = Summary::new(&p, &stopped, ctx("completed", r.final_q, &[]));
-        assert_eq!(s.status, "completed");
+        let s = Summary::new(&p, &stopped, ctx(completed.clone(), r.final_q, &[]));
+        assert_eq!(s.status, RunStatus::Completed);
         // How the bridge ended wins over the goal.
-        let s = Summary::new(&p, &r, ctx("interrupted", r.final_q, &[]));
-        assert_eq!(s.status, "interrupted");
+        let s = Summary::new(&p, &r, ctx(RunStatus::Interrupted, r.final_q, &[]));
+        assert_eq!(s.status.to_string(), "interrupted");
         // No state seen at T_F: the bridge's final state is judged.
         let s = Summary::new(
             &p,
             &r,
             RunContext {
                 state_at_tf: None,
-                ..ctx("completed", off, &[])
+                ..ctx(completed, off, &[])
             },
         );
         assert_eq!(
-            (s.status.as_str(), s.goal_check.tick),
+            (s.status.to_string().as_str(), s.goal_check.tick),
             ("completed", r.tick)
         );
     }

@@ -189,7 +189,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             ctx.jobs
         );
     }
-    let out = crate::run_cmd::out_dir(args.out.as_deref(), "experiment");
+    let out = crate::launch::out_dir(args.out.as_deref(), "experiment");
     check_writable(&out)?;
     let all = which.len() > 1;
     let report_file = out.join("report.md");
