@@ -1351,28 +1351,14 @@ mod tests {
         // Four bins, σ 1, 2, 4, 8 Nm: with the run's near_zero = 0.05 rad/s the middle two are
         // near zero (3 Nm) and the outer two elsewhere (4.5 Nm); the default 0.02 would put
         // every bin elsewhere.
-        let (rec, storage) = RecordingStreamBuilder::new("unstuck-test")
-            .memory()
-            .expect("memory stream");
-        let config = RecorderConfig {
-            near_zero: 0.05,
-            ..Default::default()
-        };
-        let mut r = Recorder::new(rec, Panda::from_embedded().unwrap(), config).unwrap();
-        let mut m = FrictionStatsMsg {
-            tick: 500,
-            bins: 4,
-            reserved: 0,
-            edges: [0.0; unstuck_msgs::MAX_VELOCITY_BINS + 1],
-            count: [[0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
-            mean: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
-            std: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; NJ],
-        };
-        m.edges[..5].copy_from_slice(&[-0.1, -0.04, 0.0, 0.04, 0.1]);
-        for j in 0..NJ {
-            m.count[j][..4].copy_from_slice(&[10; 4]);
-            m.std[j][..4].copy_from_slice(&[1.0, 2.0, 4.0, 8.0]);
+        let (mut r, storage) = recorder();
+        r.config.near_zero = 0.05;
+        let mut b =
+            unstuck_testkit::build::friction_stats(500).edges(&[-0.1, -0.04, 0.0, 0.04, 0.1]);
+        for (k, std) in [1.0, 2.0, 4.0, 8.0].into_iter().enumerate() {
+            b = b.bin(0, k, 10, 0.0, std);
         }
+        let m = b.build();
         assert_eq!(r.on_friction_stats(&m).unwrap(), Outcome::Logged);
         r.finish(Duration::from_secs(5)).unwrap();
         let names = [
