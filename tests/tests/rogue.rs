@@ -23,10 +23,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use unstuck_msgs::{
-    CommandMsg, GoalRequest, GoalStatus, ModeEvent, ModeRequest, PlanMsg, StateMsg, TrajectoryMsg,
-    HORIZON, NJ, NO_TICK, PROTOCOL_VERSION, TICK,
+    CommandMsg, GoalStatus, Mode, ModeEvent, ModeReason, ModeRequest, PlanMsg, StateMsg,
+    TrajectoryMsg, HORIZON, NJ, NO_TICK, PROTOCOL_VERSION, TICK,
 };
 use unstuck_runtime::{Ipc, Message, Publisher, Subscriber};
+use unstuck_testkit::build;
 
 /// One stack at a time: each starts six processes on a 2-core machine.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -350,11 +351,7 @@ fn assert_named_at_a_bounded_rate(e: &Ended, process: &str, what: &str) -> usize
 
 /// A state at `tick` with a consistent time.
 fn at_tick(base: &StateMsg, tick: u64) -> StateMsg {
-    StateMsg {
-        tick,
-        time: tick as f64 * TICK,
-        ..*base
-    }
+    build::from(*base).tick(tick).build()
 }
 
 /// Copies of `base`, each changed by one of `changes`.
@@ -402,13 +399,14 @@ fn bad_states(s: &StateMsg) -> Vec<StateMsg> {
             &|m| m.session ^= 1,
         ],
     );
-    // From the past: long gone, and the tick just before.
-    v.push(at_tick(s, 1));
-    v.push(at_tick(s, s.tick.saturating_sub(1)));
-    // From the far future.
-    v.push(at_tick(s, s.tick + FAR_AHEAD));
-    v.push(at_tick(s, TICK_RANGE_END));
+    v.extend(out_of_order(s.tick, |k| at_tick(s, k)));
     v
+}
+
+/// Copies stamped `at(k)` with the ticks no reader at `tick` may take: from the past (long gone,
+/// and the tick just before) and from the far future.
+fn out_of_order<T>(tick: u64, at: impl Fn(u64) -> T) -> [T; 4] {
+    [1, tick.saturating_sub(1), tick + FAR_AHEAD, TICK_RANGE_END].map(at)
 }
 
 #[test]
@@ -552,19 +550,7 @@ fn bad_trajectories(t: &TrajectoryMsg, tick: u64) -> Vec<TrajectoryMsg> {
             &|m| m.jacobian_rank = 9,
         ],
     );
-    v.push(TrajectoryMsg { tick: 1, ..*t });
-    v.push(TrajectoryMsg {
-        tick: tick.saturating_sub(1),
-        ..*t
-    });
-    v.push(TrajectoryMsg {
-        tick: tick + FAR_AHEAD,
-        ..*t
-    });
-    v.push(TrajectoryMsg {
-        tick: TICK_RANGE_END,
-        ..*t
-    });
+    v.extend(out_of_order(tick, |k| TrajectoryMsg { tick: k, ..*t }));
     v
 }
 
@@ -633,19 +619,7 @@ fn bad_commands(c: &CommandMsg, tick: u64) -> Vec<CommandMsg> {
             ..*c
         });
     }
-    v.push(CommandMsg { tick: 1, ..*c });
-    v.push(CommandMsg {
-        tick: tick.saturating_sub(1),
-        ..*c
-    });
-    v.push(CommandMsg {
-        tick: tick + FAR_AHEAD,
-        ..*c
-    });
-    v.push(CommandMsg {
-        tick: TICK_RANGE_END,
-        ..*c
-    });
+    v.extend(out_of_order(tick, |k| CommandMsg { tick: k, ..*c }));
     v
 }
 
@@ -662,7 +636,6 @@ fn garbage_commands_are_refused_by_the_bridge_and_the_motion_completes() {
     let n = e.summary["bad_commands"].as_u64().expect("bad_commands");
     let w = assert_named_at_a_bounded_rate(&e, "bridge", "command dropped: command.");
     assert!(n >= bad as u64, "{n} of {sent}\n{}", e.explain());
-    let log = e.log("bridge");
     // The bridge's BadInput events are paced as its warnings are.
     let events = e.summary["events"].to_string();
     let bad_inputs = events.matches("BadInput").count();
@@ -671,17 +644,13 @@ fn garbage_commands_are_refused_by_the_bridge_and_the_motion_completes() {
     eprintln!("command: {sent} sent; refused: bridge {n} ({w} warnings, {bad_inputs} BadInput events), recorder {r}");
 }
 
-/// A mode event of valid codes at `tick`.
+/// An operator's first mode event at `tick`, with the codes `mode` and `previous` (valid ones,
+/// or garbage).
 fn mode_event(tick: u64, mode: u32, previous: u32) -> ModeEvent {
-    ModeEvent {
-        tick,
-        mode,
-        previous,
-        reason: 1,
-        reserved: 0,
-        tau_ext_max: 0.0,
-        switches: 1,
-    }
+    build::mode_event(tick)
+        .reason(ModeReason::OperatorRequest)
+        .with(|m| (m.mode, m.previous) = (mode, previous))
+        .build()
 }
 
 #[test]
@@ -713,17 +682,10 @@ fn garbage_mode_events_and_requests_are_refused_and_the_motion_completes() {
     }
     sent += 1000;
     drop(p);
+    let request = build::mode_request(Mode::Admittance);
     let requests = [
-        ModeRequest {
-            id: 0,
-            mode: 1,
-            reserved: 0,
-        },
-        ModeRequest {
-            id: 3,
-            mode: 9,
-            reserved: 0,
-        },
+        request.id(0).build(),
+        request.id(3).with(|r| r.mode = 9).build(),
     ];
     let p = rogue.publisher::<ModeRequest>();
     let sent_requests = send_all(&p, &requests, &requests[1]);
@@ -762,12 +724,10 @@ fn garbage_goals_are_rejected_with_a_reason_and_the_motion_completes() {
     let stack = start("goal", "lockstep");
     let mut rogue = Rogue::join(&stack, 500);
     let now = rogue.tick() as f64 * TICK;
-    let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
-    let ok = GoalRequest {
-        id: 99,
-        q_f: q0,
-        t_f: now + 2.0,
-    };
+    let ok = build::goal_request(99)
+        .q_f(build::HOME)
+        .t_f(now + 2.0)
+        .build();
     let bad = each(
         &ok,
         &[
@@ -858,11 +818,10 @@ fn well_formed_impostors_on_every_topic_never_take_the_arm_outside_its_limits() 
     plans.send(&leap).expect("plan");
     // A goal elsewhere, accepted as the operator's would be: the run then truthfully misses
     // the scenario's goal.
-    let other = GoalRequest {
-        id: 4243,
-        q_f: [0.3, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0],
-        t_f: tick as f64 * TICK + 2.0,
-    };
+    let other = build::goal_request(4243)
+        .q_f([0.3, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0])
+        .t_f(tick as f64 * TICK + 2.0)
+        .build();
     let answer = client
         .request(&other, Duration::from_secs(10))
         .expect("request")
