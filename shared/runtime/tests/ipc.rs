@@ -3,8 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use unstuck_msgs::{GoalRequest, GoalResponse, GoalStatus, StateMsg, Text};
+use unstuck_msgs::{GoalStatus, StateMsg};
 use unstuck_runtime::Ipc;
+use unstuck_testkit::build;
 
 fn namespace(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
@@ -75,11 +76,7 @@ fn goal_request_response() {
     let handle = std::thread::spawn(move || {
         let cli = Ipc::new("cli", &ns2).expect("node");
         let client = cli.goal_client().expect("client");
-        let req = GoalRequest {
-            id: 42,
-            q_f: [0.0; 7],
-            t_f: 3.0,
-        };
+        let req = build::goal_request(42).q_f([0.0; 7]).t_f(3.0).build();
         client
             .request(&req, Duration::from_secs(5))
             .expect("request")
@@ -88,12 +85,10 @@ fn goal_request_response() {
     let mut served = 0;
     while served == 0 && Instant::now() < deadline {
         served = server
-            .serve(|r| GoalResponse {
-                id: r.id,
-                status: GoalStatus::Rejected as u32,
-                reserved: 0,
-                now: 0.0,
-                reason: Text::new("t_f = 3 s is not after now"),
+            .serve(|r| {
+                build::goal_response(r.id)
+                    .rejected("t_f = 3 s is not after now")
+                    .build()
             })
             .expect("serve");
         std::thread::sleep(Duration::from_millis(1));
@@ -115,15 +110,7 @@ fn a_publisher_that_starts_after_its_subscriber_reaches_it() {
     let p = a
         .publisher::<unstuck_msgs::FrictionStatsMsg>()
         .expect("publisher");
-    let m = unstuck_msgs::FrictionStatsMsg {
-        tick: 9,
-        bins: 1,
-        reserved: 0,
-        edges: [0.0; unstuck_msgs::MAX_VELOCITY_BINS + 1],
-        count: [[0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
-        mean: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
-        std: [[0.0; unstuck_msgs::MAX_VELOCITY_BINS]; 7],
-    };
+    let m = build::friction_stats(9).build();
     assert_eq!(
         p.send(&m).expect("send"),
         1,
