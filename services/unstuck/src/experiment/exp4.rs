@@ -16,6 +16,7 @@ use unstuck_dashboards::{Panel, Source, Style, Table};
 
 use super::{figure, fmt, per_joint, Case, Claim, Ctx, Outcome, COLORS};
 use crate::scenario::{Scenario, EMBEDDED};
+use unstuck_friction::FrictionConfig;
 use unstuck_model::Limits;
 use unstuck_sim::Push;
 
@@ -23,8 +24,6 @@ use unstuck_sim::Push;
 pub const JOINT: u32 = 3;
 /// The shipped lead-through scenario (a guiding operator), used when it ships.
 pub const LEADTHROUGH: &str = "exp4-leadthrough";
-/// |q̇| below this is "near zero velocity" (rad/s): the summary's and `unstuck-friction`'s.
-const NEAR_ZERO: f64 = 0.02;
 /// The supervisor for the lead-through: a person guiding the arm does not let go, so the
 /// admittance mode is held for the whole guide (the default 0.3 s exit dwell hands the arm back
 /// whenever the hand's force stays under the exit threshold, between strokes).
@@ -95,10 +94,22 @@ fn bins(run_dir: &Path) -> Result<Vec<(f64, f64, f64, f64)>> {
         .collect())
 }
 
-/// What one run says of joint 3's friction dispersion.
-fn dispersion(summary: &Value, bins: &[(f64, f64, f64, f64)]) -> Value {
+/// The run's `[friction] near_zero` (rad/s): |q̇| below it is "near zero velocity", for the
+/// summary's σ and the estimator's, read from the run's config file as the estimator reads it.
+fn near_zero(run_dir: &Path) -> Result<f64> {
+    let file = run_dir.join("config.toml");
+    let (_, friction) = unstuck_runtime::load_config::<FrictionConfig>(
+        Some(&file),
+        "friction",
+        FrictionConfig::validate,
+    )?;
+    Ok(friction.near_zero)
+}
+
+/// What one run says of joint 3's friction dispersion, `near_zero` its threshold (rad/s).
+fn dispersion(summary: &Value, bins: &[(f64, f64, f64, f64)], near_zero: f64) -> Value {
     let j = JOINT as usize - 1;
-    let near = |b: &(f64, f64, f64, f64)| b.0 >= -NEAR_ZERO - 1e-12 && b.1 <= NEAR_ZERO + 1e-12;
+    let near = |b: &(f64, f64, f64, f64)| b.0 >= -near_zero - 1e-12 && b.1 <= near_zero + 1e-12;
     let total: f64 = bins.iter().map(|b| b.2).sum();
     let near_count: f64 = bins.iter().filter(|b| near(b)).map(|b| b.2).sum();
     let (mut s, mut n) = (0.0, 0.0);
@@ -177,8 +188,8 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
     let d: Vec<Value> = ran
         .iter()
         .zip(&bins)
-        .map(|(r, b)| dispersion(&r.summary, b))
-        .collect();
+        .map(|(r, b)| Ok(dispersion(&r.summary, b, near_zero(&r.run_dir)?)))
+        .collect::<Result<_>>()?;
 
     // Fig. 8: σ per bin of every run side by side (a bin with fewer than 2 samples has none).
     let n = bins.iter().map(Vec::len).min().unwrap_or(0);
@@ -363,5 +374,29 @@ mod tests {
                 "a release between strokes"
             );
         }
+    }
+
+    #[test]
+    fn near_zero_is_the_runs_own() {
+        let dir = std::env::temp_dir().join(format!("unstuck-exp4-nz-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.toml"), "[friction]\nnear_zero = 0.05\n").unwrap();
+        assert_eq!(near_zero(&dir).unwrap(), 0.05);
+        // Bins ±0.04 rad/s wide: near zero within 0.05 rad/s, not within the default 0.02.
+        let bins = [
+            (-0.1, -0.04, 10.0, 1.0),
+            (-0.04, 0.04, 30.0, 2.0),
+            (0.04, 0.1, 10.0, 1.0),
+        ];
+        let share = |nz| dispersion(&Value::Null, &bins, nz)["near_zero_share"].as_f64();
+        assert_eq!(share(0.05), Some(0.6));
+        assert_eq!(share(FrictionConfig::default().near_zero), Some(0.0));
+        std::fs::write(dir.join("config.toml"), "[friction]\nnear_zero = 0.0\n").unwrap();
+        let e = near_zero(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("[friction] near_zero = 0 rad/s is outside"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
