@@ -28,15 +28,14 @@ fn reference(tick: u64) -> TrajectoryMsg {
     let dq_mpc: [f64; NJ] = std::array::from_fn(|i| fade * 0.15 * (w * 0.5 * t + i as f64).sin());
     let dq_ns: [f64; NJ] =
         std::array::from_fn(|i| fade * 0.05 * (w * 2.0 * t).sin() * (i as f64 - 3.0) / 3.0);
-    TrajectoryMsg {
-        goal_id: 1,
-        dq_mpc,
-        dq_ns,
-        dq_ref: std::array::from_fn(|i| dq_mpc[i] + dq_ns[i]),
-        jacobian_rank: 6,
-        nullspace_on: 1,
-        ..TrajectoryMsg::zeroed(tick)
-    }
+    build::trajectory(tick)
+        .goal_id(1)
+        .dq_mpc(dq_mpc)
+        .dq_ns(dq_ns)
+        .dq_ref(std::array::from_fn(|i| dq_mpc[i] + dq_ns[i]))
+        .jacobian_rank(6)
+        .nullspace_on(true)
+        .build()
 }
 
 fn run_dir(tag: &str) -> PathBuf {
