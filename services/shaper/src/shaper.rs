@@ -524,6 +524,7 @@ fn sine_window(period: f64, motion: f64) -> f64 {
 mod tests {
     use super::*;
     use unstuck_msgs::KNOTS;
+    use unstuck_testkit::build;
 
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
@@ -550,9 +551,7 @@ mod tests {
     }
 
     fn state(k: u64, q: &[f64; NJ]) -> StateMsg {
-        let mut s = StateMsg::zeroed(k);
-        s.q = *q;
-        s
+        build::state(k).q(*q).build()
     }
 
     /// A smooth plan from `q0` with a fixed jerk pattern, deployed at `deploy`, h = 40 ms.
@@ -575,17 +574,12 @@ mod tests {
     }
 
     fn msg(goal: u64, deploy: u64, next: u64, plan: Plan) -> PlanMsg {
-        PlanMsg {
-            session: 0,
-            goal_id: goal,
-            deploy_tick: deploy,
-            next_deploy_tick: next,
-            status: PlanStatus::Solved as u32,
-            closed_loop: 1,
-            solve_time_us: 1.0,
-            cost: 0.0,
-            plan,
-        }
+        build::plan(deploy)
+            .goal_id(goal)
+            .next_deploy_tick(next)
+            .solve_time_us(1.0)
+            .plan(plan)
+            .build()
     }
 
     #[test]
