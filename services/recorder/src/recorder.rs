@@ -959,6 +959,8 @@ mod tests {
     use nalgebra::{Rotation3, Vector3};
     use rerun::log::{Chunk, LogMsg};
     use rerun::RecordingStreamBuilder;
+    use unstuck_msgs::PlannerState;
+    use unstuck_testkit::build;
 
     use super::*;
 
@@ -1002,9 +1004,9 @@ mod tests {
     }
 
     fn state(k: u64) -> StateMsg {
-        let mut s = StateMsg::zeroed(k);
-        s.q = [0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.8];
-        s
+        build::state(k)
+            .q([0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.8])
+            .build()
     }
 
     #[test]
@@ -1154,25 +1156,18 @@ mod tests {
         for k in 0..3 {
             r.on_state(&state(k)).unwrap();
         }
-        let status = |tick: u64, st: u32| PlannerStatus {
-            tick,
-            state: st,
-            metaperiod_ticks: 100,
-            delay_ticks: 20,
-            reserved: 0,
-            goal_id: u64::from(st > 0),
-            goal_q: [0.0; NJ],
-            t_f: 5.0,
-            replans: 0,
-            failures: 0,
-            next_slot_tick: unstuck_msgs::NO_TICK,
-            last_error: unstuck_msgs::Text::new(""),
+        let status = |tick: u64, st: PlannerState| {
+            build::planner_status(tick)
+                .state(st)
+                .goal_id(u64::from(st != PlannerState::Idle))
+                .t_f(5.0)
+                .build()
         };
         // Idle and Pending (no tick yet) arrive after states 0..2; Active answers state 0.
         for st in [
-            status(unstuck_msgs::NO_TICK, 0),
-            status(unstuck_msgs::NO_TICK, 1),
-            status(0, 2),
+            status(unstuck_msgs::NO_TICK, PlannerState::Idle),
+            status(unstuck_msgs::NO_TICK, PlannerState::Pending),
+            status(0, PlannerState::Active),
         ] {
             assert_eq!(r.on_planner_status(&st).unwrap(), Outcome::Logged);
         }
@@ -1277,19 +1272,13 @@ mod tests {
     fn a_plan_every_tick_is_logged_and_drawn_once_per_plan_period() {
         let (mut r, storage) = recorder();
         let plan = |k: u64| {
-            let mut p = unstuck_msgs::Plan::hold(state(k).q, k as f64 * 1e-3);
-            p.seq = k + 1;
-            PlanMsg {
-                session: 0,
-                goal_id: 1,
-                deploy_tick: k,
-                next_deploy_tick: k + 1,
-                status: unstuck_msgs::PlanStatus::Solved as u32,
-                closed_loop: 1,
-                solve_time_us: 20.0,
-                cost: 1.0,
-                plan: p,
-            }
+            build::plan(k)
+                .hold(state(k).q)
+                .with(|m| m.plan.seq = k + 1)
+                .next_deploy_tick(k + 1)
+                .solve_time_us(20.0)
+                .cost(1.0)
+                .build()
         };
         // `[planner] metaperiod = 0.001`: a plan deployed at every tick, 100 ticks.
         for k in 1..=100 {
@@ -1309,15 +1298,7 @@ mod tests {
     #[test]
     fn refused_events_and_reports_are_counted() {
         let (mut r, _storage) = recorder();
-        let mut e = ModeEvent {
-            tick: 5,
-            mode: 1,
-            previous: 0,
-            reason: 0,
-            reserved: 0,
-            tau_ext_max: 10.0,
-            switches: 1,
-        };
+        let mut e = build::mode_event(5).tau_ext_max(10.0).build();
         assert_eq!(r.on_mode(&e).unwrap(), Outcome::Logged);
         assert!(
             matches!(r.on_mode(&e).unwrap(), Outcome::Refused(_)),
@@ -1326,19 +1307,11 @@ mod tests {
         e.tick = 6;
         e.mode = 9;
         assert!(matches!(r.on_mode(&e).unwrap(), Outcome::Refused(_)));
-        let ev = BridgeEvent {
-            tick: 1,
-            kind: 77,
-            reserved: 0,
-            count: 1,
-            detail: unstuck_msgs::Text::new(""),
-        };
+        let ev = build::bridge_event(1, BridgeEventKind::Started)
+            .with(|e| e.kind = 77)
+            .build();
         assert!(r.on_bridge_event(&ev).unwrap().is_err());
-        let mut t = TrajectoryMsg {
-            goal_id: 1,
-            jacobian_rank: 9,
-            ..TrajectoryMsg::zeroed(1)
-        };
+        let mut t = build::trajectory(1).goal_id(1).jacobian_rank(9).build();
         assert!(matches!(r.on_trajectory(&t).unwrap(), Outcome::Refused(_)));
         t.jacobian_rank = 6;
         assert_eq!(r.on_trajectory(&t).unwrap(), Outcome::Logged);
