@@ -240,30 +240,30 @@ impl Supervisor {
 mod tests {
     use super::*;
     use unstuck_msgs::{RobotModeCode, NO_TICK, TICK};
+    use unstuck_testkit::build;
 
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
     fn traj(k: u64, dq_ref: [f64; NJ]) -> TrajectoryMsg {
-        TrajectoryMsg {
-            goal_id: 1,
-            q_mpc: Q0,
-            dq_mpc: dq_ref,
-            dq_ref,
-            jacobian_rank: 6,
-            ..TrajectoryMsg::zeroed(k)
-        }
+        build::trajectory(k)
+            .goal_id(1)
+            .q_mpc(Q0)
+            .dq_mpc(dq_ref)
+            .dq_ref(dq_ref)
+            .jacobian_rank(6)
+            .build()
     }
 
     fn state(k: u64, tau_ext: [f64; NJ], applied: u64) -> StateMsg {
-        let mut s = StateMsg::zeroed(k);
-        s.q = Q0;
-        s.q_d = Q0;
-        s.tau_ext_hat = tau_ext;
-        s.dq = [0.1; NJ];
-        s.dq_d = [0.1; NJ];
-        s.robot_mode = RobotModeCode::Move as u32;
-        s.applied_command_tick = applied;
-        s
+        build::state(k)
+            .q(Q0)
+            .q_d(Q0)
+            .tau_ext_hat(tau_ext)
+            .dq([0.1; NJ])
+            .dq_d([0.1; NJ])
+            .mode(RobotModeCode::Move)
+            .applied_command_tick(applied)
+            .build()
     }
 
     fn sup() -> Supervisor {
@@ -337,12 +337,8 @@ mod tests {
             },
         )
         .expect("config");
-        s.request(&ModeRequest {
-            id: 1,
-            mode: Mode::Admittance as u32,
-            reserved: 0,
-        })
-        .expect("valid request");
+        s.request(&build::mode_request(Mode::Admittance).build())
+            .expect("valid request");
         let push = [0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         let mut st = state(0, push, NO_TICK);
         st.tau_d = push;
@@ -431,18 +427,15 @@ mod tests {
         t.dq_ref[0] = f64::INFINITY;
         assert!(matches!(s.step(&t), Err(StepError::Bad(_))));
         assert!(s
-            .request(&ModeRequest {
-                id: 0,
-                mode: 1,
-                reserved: 0
-            })
+            .request(&build::mode_request(Mode::Admittance).id(0).build())
             .is_err());
         assert!(s
-            .request(&ModeRequest {
-                id: 3,
-                mode: 9,
-                reserved: 0
-            })
+            .request(
+                &build::mode_request(Mode::Admittance)
+                    .id(3)
+                    .with(|r| r.mode = 9)
+                    .build()
+            )
             .is_err());
         assert_eq!(s.mode(), Mode::Trajectory);
         s.step(&traj(5, [0.0; NJ])).expect("answered");
