@@ -758,18 +758,26 @@ impl Announce {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unstuck_msgs::ModeReason;
+    use unstuck_testkit::build;
 
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
     const QF: [f64; NJ] = [0.3, -0.6, 0.0, -2.1, 0.0, 1.8, 0.3];
 
     fn at(tick: u64, q: [f64; NJ]) -> StateMsg {
-        let mut s = StateMsg::zeroed(tick);
-        s.q = q;
-        s
+        build::state(tick).q(q).build()
     }
 
     fn goal(id: u64, q_f: [f64; NJ], t_f: f64) -> GoalRequest {
-        GoalRequest { id, q_f, t_f }
+        build::goal_request(id).q_f(q_f).t_f(t_f).build()
+    }
+
+    /// An operator's switch at `tick` to `mode` from the other one.
+    fn ev(tick: u64, mode: Mode) -> ModeEvent {
+        build::mode_event(tick)
+            .to(mode)
+            .reason(ModeReason::OperatorRequest)
+            .build()
     }
 
     fn reject(n: &mut PlannerNode, g: GoalRequest) -> String {
@@ -874,14 +882,12 @@ mod tests {
     fn a_flood_of_mode_events_ahead_of_the_state_is_refused_beyond_the_queue() {
         let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
         n.on_state(&at(5, Q0)).unwrap();
-        let ev = |tick| ModeEvent {
-            tick,
-            mode: Mode::Trajectory as u32,
-            previous: Mode::Trajectory as u32,
-            reason: 1,
-            reserved: 0,
-            tau_ext_max: 0.0,
-            switches: 1,
+        let ev = |tick| {
+            build::mode_event(tick)
+                .mode(Mode::Trajectory)
+                .previous(Mode::Trajectory)
+                .reason(ModeReason::OperatorRequest)
+                .build()
         };
         let refused: Vec<String> = (0..1000)
             .filter_map(|k| n.on_mode(&ev(100 + k)).err())
@@ -908,15 +914,7 @@ mod tests {
         assert!(n.on_state(&at(5, Q0)).is_err(), "repeated tick");
         assert!(n.on_state(&at(3, Q0)).is_err(), "stale tick");
         assert_eq!(n.status(), before);
-        let mut ev = ModeEvent {
-            tick: 6,
-            mode: 9,
-            previous: 0,
-            reason: 0,
-            reserved: 0,
-            tau_ext_max: 0.0,
-            switches: 1,
-        };
+        let mut ev = build::mode_event(6).with(|m| m.mode = 9).build();
         assert!(n.on_mode(&ev).is_err());
         ev.mode = Mode::Admittance as u32;
         n.on_mode(&ev).unwrap();
@@ -933,15 +931,6 @@ mod tests {
     fn a_mode_event_applies_from_the_state_after_its_tick_whether_it_comes_before_or_after_it() {
         // The supervisor publishes the event of tick k while the planner may be answering state
         // k: both orders answer alike. Admittance at a replan slot, back to trajectory at 250.
-        let ev = |tick, mode: Mode| ModeEvent {
-            tick,
-            mode: mode as u32,
-            previous: 1 - mode as u32,
-            reason: 1,
-            reserved: 0,
-            tau_ext_max: 0.0,
-            switches: 1,
-        };
         let run = |event_first: bool| {
             let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
             n.on_goal(&goal(1, QF, 5.0));
@@ -981,15 +970,6 @@ mod tests {
         let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
         n.on_goal(&goal(1, QF, 0.5));
         n.on_state(&at(0, Q0)).unwrap();
-        let ev = |tick, mode: Mode| ModeEvent {
-            tick,
-            mode: mode as u32,
-            previous: 1 - mode as u32,
-            reason: 1,
-            reserved: 0,
-            tau_ext_max: 0.0,
-            switches: 1,
-        };
         n.on_mode(&ev(10, Mode::Admittance)).unwrap();
         for k in 1..=460 {
             n.on_state(&at(k, Q0)).unwrap();
@@ -1058,10 +1038,7 @@ mod tests {
     /// The state at tick `k` on the plan: q and q̇ of `p` at `k` ms.
     fn on_plan(k: u64, p: &Plan) -> StateMsg {
         let x = p.sample(k as f64 * TICK);
-        let mut s = StateMsg::zeroed(k);
-        s.q = x.q;
-        s.dq = x.dq;
-        s
+        build::state(k).q(x.q).dq(x.dq).build()
     }
 
     #[test]
@@ -1165,14 +1142,13 @@ mod tests {
 
     /// The shaper's reference while it follows plan `goal_id` to `q_f` at `t_f`.
     fn reference(tick: u64, goal_id: u64, q_f: [f64; NJ], t_f: f64) -> TrajectoryMsg {
-        TrajectoryMsg {
-            goal_id,
-            q_mpc: Q0,
-            jacobian_rank: 6,
-            goal_q: q_f,
-            goal_t_f: t_f,
-            ..TrajectoryMsg::zeroed(tick)
-        }
+        build::trajectory(tick)
+            .goal_id(goal_id)
+            .q_mpc(Q0)
+            .jacobian_rank(6)
+            .goal_q(q_f)
+            .goal_t_f(t_f)
+            .build()
     }
 
     #[test]
