@@ -116,8 +116,7 @@ struct Io {
     bad_input_events: RateLimited,
     /// When a start-up wait last said what it waits for.
     last_wait_log: Instant,
-    last_report: Instant,
-    last_report_tick: u64,
+    report_schedule: ReportSchedule,
     /// Realtime: when the current state was published (for the latency).
     published_at: Option<Instant>,
     last_refusal: Option<String>,
@@ -133,8 +132,7 @@ impl Io {
             statuses: ipc.intake()?,
             bad_input_events: RateLimited::default(),
             last_wait_log: Instant::now(),
-            last_report: Instant::now(),
-            last_report_tick: 0,
+            report_schedule: ReportSchedule::new(Instant::now()),
             published_at: None,
             last_refusal: None,
         })
@@ -271,10 +269,7 @@ impl Io {
             self.events.send(&e)?;
         }
         let k = b.tick();
-        if report_now
-            || k - self.last_report_tick >= REPORT_TICKS
-            || self.last_report.elapsed() >= Duration::from_secs(1)
-        {
+        if self.report_schedule.due(k, Instant::now(), report_now) {
             let r = b.report(false);
             debug!(
                 tick = k,
@@ -283,8 +278,6 @@ impl Io {
                 "run report"
             );
             self.reports.send(&r)?;
-            self.last_report = Instant::now();
-            self.last_report_tick = k;
         }
         Ok(())
     }
@@ -310,6 +303,37 @@ impl Io {
             "final run report"
         );
         Ok(())
+    }
+}
+
+/// When the bridge publishes a periodic run report: every [`REPORT_TICKS`] ticks, at least once a
+/// wall-clock second, and at once after a step that started a safe stop.
+#[derive(Debug, Clone, Copy)]
+struct ReportSchedule {
+    last_tick: u64,
+    last_at: Instant,
+}
+
+impl ReportSchedule {
+    /// The first report counts from tick 0 and `now`.
+    fn new(now: Instant) -> Self {
+        ReportSchedule {
+            last_tick: 0,
+            last_at: now,
+        }
+    }
+
+    /// After the step to `tick` at `now` (`safe_stop`: it started one): whether a report is
+    /// due; if so it counts as sent.
+    fn due(&mut self, tick: u64, now: Instant, safe_stop: bool) -> bool {
+        let due = safe_stop
+            || tick.saturating_sub(self.last_tick) >= REPORT_TICKS
+            || now.duration_since(self.last_at) >= Duration::from_secs(1);
+        if due {
+            self.last_tick = tick;
+            self.last_at = now;
+        }
+        due
     }
 }
 
@@ -910,5 +934,24 @@ mod panda_loop {
         };
         std::thread::sleep(LINGER);
         Ok(Session::Ended(outcome))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_report_every_1000_ticks_every_second_and_at_a_safe_stop() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let mut r = ReportSchedule::new(t0);
+        assert!(!r.due(1, ms(1), false));
+        assert!(r.due(2, ms(2), true), "a safe stop began");
+        assert!(!r.due(1001, ms(3), false));
+        assert!(r.due(1002, ms(4), false), "1000 ticks since the last");
+        assert!(!r.due(1500, ms(1003), false));
+        assert!(r.due(1501, ms(1004), false), "a second since the last");
+        assert!(!r.due(1502, ms(1005), false));
     }
 }
