@@ -212,12 +212,10 @@ impl RunStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unstuck_testkit::build;
 
     fn state(tick: u64, q: [f64; NJ], dq: [f64; NJ]) -> StateMsg {
-        let mut s = StateMsg::zeroed(tick);
-        s.q = q;
-        s.dq = dq;
-        s
+        build::state(tick).q(q).dq(dq).build()
     }
 
     #[test]

@@ -158,6 +158,7 @@ impl FrictionEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unstuck_testkit::build;
 
     /// A state on a known trajectory whose torques follow the model exactly plus a friction f:
     /// τ_d + g + τ_ext = M q̈ + C q̇ + g + f.
@@ -175,14 +176,14 @@ mod tests {
         }
         let tau = panda.inverse_dynamics(&q, &dq, &ddq) + friction;
         let g = panda.gravity(&q);
-        let mut s = StateMsg::zeroed(tick);
-        s.q = q.into();
-        s.gravity = g.into();
         // Split the applied torque between motor and external parts: only the sum matters.
         let ext = JointVec::from_element(0.25);
-        s.tau_ext_hat = ext.into();
-        s.tau_d = (tau - g - ext).into();
-        s
+        build::state(tick)
+            .q(q.into())
+            .gravity(g.into())
+            .tau_ext_hat(ext.into())
+            .tau_d((tau - g - ext).into())
+            .build()
     }
 
     #[test]

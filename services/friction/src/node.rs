@@ -201,6 +201,7 @@ impl FrictionNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unstuck_testkit::build;
 
     fn node() -> FrictionNode {
         let config = FrictionConfig {
@@ -213,10 +214,10 @@ mod tests {
     }
 
     fn state(tick: u64) -> StateMsg {
-        let mut s = StateMsg::zeroed(tick);
-        s.q = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
-        s.robot_mode = RobotModeCode::Move as u32;
-        s
+        build::state(tick)
+            .q(build::HOME)
+            .mode(RobotModeCode::Move)
+            .build()
     }
 
     #[test]
