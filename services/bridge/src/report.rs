@@ -105,27 +105,7 @@ impl RunStats {
         RunStats {
             limits,
             window,
-            r: RunReport {
-                tick: 0,
-                ticks: 0,
-                final_q: [0.0; NJ],
-                max_abs_dq: [0.0; NJ],
-                limit_violations: 0,
-                window_ticks: 0,
-                still_ticks: [0; NJ],
-                missed_commands: 0,
-                safe_stops: 0,
-                reflexes: 0,
-                bad_commands: 0,
-                rate_limited_commands: 0,
-                velocity_ticks: 0,
-                torque_ticks: 0,
-                latency_p50_us: 0.0,
-                latency_p99_us: 0.0,
-                latency_max_us: 0.0,
-                finished: 0,
-                reserved: 0,
-            },
+            r: RunReport::zeroed(0),
             latency: LatencyHistogram::new(),
         }
     }

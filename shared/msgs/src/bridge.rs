@@ -104,3 +104,31 @@ pub struct RunReport {
     /// Padding, zero.
     pub reserved: u32,
 }
+
+impl RunReport {
+    /// The report of tick `tick` of a run that has done nothing yet: every count and statistic
+    /// zero, not finished.
+    pub fn zeroed(tick: u64) -> Self {
+        RunReport {
+            tick,
+            ticks: 0,
+            final_q: [0.0; crate::NJ],
+            max_abs_dq: [0.0; crate::NJ],
+            limit_violations: 0,
+            window_ticks: 0,
+            still_ticks: [0; crate::NJ],
+            missed_commands: 0,
+            safe_stops: 0,
+            reflexes: 0,
+            bad_commands: 0,
+            rate_limited_commands: 0,
+            velocity_ticks: 0,
+            torque_ticks: 0,
+            latency_p50_us: 0.0,
+            latency_p99_us: 0.0,
+            latency_max_us: 0.0,
+            finished: 0,
+            reserved: 0,
+        }
+    }
+}
