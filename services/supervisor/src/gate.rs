@@ -406,6 +406,7 @@ mod tests {
     use super::*;
     use rand_core::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
+    use unstuck_testkit::build;
 
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
@@ -523,23 +524,25 @@ mod tests {
         }
 
         fn state(&mut self) -> StateMsg {
-            let mut s = StateMsg::zeroed(self.tick);
-            s.q = self.q;
-            s.q_d = self.q;
-            for i in 0..NJ {
+            let dq: [f64; NJ] = std::array::from_fn(|i| {
                 let n = (self.uniform() - 0.5) * 2.0 * self.noise;
-                s.dq[i] = self.dq_d[i] + n;
-            }
-            s.dq_d = self.dq_d;
-            s.tau_d = self.tau_d;
-            s.gravity = self.gravity;
-            s.robot_mode = if self.interface.is_some() {
-                RobotModeCode::Move as u32
+                self.dq_d[i] + n
+            });
+            let mode = if self.interface.is_some() {
+                RobotModeCode::Move
             } else {
-                RobotModeCode::Idle as u32
+                RobotModeCode::Idle
             };
-            s.applied_command_tick = self.applied;
-            s
+            build::state(self.tick)
+                .q(self.q)
+                .q_d(self.q)
+                .dq(dq)
+                .dq_d(self.dq_d)
+                .tau_d(self.tau_d)
+                .gravity(self.gravity)
+                .mode(mode)
+                .applied_command_tick(self.applied)
+                .build()
         }
 
         /// Applies `cmd`; panics naming the limit if the robot would refuse it.
@@ -764,19 +767,17 @@ mod tests {
     #[test]
     fn a_motion_starts_from_the_measured_velocity() {
         let mut g = gate();
-        let mut s = StateMsg::zeroed(10);
-        s.q = Q0;
-        s.q_d = Q0;
-        s.robot_mode = RobotModeCode::Move as u32;
-        s.dq = [0.3; NJ]; // moving in torque mode
-        s.dq_d = [0.3; NJ];
+        let at = build::state(10).q(Q0).q_d(Q0).mode(RobotModeCode::Move);
+        // Moving in torque mode.
+        let s = at.dq([0.3; NJ]).dq_d([0.3; NJ]).build();
         g.observe(&s);
         g.torque(&s, &[0.0; NJ], &JointMatrix::identity());
-        s.tick = 11;
-        s.time = 0.011;
-        s.applied_command_tick = 10;
-        s.dq = [0.31; NJ];
-        s.dq_d = [0.31; NJ];
+        let s = at
+            .tick(11)
+            .applied_command_tick(10)
+            .dq([0.31; NJ])
+            .dq_d([0.31; NJ])
+            .build();
         g.observe(&s);
         let (cmd, _) = g.velocity(&s, &[0.0; NJ]);
         for (i, v) in cmd.iter().enumerate() {
@@ -829,11 +830,12 @@ mod tests {
         tau_d[1] = push - damping * dq[1];
         let mut worst = f64::NEG_INFINITY;
         for k in 0..3000u64 {
-            let mut s = StateMsg::zeroed(k);
-            s.q = q.into();
-            s.dq = dq.into();
-            s.tau_d = tau_d.into();
-            s.tau_ext_hat[1] = push;
+            let s = build::state(k)
+                .q(q.into())
+                .dq(dq.into())
+                .tau_d(tau_d.into())
+                .with(|s| s.tau_ext_hat[1] = push)
+                .build();
             g.observe(&s);
             let request: [f64; NJ] = std::array::from_fn(|i| s.tau_ext_hat[i] - damping * s.dq[i]);
             let m = panda.mass_matrix(&q);
