@@ -388,18 +388,25 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
         .filter(|e| e.2.contains("automatic error recovery after the reflex"))
         .count();
     assert_eq!(recovered, robot_reflexes, "{events:#?}");
-    // A new session for each stall, wherever the stop caught the bridge.
+    // Each stall: a new session where the stop caught the bridge inside libfranka-rs (its wait
+    // or the callback), or, where it caught it between two calls, the robot's reflex refusing
+    // the next command in the same session (seen once in a loaded full test run).
     let interrupted = events
         .iter()
         .filter(|e| e.2.contains("link to the robot was interrupted"))
         .count();
     let away = events.iter().filter(|e| e.2.contains("was away")).count();
+    let in_session = events
+        .iter()
+        .filter(|e| e.0 == BridgeEventKind::Reflex && e.2.contains("the robot refused a command"))
+        .count();
     eprintln!(
-        "4 stalls: {} caught in libfranka-rs's wait, {away} in the callback; {} reflexes",
+        "4 stalls: {} caught in libfranka-rs's wait, {away} in the callback, {in_session} in the \
+         session; {} reflexes",
         interrupted - away,
         robot_reflexes
     );
-    assert!(interrupted >= 4, "{events:#?}");
+    assert!(interrupted + in_session >= 4, "{events:#?}");
     let mut sessions: Vec<u64> = seen.raw.iter().map(|r| r.0).collect();
     sessions.dedup();
     assert_eq!(sessions.len(), 1 + interrupted, "{events:#?}");
