@@ -9,12 +9,9 @@ use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, CommandMsg, RobotModeCode, RunReport, StateMsg, NJ,
 };
 use unstuck_runtime::Ipc;
+use unstuck_testkit::namespace;
 
 const WHOLE_TEST: Duration = Duration::from_secs(120);
-
-fn namespace(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
 
 fn write_config(ns: &str, body: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("unstuck-bridge-{ns}"));

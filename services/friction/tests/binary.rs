@@ -9,12 +9,9 @@ use std::time::{Duration, Instant};
 use unstuck_friction::validate_stats;
 use unstuck_msgs::{FrictionMsg, FrictionStatsMsg, RobotModeCode, StateMsg};
 use unstuck_runtime::Ipc;
-use unstuck_testkit::{build, terminate, wait_for_line, LIMIT};
+use unstuck_testkit::{build, namespace, terminate, wait_for_line, LIMIT};
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-friction");
-fn namespace(tag: &str) -> String {
-    format!("t{}{}", std::process::id(), tag)
-}
 
 /// Starts the binary in namespace `ns` and forwards its stderr lines to a channel.
 fn start(ns: &str) -> (Child, mpsc::Receiver<String>) {

@@ -13,7 +13,7 @@ const BIN: &str = env!("CARGO_BIN_EXE_unstuck-planner");
 
 #[test]
 fn answers_goals_before_any_state_and_stops_on_sigterm() {
-    let ns = format!("t{}bin", std::process::id());
+    let ns = unstuck_testkit::namespace("bin");
     let ipc = Ipc::new("tester", &ns).expect("node");
     let status = ipc.subscriber::<PlannerStatus>().expect("status");
     let child = Command::new(BIN)

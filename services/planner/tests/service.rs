@@ -77,7 +77,7 @@ impl Bridge {
 
 #[test]
 fn lockstep_replans_acks_keeps_previous_and_suspends() {
-    let ns = format!("t{}svc", std::process::id());
+    let ns = unstuck_testkit::namespace("svc");
     let stack = StackSection {
         namespace: ns.clone(),
         clock: ClockSetting::Lockstep,

@@ -14,7 +14,7 @@ fn planner_bin() -> std::path::PathBuf {
 
 #[test]
 fn nothing_running_is_exit_1() {
-    let ns = format!("t{}none", std::process::id());
+    let ns = unstuck_testkit::namespace("none");
     let out = Command::new(CLI)
         .args([
             "goal",
@@ -60,7 +60,7 @@ fn goal_and_status_with_a_planner() {
         eprintln!("skipped: {} not built", bin.display());
         return;
     }
-    let ns = format!("t{}gs", std::process::id());
+    let ns = unstuck_testkit::namespace("gs");
     let mut planner = Command::new(&bin)
         .args(["--namespace", &ns])
         .stderr(Stdio::null())

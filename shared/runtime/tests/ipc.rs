@@ -5,11 +5,7 @@ use std::time::{Duration, Instant};
 
 use unstuck_msgs::{GoalStatus, StateMsg};
 use unstuck_runtime::Ipc;
-use unstuck_testkit::build;
-
-fn namespace(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
+use unstuck_testkit::{build, namespace};
 
 #[test]
 fn publish_wake_and_drain() {

@@ -7,7 +7,7 @@ use unstuck_runtime::Ipc;
 
 #[test]
 fn sigterm_then_sigcont_is_still_a_shutdown_request() {
-    let ns = format!("t{}term", std::process::id());
+    let ns = unstuck_testkit::namespace("term");
     let ipc = Ipc::new("term", &ns).expect("node");
     assert!(!ipc.shutdown_requested(), "no signal yet");
     // The order pending signals are delivered in (lowest number first) when the launcher

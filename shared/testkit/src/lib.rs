@@ -8,6 +8,12 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+/// A namespace of this test process's own, `t<pid><tag>`: stacks of tests that run at the same
+/// time, in this binary or another, share nothing.
+pub fn namespace(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
 /// Whole-test limit for anything that waits on a process.
 pub const LIMIT: Duration = Duration::from_secs(60);
 

@@ -13,11 +13,7 @@ use rerun::log::{Chunk, LogMsg};
 pub const BIN: &str = env!("CARGO_BIN_EXE_unstuck-recorder");
 // Not every test file uses all of them.
 #[allow(unused_imports)]
-pub use unstuck_testkit::{drain_lines, wait_exit, wait_for_line};
-
-pub fn namespace(tag: &str) -> String {
-    format!("t{}{}", std::process::id(), tag)
-}
+pub use unstuck_testkit::{drain_lines, namespace, wait_exit, wait_for_line};
 
 pub fn temp_file(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("unstuck-recorder-{}", std::process::id()));
