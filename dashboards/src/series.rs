@@ -328,21 +328,20 @@ mod tests {
     use unstuck_testkit::build;
 
     fn state(tick: u64, q0: f64) -> StateMsg {
-        let mut s = StateMsg::zeroed(tick);
-        s.q = [q0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.7];
-        s
+        build::state(tick)
+            .q([q0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.7])
+            .build()
     }
 
     fn traj(tick: u64, v: f64) -> TrajectoryMsg {
-        TrajectoryMsg {
-            goal_id: 1,
-            dq_mpc: [v; NJ],
-            dq_ns: [2.0 * v; NJ],
-            dq_ref: [3.0 * v; NJ],
-            jacobian_rank: 6,
-            nullspace_on: 1,
-            ..TrajectoryMsg::zeroed(tick)
-        }
+        build::trajectory(tick)
+            .goal_id(1)
+            .dq_mpc([v; NJ])
+            .dq_ns([2.0 * v; NJ])
+            .dq_ref([3.0 * v; NJ])
+            .jacobian_rank(6)
+            .nullspace_on(true)
+            .build()
     }
 
     #[test]
