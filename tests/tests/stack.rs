@@ -70,6 +70,31 @@ fn lockstep_runs_are_identical() {
     );
 }
 
+/// The lead-through switches to admittance and back about 30 times: every resume replans from
+/// the state after the switch's tick in every run (the planner once took the switch at the
+/// state of its tick or the next, whichever the scheduler let it see first).
+#[test]
+fn lockstep_runs_with_interventions_are_identical() {
+    let (a, sa, da) = run("i1", &["--scenario", "exp4-leadthrough", "--no-record"]);
+    let (b, sb, db) = run("i2", &["--scenario", "exp4-leadthrough", "--no-record"]);
+    assert!(a.status.success(), "{}", explain(&a, &da));
+    assert!(b.status.success(), "{}", explain(&b, &db));
+    let (sa, sb) = (sa.expect("summary"), sb.expect("summary"));
+    assert!(sa["mode_switches"].as_u64().expect("switches") > 10);
+    assert_same_fields(
+        &sa,
+        &sb,
+        &[
+            "final_q",
+            "max_abs_dq",
+            "replans",
+            "mode_switches",
+            "events",
+            "friction_sigma_near_zero_nm",
+        ],
+    );
+}
+
 #[test]
 fn without_null_space_motion_joint_3_stands_still() {
     let (out, json, dir) = run("n", &["--scenario", "exp3-no-nullspace"]);
