@@ -9,7 +9,7 @@ use unstuck_msgs::{ClockMode, Mode, RobotModeCode, TrajectoryMsg, NJ};
 use unstuck_sim::{Push, Sim, SimConfig};
 use unstuck_supervisor::{Supervisor, SupervisorConfig};
 use unstuck_testkit::build;
-use unstuck_testkit::fuzz::SplitMix64;
+use unstuck_testkit::fuzz::{seeded, Draw, SplitMix64};
 
 fn hold(tick: u64) -> TrajectoryMsg {
     build::trajectory(tick).jacobian_rank(6).build()
@@ -146,7 +146,7 @@ fn pushed_fast_motion(q0: [f64; NJ], dir: [f64; NJ], peak: f64, push: Push) -> H
 /// q̇_max, up to 10.6 times it, behind torque commands the bridge refused.
 #[test]
 fn pushes_during_fast_motions_hand_over_to_admittance_within_the_velocity_limits() {
-    let mut rng = SplitMix64(7);
+    let mut rng = seeded(7);
     let (mut switched, mut fast_switches) = (0, 0);
     // HANDOVER_CASES=400 for a deeper search.
     let cases = std::env::var("HANDOVER_CASES")

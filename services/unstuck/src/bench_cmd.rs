@@ -26,7 +26,7 @@ use unstuck_planner::{
 };
 use unstuck_trajectory::Plan;
 
-use crate::rng::SplitMix64;
+use crate::rng::{seeded, Draw, SplitMix64};
 
 /// Shortest and longest `T_F` drawn (s).
 const TF_RANGE: (f64, f64) = (0.3, 6.0);
@@ -301,7 +301,7 @@ fn plan(args: &PlanBenchArgs) -> Result<()> {
             },
         )?,
     ];
-    let mut warm_rng = SplitMix64(args.seed ^ 0x7761_726d_7570);
+    let mut warm_rng = seeded(args.seed ^ 0x7761_726d_7570);
     run_goals(
         MAX_GOALS,
         &mut warm_rng,
@@ -311,7 +311,7 @@ fn plan(args: &PlanBenchArgs) -> Result<()> {
         false,
         Some(WARMUP_REPLANS),
     );
-    let mut rng = SplitMix64(args.seed);
+    let mut rng = seeded(args.seed);
     let t = run_goals(args.goals, &mut rng, &cfg, &limits, &mut sides, true, None);
     let [d, c] = &mut sides;
     let (d, c) = (d.report(), c.report());
@@ -406,7 +406,7 @@ mod tests {
         assert_eq!(percentile(&v, 0.5), 51.0);
         assert_eq!(percentile(&v, 0.99), 99.0);
         assert!(percentile(&[], 0.5).is_nan());
-        let (mut a, mut b) = (SplitMix64(7), SplitMix64(7));
+        let (mut a, mut b) = (seeded(7), seeded(7));
         let l = Limits::panda();
         assert_eq!(a.joints(&l), b.joints(&l));
         for q in a.joints(&l).iter().zip(l.q_min.iter().zip(&l.q_max)) {

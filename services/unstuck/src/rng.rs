@@ -1,33 +1,49 @@
-//! SplitMix64: a small, seeded, deterministic generator (no dependency needed), for the
+//! SplitMix64 (`rand_xoshiro`'s): a small, seeded, deterministic generator, for the
 //! benches' draws and the soak's schedule.
 
+use rand_core::{Rng, SeedableRng};
 use unstuck_model::{Limits, NJ};
 
-/// The generator; its state is the seed to start with.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(pub u64);
+pub use rand_xoshiro::SplitMix64;
 
-impl SplitMix64 {
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
+/// The generator seeded with `seed` (its first state).
+pub fn seeded(seed: u64) -> SplitMix64 {
+    SplitMix64::seed_from_u64(seed)
+}
 
+/// The draws of the benches and the soak's schedule.
+pub trait Draw {
     /// Uniform in `[lo, hi)`.
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64;
+
+    /// Joint positions uniform in the middle 80 % of every joint's range.
+    fn joints(&mut self, limits: &Limits) -> [f64; NJ];
+}
+
+impl Draw for SplitMix64 {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
-    /// Joint positions uniform in the middle 80 % of every joint's range.
-    pub fn joints(&mut self, limits: &Limits) -> [f64; NJ] {
+    fn joints(&mut self, limits: &Limits) -> [f64; NJ] {
         std::array::from_fn(|i| {
             let (lo, hi) = (limits.q_min[i], limits.q_max[i]);
             let (c, w) = (0.5 * (lo + hi), 0.4 * (hi - lo));
             self.uniform(c - w, c + w)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_generator_is_the_reference_splitmix64() {
+        // The reference implementation's first outputs from seed 0 (Vigna's splitmix64.c), so the
+        // benches and soak schedules drawn before the generator came from rand_xoshiro stay.
+        let mut g = seeded(0);
+        assert_eq!(g.next_u64(), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(g.next_u64(), 0x6E78_9E6A_A1B9_65F4);
     }
 }

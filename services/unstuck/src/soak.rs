@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use unstuck_model::{Limits, NJ};
 use unstuck_sim::Push;
 
-use crate::rng::SplitMix64;
+use crate::rng::{seeded, Draw};
 use crate::scenario::Fault;
 
 /// `[soak]`.
@@ -123,7 +123,7 @@ pub fn schedule(
     seed: u64,
     lockstep: bool,
 ) -> Schedule {
-    let mut rng = SplitMix64(seed ^ 0x5eed_50a4);
+    let mut rng = seeded(seed ^ 0x5eed_50a4);
     let mut s = Schedule {
         goals: vec![],
         pushes: vec![],

@@ -8,39 +8,43 @@
 use std::fmt::Debug;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+use rand_core::{Rng, SeedableRng};
 use toml::{Table, Value};
 
-/// SplitMix64: a small, seeded, deterministic generator.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(pub u64);
+/// SplitMix64 (`rand_xoshiro`'s): a small, seeded, deterministic generator.
+pub use rand_xoshiro::SplitMix64;
 
-impl SplitMix64 {
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
+/// The generator seeded with `seed` (its first state).
+pub fn seeded(seed: u64) -> SplitMix64 {
+    SplitMix64::seed_from_u64(seed)
+}
 
+/// The draws the property tests make.
+pub trait Draw {
     /// Uniform in `0..n` (`n > 0`).
-    pub fn below(&mut self, n: usize) -> usize {
+    fn below(&mut self, n: usize) -> usize;
+    /// Uniform in [0, 1).
+    fn unit(&mut self) -> f64;
+    /// True with probability `p`.
+    fn chance(&mut self, p: f64) -> bool;
+    /// One of `items`.
+    fn pick<'a, T>(&mut self, items: &'a [T]) -> &'a T;
+}
+
+impl Draw for SplitMix64 {
+    fn below(&mut self, n: usize) -> usize {
         (self.next_u64() % n.max(1) as u64) as usize
     }
 
-    /// Uniform in [0, 1).
-    pub fn unit(&mut self) -> f64 {
+    fn unit(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
-    /// True with probability `p`.
-    pub fn chance(&mut self, p: f64) -> bool {
+    fn chance(&mut self, p: f64) -> bool {
         self.unit() < p
     }
 
-    /// One of `items`.
-    pub fn pick<'a, T>(&mut self, items: &'a [T]) -> &'a T {
+    fn pick<'a, T>(&mut self, items: &'a [T]) -> &'a T {
         &items[self.below(items.len())]
     }
 }
@@ -274,7 +278,7 @@ pub fn check_parser<T: PartialEq + Debug>(
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
     let cases = env("UNSTUCK_FUZZ_CASES").map_or(cases, |n| n as usize);
     let seed = env("UNSTUCK_FUZZ_SEED").unwrap_or(seed);
-    let mut rng = SplitMix64(seed);
+    let mut rng = seeded(seed);
     let mut tally = Tally::default();
     // `UNSTUCK_FUZZ_SHOW=1`: print every refusal (what a user would read).
     let show = std::env::var_os("UNSTUCK_FUZZ_SHOW").is_some();
@@ -327,7 +331,7 @@ mod tests {
         let base = "a = 1.0\nb = [1, 2, 3]\n[c]\nd = \"x\"\n";
         let table: Table = toml::from_str(base).expect("base");
         let run = |seed| {
-            let mut rng = SplitMix64(seed);
+            let mut rng = seeded(seed);
             (0..50)
                 .map(|_| case(&mut rng, base, &table))
                 .collect::<Vec<_>>()
