@@ -16,7 +16,6 @@
 //! A well-formed message of *another session* is told apart: states, plans and commands of
 //! another bridge's session are refused while the session in force is alive (`SessionWatch`).
 
-use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -163,11 +162,18 @@ fn start(tag: &str, clock: &str) -> Stack {
         .arg(&dir)
         .arg("--summary")
         .arg(dir.join("summary.json"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+        // Files, not pipes: a run with hundreds of events prints more than a pipe holds, and
+        // the output is read only once the run has ended (a full pipe blocked the launcher).
+        .stdout(output(&dir, "stdout.txt"))
+        .stderr(output(&dir, "stderr.txt"))
         .spawn()
         .expect("unstuck run starts");
     Stack { child, dir, ns }
+}
+
+/// A file in the run directory for the launcher's standard output or error.
+fn output(dir: &std::path::Path, name: &str) -> Stdio {
+    Stdio::from(std::fs::File::create(dir.join(name)).expect("output file"))
 }
 
 /// The rogue process: a node of its own in the stack's namespace.
@@ -276,14 +282,8 @@ fn end(mut stack: Stack) -> Ended {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let mut stdout = String::new();
-    let mut stderr = String::new();
-    if let Some(mut o) = stack.child.stdout.take() {
-        let _ = o.read_to_string(&mut stdout);
-    }
-    if let Some(mut e) = stack.child.stderr.take() {
-        let _ = e.read_to_string(&mut stderr);
-    }
+    let stdout = std::fs::read_to_string(stack.dir.join("stdout.txt")).unwrap_or_default();
+    let stderr = std::fs::read_to_string(stack.dir.join("stderr.txt")).unwrap_or_default();
     let text = std::fs::read_to_string(stack.dir.join("summary.json")).unwrap_or_default();
     let summary = serde_json::from_str(&text).unwrap_or(Value::Null);
     let ended = Ended {
