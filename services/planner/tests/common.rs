@@ -82,6 +82,20 @@ impl Follower {
         self.active.is_some()
     }
 
+    /// What the planner is given of the simulator's state `s`: its positions, its velocities
+    /// once a plan is in force (zero before, the arm at rest), no acceleration.
+    pub fn measured(&self, s: &unstuck_sim::RobotState) -> JointState {
+        JointState {
+            q: s.q.into(),
+            dq: if self.following() {
+                s.dq.into()
+            } else {
+                [0.0; NJ]
+            },
+            ddq: [0.0; NJ],
+        }
+    }
+
     /// The velocity command for the step from `t` to `t + dt` (a pending plan due by `t` takes
     /// over first).
     pub fn command(&mut self, t: f64, dt: f64) -> JointVec {

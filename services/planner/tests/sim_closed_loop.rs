@@ -7,7 +7,7 @@ mod common;
 
 use common::Follower;
 use unstuck_model::{JointVec, Panda, NJ};
-use unstuck_planner::{InitialStateMode, JointState, Mpc, Planner, PlannerConfig};
+use unstuck_planner::{InitialStateMode, Mpc, Planner, PlannerConfig};
 use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
 
 const DT: f64 = 1e-3;
@@ -42,15 +42,7 @@ fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64
             "reflex at t = {t}: {:?}",
             s.error
         );
-        let measured = JointState {
-            q: s.q.into(),
-            dq: if follower.following() {
-                s.dq.into()
-            } else {
-                [0.0; NJ]
-            },
-            ddq: [0.0; NJ],
-        };
+        let measured = follower.measured(&s);
         if let Some(ev) = mpc.on_state(tick, t, &measured) {
             ev.result.expect("every replan solves");
             if let Some(p) = mpc.plan_in_force() {

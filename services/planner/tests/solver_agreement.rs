@@ -744,15 +744,7 @@ fn record(
         if s.mode == RobotMode::Reflex {
             break;
         }
-        let measured = JointState {
-            q: s.q.into(),
-            dq: if follower.following() {
-                s.dq.into()
-            } else {
-                [0.0; NJ]
-            },
-            ddq: [0.0; NJ],
-        };
+        let measured = follower.measured(&s);
         if let Some(ev) = mpc.on_state(tick, t, &measured) {
             let jerk = match ev.result {
                 Ok(_) => {
