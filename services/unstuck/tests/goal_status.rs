@@ -1,7 +1,7 @@
 //! `unstuck goal` and `unstuck status` against a namespace where nothing runs, and against the
 //! real `unstuck-planner` binary.
 
-use std::process::{Command, Stdio};
+use std::process::{Command, Output, Stdio};
 
 const CLI: &str = env!("CARGO_BIN_EXE_unstuck");
 
@@ -12,21 +12,18 @@ fn planner_bin() -> std::path::PathBuf {
     p
 }
 
+/// `unstuck goal --qf <qf> --tf <tf> --namespace <ns>`, run to its end.
+fn goal(qf: &str, tf: &str, ns: &str) -> Output {
+    Command::new(CLI)
+        .args(["goal", "--qf", qf, "--tf", tf, "--namespace", ns])
+        .output()
+        .expect("runs")
+}
+
 #[test]
 fn nothing_running_is_exit_1() {
     let ns = unstuck_testkit::namespace("none");
-    let out = Command::new(CLI)
-        .args([
-            "goal",
-            "--qf",
-            "0,0,0,-1,0,1,0",
-            "--tf",
-            "3",
-            "--namespace",
-            &ns,
-        ])
-        .output()
-        .expect("runs");
+    let out = goal("0,0,0,-1,0,1,0", "3", &ns);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
@@ -38,18 +35,7 @@ fn nothing_running_is_exit_1() {
         .output()
         .expect("runs");
     assert_eq!(out.status.code(), Some(1));
-    let out = Command::new(CLI)
-        .args([
-            "goal",
-            "--qf",
-            "0,0,0,1,0,1,0",
-            "--tf",
-            "3",
-            "--namespace",
-            &ns,
-        ])
-        .output()
-        .expect("runs");
+    let out = goal("0,0,0,1,0,1,0", "3", &ns);
     assert_eq!(out.status.code(), Some(2), "bad --qf");
 }
 
@@ -66,22 +52,8 @@ fn goal_and_status_with_a_planner() {
         .stderr(Stdio::null())
         .spawn()
         .expect("planner starts");
-    let goal = |tf: &str| {
-        Command::new(CLI)
-            .args([
-                "goal",
-                "--qf",
-                "0,0,0,-1,0,1,0",
-                "--tf",
-                tf,
-                "--namespace",
-                &ns,
-            ])
-            .output()
-            .expect("runs")
-    };
-    let ok = goal("3");
-    let rejected = goal("0.01");
+    let ok = goal("0,0,0,-1,0,1,0", "3", &ns);
+    let rejected = goal("0,0,0,-1,0,1,0", "0.01", &ns);
     let status = Command::new(CLI)
         .args(["status", "--namespace", &ns, "--json"])
         .output()
