@@ -5,10 +5,10 @@ mod common;
 
 use std::time::Duration;
 
-use common::{address, bump, start, RawClient};
+use common::{address, bump_motion, joint_velocity_motion, start, RawClient};
 use franka::robot::error::FrankaError;
 use franka::robot::robot_state::RobotState;
-use franka::{JointVelocities, MotionFinished, RealtimeConfig, Robot};
+use franka::{RealtimeConfig, Robot};
 use unstuck_fci::wire::{move_status, Error, MotionGeneratorMode, RobotCommandMsg, RobotMode};
 use unstuck_fci::Clock;
 
@@ -16,25 +16,9 @@ fn motion(
     robot: &mut Robot,
     duration: f64,
     a: f64,
-    mut record: impl FnMut(&RobotState),
+    record: impl FnMut(&RobotState),
 ) -> franka::FrankaResult<()> {
-    let mut t = 0.0;
-    robot.control_joint_velocities(
-        |state: &RobotState, dt: &Duration| {
-            t += dt.as_secs_f64();
-            record(state);
-            let w = bump(t, duration, a);
-            let out = JointVelocities::new([w, 0.0, -w, 0.0, w, 0.0, w]);
-            if t >= duration {
-                out.motion_finished()
-            } else {
-                out
-            }
-        },
-        None,
-        None,
-        None,
-    )
+    bump_motion(robot, duration, a, |w| [w, 0.0, -w, 0.0, w, 0.0, w], record)
 }
 
 #[test]
@@ -42,26 +26,15 @@ fn realtime_a_stalled_callback_is_a_communication_violation() {
     let _server = start(20, Clock::Realtime);
     let mut robot = Robot::new(&address(20), RealtimeConfig::Ignore, None).unwrap();
     let mut n = 0;
-    let err = robot
-        .control_joint_velocities(
-            |_s: &RobotState, _dt: &Duration| {
-                n += 1;
-                if n % 50 == 0 {
-                    std::thread::sleep(Duration::from_millis(60));
-                }
-                let out = JointVelocities::new([0.0; 7]);
-                // Bounded: a robot that never complains ends the motion (and fails below).
-                if n > 2000 {
-                    out.motion_finished()
-                } else {
-                    out
-                }
-            },
-            None,
-            None,
-            None,
-        )
-        .unwrap_err();
+    let err = joint_velocity_motion(&mut robot, |_s, _dt| {
+        n += 1;
+        if n % 50 == 0 {
+            std::thread::sleep(Duration::from_millis(60));
+        }
+        // Bounded: a robot that never complains ends the motion (and fails below).
+        ([0.0; 7], n > 2000)
+    })
+    .unwrap_err();
     let text = err.to_string();
     assert!(text.contains("CommunicationConstraintsViolation"), "{text}");
     let s = robot.read_once().unwrap();

@@ -7,33 +7,23 @@ use std::time::Duration;
 use franka::exception::FrankaException;
 use franka::robot::error::FrankaError;
 use franka::robot::robot_state::RobotState;
-use franka::{JointVelocities, MotionFinished, RealtimeConfig, Robot, MAX_CUTOFF_FREQUENCY};
+use franka::{JointVelocities, RealtimeConfig, Robot, MAX_CUTOFF_FREQUENCY};
 use unstuck_fci::Clock;
 
-use common::{address, bump, start};
+use common::{address, bump_motion, start};
 
 fn velocity_motion(
     robot: &mut Robot,
     duration: f64,
     a: f64,
 ) -> Result<Vec<RobotState>, FrankaException> {
-    let mut t = 0.0;
     let mut states = Vec::new();
-    robot.control_joint_velocities(
-        |state: &RobotState, dt: &Duration| {
-            t += dt.as_secs_f64();
-            states.push(state.clone());
-            let w = bump(t, duration, a);
-            let out = JointVelocities::new([0.0, 0.0, w, w, -w, 0.0, w]);
-            if t >= duration {
-                out.motion_finished()
-            } else {
-                out
-            }
-        },
-        None,
-        None,
-        None,
+    bump_motion(
+        robot,
+        duration,
+        a,
+        |w| [0.0, 0.0, w, w, -w, 0.0, w],
+        |state| states.push(state.clone()),
     )?;
     Ok(states)
 }

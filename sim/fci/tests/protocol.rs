@@ -149,13 +149,7 @@ fn move_statuses() {
 
     // A velocity jump: kReflexAborted, the flag in errors and reflex_reason.
     let id = start_velocity_motion(&mut c);
-    c.command(velocity([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], false));
-    let r = c.reply();
-    assert_eq!(
-        (r.command_id, r.status_byte()),
-        (id, move_status::REFLEX_ABORTED)
-    );
-    let s = c.state_until(|s| s.robot_mode == RobotMode::Reflex as u8);
+    let s = c.command_refused(id, velocity([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], false));
     let flag = Error::JointMotionGeneratorVelocityDiscontinuity as usize;
     assert!(
         s.errors[flag] && s.reflex_reason[flag],
@@ -216,16 +210,13 @@ fn move_statuses() {
     let s = c.state_until(|s| s.motion_generator_mode == MotionGeneratorMode::JointPosition as u8);
     let mut q = s.q_d;
     q[0] += 0.1;
-    c.command(RobotCommandMsg {
-        q_c: q,
-        ..Default::default()
-    });
-    let r = c.reply();
-    assert_eq!(
-        (r.command_id, r.status_byte()),
-        (id, move_status::REFLEX_ABORTED)
+    let s = c.command_refused(
+        id,
+        RobotCommandMsg {
+            q_c: q,
+            ..Default::default()
+        },
     );
-    let s = c.state_until(|s| s.robot_mode == RobotMode::Reflex as u8);
     assert!(s.errors[Error::JointPositionMotionGeneratorStartPoseInvalid as usize]);
     assert_eq!(c.request(&Request::AutomaticErrorRecovery).status_byte(), 0);
 }
@@ -282,16 +273,13 @@ fn position_and_torque_interfaces() {
     }
     let mut tau = tau0;
     tau[0] += 10.0;
-    c.command(RobotCommandMsg {
-        tau_J_d: tau,
-        ..Default::default()
-    });
-    let r = c.reply();
-    assert_eq!(
-        (r.command_id, r.status_byte()),
-        (id, move_status::REFLEX_ABORTED)
+    let s = c.command_refused(
+        id,
+        RobotCommandMsg {
+            tau_J_d: tau,
+            ..Default::default()
+        },
     );
-    let s = c.state_until(|s| s.robot_mode == RobotMode::Reflex as u8);
     assert!(
         s.errors[Error::ControllerTorqueDiscontinuity as usize],
         "{:?}",

@@ -3,6 +3,9 @@
 
 use std::time::Duration;
 
+use franka::robot::robot_state::RobotState;
+use franka::{FrankaResult, JointVelocities, MotionFinished, Robot};
+use unstuck_fci::wire::move_status;
 use unstuck_fci::{Clock, FciConfig, Server};
 
 /// Starts an emulator on 127.0.1.`n` (each test its own `n` in 1..=99).
@@ -42,6 +45,45 @@ pub fn bump(t: f64, duration: f64, a: f64) -> f64 {
     } else {
         a / 2.0 * (1.0 - (2.0 * std::f64::consts::PI * t / duration).cos())
     }
+}
+
+/// A joint-velocity motion through libfranka-rs: `f` gives each cycle's velocities from the
+/// state and the time since the last cycle, and whether they end the motion.
+pub fn joint_velocity_motion(
+    robot: &mut Robot,
+    mut f: impl FnMut(&RobotState, &Duration) -> ([f64; 7], bool),
+) -> FrankaResult<()> {
+    robot.control_joint_velocities(
+        |state: &RobotState, dt: &Duration| {
+            let (v, last) = f(state, dt);
+            let out = JointVelocities::new(v);
+            if last {
+                out.motion_finished()
+            } else {
+                out
+            }
+        },
+        None,
+        None,
+        None,
+    )
+}
+
+/// The [`bump`] of height `a` over `duration` s, as the velocities `joints(ω)`; `record` sees
+/// each state.
+pub fn bump_motion(
+    robot: &mut Robot,
+    duration: f64,
+    a: f64,
+    joints: impl Fn(f64) -> [f64; 7],
+    mut record: impl FnMut(&RobotState),
+) -> FrankaResult<()> {
+    let mut t = 0.0;
+    joint_velocity_motion(robot, |state, dt| {
+        t += dt.as_secs_f64();
+        record(state);
+        (joints(bump(t, duration, a)), t >= duration)
+    })
 }
 
 use std::io::{Read, Write};
@@ -155,6 +197,18 @@ impl RawClient {
     pub fn command(&mut self, mut c: RobotCommandMsg) {
         c.message_id = self.last_state.map(|s| s.message_id).unwrap_or(0);
         self.udp.send(&c.encode()).unwrap();
+    }
+
+    /// Sends a command the robot refuses: checks that the motion `id` ends in a reflex, and
+    /// returns the first state in Reflex mode.
+    pub fn command_refused(&mut self, id: u32, c: RobotCommandMsg) -> RobotStateMsg {
+        self.command(c);
+        let r = self.reply();
+        assert_eq!(
+            (r.command_id, r.status_byte()),
+            (id, move_status::REFLEX_ABORTED)
+        );
+        self.state_until(|s| s.robot_mode == unstuck_fci::wire::RobotMode::Reflex as u8)
     }
 
     /// A Move: joint velocity with the joint impedance controller (or `controller`,
