@@ -112,6 +112,40 @@ fn spawn_bridge(config: &Path) -> Child {
         .expect("start unstuck-bridge")
 }
 
+/// One test's emulator and bridge, set up in this order: the test's turn, its directory and
+/// namespace (`tag`), `unstuck-fci` on `address` with `clock`, the bridge's config (`clock`, and
+/// `bridge` and `panda` as in [`panda_body`]), the fake supervisor, the bridge started.
+struct Stack {
+    turn: std::sync::MutexGuard<'static, ()>,
+    dir: PathBuf,
+    ns: String,
+    fci: Killed,
+    fake: Fake,
+    bridge: Child,
+}
+
+fn emulator_and_bridge(tag: &str, address: &str, clock: &str, bridge: &str, panda: &str) -> Stack {
+    let turn = turn();
+    let (dir, ns) = place(tag);
+    let fci = emulator(&dir, address, clock);
+    let config = bridge_config(
+        &dir,
+        &ns,
+        "bridge",
+        &panda_body(clock, address, bridge, panda),
+    );
+    let fake = Fake::new(&ns);
+    let bridge = spawn_bridge(&config);
+    Stack {
+        turn,
+        dir,
+        ns,
+        fci,
+        fake,
+        bridge,
+    }
+}
+
 #[derive(Default)]
 struct Seen {
     /// Every state received, as (session, tick), before duplicates are dropped.
@@ -192,17 +226,19 @@ fn stderr(child: &mut Child) -> String {
 
 #[test]
 fn a_killed_bridge_leaves_the_robot_stopped_and_a_restarted_one_finishes_the_motion() {
-    let _turn = turn();
-    let (dir, ns) = place("kill");
     let address = "127.0.3.1";
-    let mut fci = emulator(&dir, address, "realtime");
-    // max_ticks 0: until killed.
-    let body = |max_ticks: u64| {
-        let bridge = format!("max_ticks = {max_ticks}\nauto_recover = true\nrecover_delay = 0.1\n");
-        panda_body("realtime", address, &bridge, "")
+    let bridge_lines = |max_ticks: u64| {
+        format!("max_ticks = {max_ticks}\nauto_recover = true\nrecover_delay = 0.1\n")
     };
-    let config = bridge_config(&dir, &ns, "bridge", &body(0));
-    let fake = Fake::new(&ns);
+    // First bridge: max_ticks 0, until killed.
+    let Stack {
+        turn: _turn,
+        dir,
+        ns,
+        mut fci,
+        fake,
+        bridge: mut first,
+    } = emulator_and_bridge("kill", address, "realtime", &bridge_lines(0), "");
 
     // One motion of joint 1, 0.3 rad from where it starts, by the same law in both bridges:
     // a P controller with a velocity cap and an acceleration limit (the bridge's rate
@@ -214,7 +250,6 @@ fn a_killed_bridge_leaves_the_robot_stopped_and_a_restarted_one_finishes_the_mot
         velocity(s.tick, [v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     };
     // First bridge: killed in the middle of the motion, at speed.
-    let mut first = spawn_bridge(&config);
     let mut seen = Seen::default();
     let code = fake.drive(
         &mut first,
@@ -244,7 +279,12 @@ fn a_killed_bridge_leaves_the_robot_stopped_and_a_restarted_one_finishes_the_mot
 
     // The robot outlives the bridge: a second bridge connects, finds it stopped in a reflex
     // (the commands stopped), recovers and finishes the motion.
-    let config2 = bridge_config(&dir, &ns, "bridge2", &body(4000));
+    let config2 = bridge_config(
+        &dir,
+        &ns,
+        "bridge2",
+        &panda_body("realtime", address, &bridge_lines(4000), ""),
+    );
     let mut second = spawn_bridge(&config2);
     let mut seen2 = Seen::default();
     let code = fake.drive(&mut second, &mut seen2, |s| Some(law(s, goal)), |_| false);
@@ -302,23 +342,21 @@ fn signal(pid: u32, signal: &str) {
 /// across sessions, and the run report covers the whole run, every session's reflex in it.
 #[test]
 fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_motion() {
-    let _turn = turn();
-    let (dir, ns) = place("stall");
     let address = "127.0.3.11";
-    let mut fci = emulator(&dir, address, "realtime");
-    let config = bridge_config(
-        &dir,
-        &ns,
-        "bridge",
-        &panda_body(
-            "realtime",
-            address,
-            "max_ticks = 8000\nauto_recover = true\nrecover_delay = 0.1\n",
-            "",
-        ),
+    let Stack {
+        turn: _turn,
+        dir,
+        mut fci,
+        fake,
+        mut bridge,
+        ..
+    } = emulator_and_bridge(
+        "stall",
+        address,
+        "realtime",
+        "max_ticks = 8000\nauto_recover = true\nrecover_delay = 0.1\n",
+        "",
     );
-    let fake = Fake::new(&ns);
-    let mut bridge = spawn_bridge(&config);
     let pid = bridge.id();
     let goal = std::cell::Cell::new(None::<f64>);
     let stalls = std::cell::Cell::new(0u32);
@@ -483,18 +521,15 @@ fn a_robot_that_is_not_there_and_a_lockstep_config_get_one_clear_line() {
 
 #[test]
 fn sigterm_stops_the_arm_and_ends_the_motion_cleanly() {
-    let _turn = turn();
-    let (dir, ns) = place("term");
     let address = "127.0.3.8";
-    let mut fci = emulator(&dir, address, "realtime");
-    let config = bridge_config(
-        &dir,
-        &ns,
-        "bridge",
-        &panda_body("realtime", address, "", ""),
-    );
-    let fake = Fake::new(&ns);
-    let mut bridge = spawn_bridge(&config);
+    let Stack {
+        turn: _turn,
+        dir,
+        mut fci,
+        fake,
+        mut bridge,
+        ..
+    } = emulator_and_bridge("term", address, "realtime", "", "");
     let mut seen = Seen::default();
     // Joint 1 up to 0.2 rad/s at 2 rad/s²; SIGTERM while it moves.
     let code = fake.drive(
@@ -595,25 +630,22 @@ fn a_robot_that_does_not_answer_or_speaks_another_version_is_one_clear_line() {
 
 #[test]
 fn a_velocity_jump_is_the_robots_reflex_and_the_bridge_recovers_and_moves_on() {
-    let _turn = turn();
-    let (dir, ns) = place("jump");
     let address = "127.0.3.7";
-    let mut fci = emulator(&dir, address, "lockstep");
     // Lockstep on both sides: deterministic; the bridge's limiter off, so the jump reaches the
     // robot.
-    let config = bridge_config(
-        &dir,
-        &ns,
-        "bridge",
-        &panda_body(
-            "lockstep",
-            address,
-            "max_ticks = 600\nlimit_rate = false\nauto_recover = true\nrecover_delay = 0.05\n",
-            "lockstep_robot = true\n",
-        ),
+    let Stack {
+        turn: _turn,
+        mut fci,
+        fake,
+        mut bridge,
+        ..
+    } = emulator_and_bridge(
+        "jump",
+        address,
+        "lockstep",
+        "max_ticks = 600\nlimit_rate = false\nauto_recover = true\nrecover_delay = 0.05\n",
+        "lockstep_robot = true\n",
     );
-    let fake = Fake::new(&ns);
-    let mut bridge = spawn_bridge(&config);
     let mut seen = Seen::default();
     let code = fake.drive(
         &mut bridge,
