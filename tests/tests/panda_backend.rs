@@ -116,12 +116,13 @@ fn spawn_bridge(config: &Path) -> Child {
 /// namespace (`tag`), `unstuck-fci` on `address` with `clock`, the bridge's config (`clock`, and
 /// `bridge` and `panda` as in [`panda_body`]), the fake supervisor, the bridge started.
 struct Stack {
-    turn: std::sync::MutexGuard<'static, ()>,
     dir: PathBuf,
     ns: String,
     fci: Killed,
     fake: Fake,
     bridge: Child,
+    /// Last: dropped after the emulator is killed.
+    turn: std::sync::MutexGuard<'static, ()>,
 }
 
 fn emulator_and_bridge(tag: &str, address: &str, clock: &str, bridge: &str, panda: &str) -> Stack {
@@ -137,12 +138,12 @@ fn emulator_and_bridge(tag: &str, address: &str, clock: &str, bridge: &str, pand
     let fake = Fake::new(&ns);
     let bridge = spawn_bridge(&config);
     Stack {
-        turn,
         dir,
         ns,
         fci,
         fake,
         bridge,
+        turn,
     }
 }
 
@@ -343,21 +344,14 @@ fn signal(pid: u32, signal: &str) {
 #[test]
 fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_motion() {
     let address = "127.0.3.11";
-    let Stack {
-        turn: _turn,
-        dir,
-        mut fci,
-        fake,
-        mut bridge,
-        ..
-    } = emulator_and_bridge(
+    let mut stack = emulator_and_bridge(
         "stall",
         address,
         "realtime",
         "max_ticks = 8000\nauto_recover = true\nrecover_delay = 0.1\n",
         "",
     );
-    let pid = bridge.id();
+    let pid = stack.bridge.id();
     let goal = std::cell::Cell::new(None::<f64>);
     let stalls = std::cell::Cell::new(0u32);
     let mut seen = Seen::default();
@@ -365,8 +359,8 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
     // all: each stall, its recovery and the robot's time count); a stall
     // whenever it moves faster than 0.1 rad/s, at least 300 ticks after the last one.
     let mut last_stall = 0u64;
-    let code = fake.drive(
-        &mut bridge,
+    let code = stack.fake.drive(
+        &mut stack.bridge,
         &mut seen,
         |s| {
             let g: f64 = goal.get().unwrap_or(s.q[0] + 0.6);
@@ -393,7 +387,7 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
             false
         },
     );
-    let err = stderr(&mut bridge);
+    let err = stderr(&mut stack.bridge);
     assert_eq!(code, Some(0), "{err}");
     assert_eq!(stalls.get(), 4, "the motion never got fast enough: {err}");
     assert!(!err.contains("panicked at"), "{err}");
@@ -402,7 +396,8 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
         .iter()
         .map(|e| (e.event_kind().expect("kind"), e.tick, e.detail.to_string()))
         .collect();
-    let fci_log = std::fs::read_to_string(dir.join(format!("fci-{address}.log"))).expect("log");
+    let fci_log =
+        std::fs::read_to_string(stack.dir.join(format!("fci-{address}.log"))).expect("log");
     let robot_reflexes = fci_log.matches("motion aborted by reflex").count();
     assert_eq!(
         fci_log
@@ -473,7 +468,7 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
         last.q[0],
         last.dq[0]
     );
-    stop(&mut fci);
+    stop(&mut stack.fci);
 }
 
 #[test]
@@ -522,18 +517,11 @@ fn a_robot_that_is_not_there_and_a_lockstep_config_get_one_clear_line() {
 #[test]
 fn sigterm_stops_the_arm_and_ends_the_motion_cleanly() {
     let address = "127.0.3.8";
-    let Stack {
-        turn: _turn,
-        dir,
-        mut fci,
-        fake,
-        mut bridge,
-        ..
-    } = emulator_and_bridge("term", address, "realtime", "", "");
+    let mut stack = emulator_and_bridge("term", address, "realtime", "", "");
     let mut seen = Seen::default();
     // Joint 1 up to 0.2 rad/s at 2 rad/s²; SIGTERM while it moves.
-    let code = fake.drive(
-        &mut bridge,
+    let code = stack.fake.drive(
+        &mut stack.bridge,
         &mut seen,
         |s| {
             let v = (s.dq_d[0] + 0.002).min(0.2);
@@ -541,15 +529,15 @@ fn sigterm_stops_the_arm_and_ends_the_motion_cleanly() {
         },
         |seen| seen.states.last().is_some_and(|s| s.dq[0] > 0.15),
     );
-    assert_eq!(code, None, "{}", stderr(&mut bridge));
-    let status = unstuck_testkit::terminate(&mut bridge);
-    let err = stderr(&mut bridge);
+    assert_eq!(code, None, "{}", stderr(&mut stack.bridge));
+    let status = unstuck_testkit::terminate(&mut stack.bridge);
+    let err = stderr(&mut stack.bridge);
     assert_eq!(status.code(), Some(0), "{err}");
     assert!(err.contains("shutdown requested"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    stop(&mut fci);
+    stop(&mut stack.fci);
     // The robot saw the motion end on a stop to rest, not on missing commands.
-    let log = std::fs::read_to_string(dir.join(format!("fci-{address}.log"))).expect("log");
+    let log = std::fs::read_to_string(stack.dir.join(format!("fci-{address}.log"))).expect("log");
     assert!(log.contains("motion finished"), "{log}");
     assert!(
         !log.contains("communication_constraints_violation"),
@@ -633,13 +621,7 @@ fn a_velocity_jump_is_the_robots_reflex_and_the_bridge_recovers_and_moves_on() {
     let address = "127.0.3.7";
     // Lockstep on both sides: deterministic; the bridge's limiter off, so the jump reaches the
     // robot.
-    let Stack {
-        turn: _turn,
-        mut fci,
-        fake,
-        mut bridge,
-        ..
-    } = emulator_and_bridge(
+    let mut stack = emulator_and_bridge(
         "jump",
         address,
         "lockstep",
@@ -647,8 +629,8 @@ fn a_velocity_jump_is_the_robots_reflex_and_the_bridge_recovers_and_moves_on() {
         "lockstep_robot = true\n",
     );
     let mut seen = Seen::default();
-    let code = fake.drive(
-        &mut bridge,
+    let code = stack.fake.drive(
+        &mut stack.bridge,
         &mut seen,
         |s| {
             // Gentle until tick 100, then a jump of 0.5 rad/s in one tick (q̈ = 500 rad/s²),
@@ -664,7 +646,7 @@ fn a_velocity_jump_is_the_robots_reflex_and_the_bridge_recovers_and_moves_on() {
         },
         |_| false,
     );
-    let err = stderr(&mut bridge);
+    let err = stderr(&mut stack.bridge);
     assert_eq!(code, Some(0), "{err}");
     let events: Vec<_> = seen
         .events
@@ -696,7 +678,7 @@ fn a_velocity_jump_is_the_robots_reflex_and_the_bridge_recovers_and_moves_on() {
         last.dq[0]
     );
     assert_eq!(seen.report.expect("report").reflexes, 1);
-    stop(&mut fci);
+    stop(&mut stack.fci);
 }
 
 /// `unstuck run --backend emulator --robot-ip ADDRESS --no-record ARGS`.
