@@ -83,8 +83,7 @@ impl std::fmt::Display for SolverKind {
 }
 
 /// The planner's settings: the library's ([`crate::Planner`], [`crate::Mpc`]) and the
-/// `unstuck-planner` process's `[planner]` section alike ([`crate::PlannerSection`] is this type),
-/// with one set of defaults, the ones in effect in runs. Every field has a default; unknown
+/// `unstuck-planner` process's `[planner]` section alike, with one set of defaults, the ones in effect in runs. Every field has a default; unknown
 /// fields are an error; see the crate README for each choice.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -14,6 +14,5 @@ pub use node::{Dropped, Output, PlannerNode};
 pub use planner::{JointState, PlanError, Planner, PlanningLimits, SolveInfo, MIN_STEP};
 pub use qp::SolverFailure;
 pub use schedule::{initial_state, Mpc, ReplanEvent, Schedule};
-pub use section::PlannerSection;
 
 const _: () = assert!(unstuck_model::NJ == unstuck_trajectory::NJ);

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use std::sync::atomic::AtomicBool;
 
-use unstuck_planner::{service, PlannerSection};
+use unstuck_planner::{service, PlannerConfig};
 use unstuck_runtime::ProcessArgs;
 
 /// The unstuck planner: shrinking-horizon fixed-time MPC (eqs. 5–14), replanning every
@@ -20,12 +20,7 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     static STOP: AtomicBool = AtomicBool::new(false);
-    match unstuck_runtime::start(
-        "planner",
-        "planner",
-        &args.process,
-        PlannerSection::validate,
-    ) {
+    match unstuck_runtime::start("planner", "planner", &args.process, PlannerConfig::validate) {
         Ok((ipc, stack, cfg)) => {
             unstuck_runtime::exit_code(service::run(&ipc, &stack, &cfg, &STOP))
         }

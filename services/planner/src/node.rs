@@ -16,10 +16,9 @@ use unstuck_msgs::{
 };
 use unstuck_trajectory::Plan;
 
-use crate::config::{ConfigError, GoalUpdate, InitialStateMode};
+use crate::config::{ConfigError, GoalUpdate, InitialStateMode, PlannerConfig};
 use crate::planner::{JointState, Planner};
 use crate::schedule::{Mpc, ReplanEvent};
-use crate::section::PlannerSection;
 use crate::service::{IDLE_PERIOD, RESEND_PERIOD};
 
 /// Mode events that arrived ahead of the state they take effect at.
@@ -60,7 +59,7 @@ pub struct Output {
 #[derive(Debug)]
 pub struct PlannerNode {
     mpc: Mpc,
-    cfg: PlannerSection,
+    cfg: PlannerConfig,
     lockstep: bool,
     goal: Option<Goal>,
     /// Idle, Pending, Active or Finishing; Suspended is reported from `suspended`.
@@ -99,14 +98,14 @@ fn deploy_tick(t: f64) -> u64 {
 
 impl PlannerNode {
     /// A node for the Panda's limits. `lockstep` follows `[stack] clock`.
-    pub fn new(cfg: PlannerSection, lockstep: bool) -> Result<Self, ConfigError> {
+    pub fn new(cfg: PlannerConfig, lockstep: bool) -> Result<Self, ConfigError> {
         Self::with_limits(&Limits::panda(), cfg, lockstep)
     }
 
     /// A node for given robot limits.
     pub fn with_limits(
         limits: &Limits,
-        cfg: PlannerSection,
+        cfg: PlannerConfig,
         lockstep: bool,
     ) -> Result<Self, ConfigError> {
         if let Err(range) = cfg.validate_with(limits) {
@@ -116,7 +115,7 @@ impl PlannerNode {
                 range,
             });
         }
-        let planner = Planner::new(limits, cfg.planner_config())?;
+        let planner = Planner::new(limits, cfg)?;
         let mut mpc = Mpc::new(planner);
         if cfg.goal_update == GoalUpdate::SelfMotion {
             // The embedded model is validated at build time (unstuck-model's tests); were it
@@ -155,7 +154,7 @@ impl PlannerNode {
     }
 
     /// The config.
-    pub fn config(&self) -> &PlannerSection {
+    pub fn config(&self) -> &PlannerConfig {
         &self.cfg
     }
 
@@ -790,7 +789,7 @@ mod tests {
 
     #[test]
     fn goals_are_checked_and_rejections_change_nothing() {
-        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), true).unwrap();
         assert_eq!(n.state(), PlannerState::Idle);
         assert_eq!(
             reject(&mut n, goal(0, QF, 2.0)),
@@ -866,7 +865,7 @@ mod tests {
 
     #[test]
     fn a_flood_of_bad_goals_is_answered_and_counted_and_logged_once_a_second() {
-        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), true).unwrap();
         n.on_state(&at(5, Q0)).unwrap();
         let mut bad = goal(1, QF, 4.0);
         bad.q_f[2] = f64::NAN;
@@ -880,7 +879,7 @@ mod tests {
 
     #[test]
     fn a_flood_of_mode_events_ahead_of_the_state_is_refused_beyond_the_queue() {
-        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), true).unwrap();
         n.on_state(&at(5, Q0)).unwrap();
         let ev = |tick| {
             build::mode_event(tick)
@@ -905,7 +904,7 @@ mod tests {
 
     #[test]
     fn bad_states_and_modes_are_dropped() {
-        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), true).unwrap();
         n.on_state(&at(5, Q0)).unwrap();
         let before = n.status();
         let mut bad = at(6, Q0);
@@ -932,7 +931,7 @@ mod tests {
         // The supervisor publishes the event of tick k while the planner may be answering state
         // k: both orders answer alike. Admittance at a replan slot, back to trajectory at 250.
         let run = |event_first: bool| {
-            let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+            let mut n = PlannerNode::new(PlannerConfig::default(), true).unwrap();
             n.on_goal(&goal(1, QF, 5.0));
             let mut answers = Vec::new();
             for k in 0..=400 {
@@ -967,7 +966,7 @@ mod tests {
 
     #[test]
     fn restart_too_close_to_tf_holds_and_reports() {
-        let mut n = PlannerNode::new(PlannerSection::default(), true).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), true).unwrap();
         n.on_goal(&goal(1, QF, 0.5));
         n.on_state(&at(0, Q0)).unwrap();
         n.on_mode(&ev(10, Mode::Admittance)).unwrap();
@@ -1027,11 +1026,11 @@ mod tests {
         assert!(!a.after_pass(true, at(5000)).first_state);
     }
 
-    fn every_tick() -> PlannerSection {
-        PlannerSection {
+    fn every_tick() -> PlannerConfig {
+        PlannerConfig {
             metaperiod: 0.001,
             delay: 0.001,
-            ..PlannerSection::default()
+            ..PlannerConfig::default()
         }
     }
 
@@ -1120,7 +1119,7 @@ mod tests {
 
     #[test]
     fn realtime_status_only_on_changes_and_slots() {
-        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), false).unwrap();
         assert!(
             n.on_state(&at(0, Q0)).unwrap().status.is_some(),
             "first state"
@@ -1154,7 +1153,7 @@ mod tests {
     #[test]
     fn a_restarted_planner_takes_the_goal_in_force_from_the_shaper() {
         // Started again at 1.5 s of a motion to QF at T_F = 4 s.
-        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), false).unwrap();
         assert!(
             !n.on_reference(&reference(1499, 7, QF, 4.0)).unwrap(),
             "no state yet: no time"
@@ -1187,7 +1186,7 @@ mod tests {
         assert_eq!(n.status().goal_id, 7);
 
         // Too close to T_F: left alone, and tried only once.
-        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), false).unwrap();
         let mut s = at(3990, Q0);
         s.time = 3.99;
         n.on_state(&s).unwrap();
@@ -1203,7 +1202,7 @@ mod tests {
 
     #[test]
     fn bad_references_are_counted_and_change_nothing() {
-        let mut n = PlannerNode::new(PlannerSection::default(), false).unwrap();
+        let mut n = PlannerNode::new(PlannerConfig::default(), false).unwrap();
         let mut s = at(1500, Q0);
         s.time = 1.5;
         n.on_state(&s).unwrap();

@@ -1,6 +1,6 @@
-//! [`PlannerSection`]: the `[planner]` section of the stack's config file, read by the
-//! `unstuck-planner` process. It is [`PlannerConfig`] itself (one type, one set of defaults);
-//! this module adds what the process checks beyond the solver's needs and its tick counts.
+//! The `[planner]` section of the stack's config file, read by the `unstuck-planner` process:
+//! [`PlannerConfig`] itself (one type, one set of defaults). This module adds what the process
+//! checks beyond the solver's needs and its tick counts.
 
 use unstuck_model::Limits;
 use unstuck_msgs::TICK;
@@ -11,9 +11,6 @@ use crate::config::PlannerConfig;
 /// `q̇_max − dq_margin` must keep at least a quarter of the datasheet limit.
 pub const MAX_MARGIN_FRACTION: f64 = 0.75;
 
-/// `[planner]`: the planner's config. Every field has a default; unknown fields are an error.
-pub type PlannerSection = PlannerConfig;
-
 /// Whether `x` is a whole number ≥ 1 of ticks.
 fn whole_ticks(x: f64) -> bool {
     let n = x / TICK;
@@ -21,12 +18,6 @@ fn whole_ticks(x: f64) -> bool {
 }
 
 impl PlannerConfig {
-    /// The library config: the section itself since the two are one type (the process's
-    /// node still asks for it by this name).
-    pub fn planner_config(&self) -> PlannerConfig {
-        *self
-    }
-
     /// Whether the planner replans on every state (`metaperiod` of one tick).
     pub fn every_tick(&self) -> bool {
         self.metaperiod_ticks() == 1
@@ -48,7 +39,7 @@ impl PlannerConfig {
         self.validate_with(&Limits::panda())
     }
 
-    /// [`PlannerSection::validate`] against given robot limits.
+    /// [`PlannerConfig::validate`] against given robot limits.
     pub fn validate_with(&self, limits: &Limits) -> Result<(), String> {
         if !(whole_ticks(self.metaperiod) && self.metaperiod <= 10.0) {
             return Err(format!(
@@ -94,23 +85,23 @@ mod tests {
 
     #[test]
     fn default_is_valid_and_round_trips() {
-        let d = PlannerSection::default();
+        let d = PlannerConfig::default();
         d.validate().expect("default valid");
         assert_eq!(d.delay_ticks(), 20);
         assert_eq!(d.metaperiod_ticks(), 100);
         let text = toml::to_string(&d).expect("toml");
-        let back: PlannerSection = toml::from_str(&text).expect("parses");
+        let back: PlannerConfig = toml::from_str(&text).expect("parses");
         assert_eq!(back, d);
-        let e = toml::from_str::<PlannerSection>("delai = 0.01").unwrap_err();
+        let e = toml::from_str::<PlannerConfig>("delai = 0.01").unwrap_err();
         assert!(e.to_string().contains("unknown field `delai`"), "{e}");
-        let p: PlannerSection = toml::from_str("initial_state = \"open\"").expect("open");
+        let p: PlannerConfig = toml::from_str("initial_state = \"open\"").expect("open");
         assert_eq!(p.initial_state, InitialStateMode::Open);
     }
 
     #[test]
     fn every_field_is_checked_by_name() {
-        let bad = |f: &dyn Fn(&mut PlannerSection), field: &str| {
-            let mut s = PlannerSection::default();
+        let bad = |f: &dyn Fn(&mut PlannerConfig), field: &str| {
+            let mut s = PlannerConfig::default();
             f(&mut s);
             let e = s.validate().unwrap_err();
             assert!(e.starts_with(field), "{field}: {e}");
@@ -139,27 +130,27 @@ mod tests {
 
     #[test]
     fn one_tick_metaperiod_with_one_tick_delay_is_accepted() {
-        let s = PlannerSection {
+        let s = PlannerConfig {
             metaperiod: 0.001,
             delay: 0.001,
-            ..PlannerSection::default()
+            ..PlannerConfig::default()
         };
         s.validate().expect("a replan on every state");
         assert!(s.every_tick());
         assert_eq!((s.metaperiod_ticks(), s.delay_ticks()), (1, 1));
-        assert_eq!(s.planner_config().delay, 0.001);
+        assert_eq!(s.delay, 0.001);
         // δ = metaperiod at any metaperiod; the library config keeps the real δ.
-        let s = PlannerSection {
+        let s = PlannerConfig {
             delay: 0.1,
-            ..PlannerSection::default()
+            ..PlannerConfig::default()
         };
         s.validate().expect("delay = metaperiod");
-        assert_eq!(s.planner_config().delay, 0.1);
+        assert_eq!(s.delay, 0.1);
         assert!(!s.every_tick());
-        let e = PlannerSection {
+        let e = PlannerConfig {
             metaperiod: 0.001,
             delay: 0.002,
-            ..PlannerSection::default()
+            ..PlannerConfig::default()
         }
         .validate()
         .unwrap_err();
@@ -172,7 +163,7 @@ mod tests {
     #[test]
     fn margin_that_leaves_almost_no_velocity_is_refused() {
         let lim = Limits::panda();
-        let mut s = PlannerSection::default();
+        let mut s = PlannerConfig::default();
         // Joint 1: q̇_max 2.175 → at most 1.63125 rad/s of margin.
         s.dq_margin[0] = 0.75 * lim.dq_max[0];
         s.validate().expect("exactly the bound is accepted");
@@ -195,16 +186,16 @@ mod tests {
         // path ([stack] and [planner], each validated): never a panic, a refusal names the
         // field or the line, and what is accepted reads back the same from its rendering.
         use unstuck_runtime::config::{parse_config, section_toml, StackSection};
-        let render = |(stack, c): &(StackSection, PlannerSection)| {
+        let render = |(stack, c): &(StackSection, PlannerConfig)| {
             format!(
                 "{}{}",
                 section_toml("stack", stack),
                 section_toml("planner", c)
             )
         };
-        let base = render(&(StackSection::default(), PlannerSection::default()));
+        let base = render(&(StackSection::default(), PlannerConfig::default()));
         let parse = |t: &str| {
-            parse_config::<PlannerSection>(t, "planner", PlannerSection::validate)
+            parse_config::<PlannerConfig>(t, "planner", PlannerConfig::validate)
                 .map_err(|e| e.to_string())
         };
         let tally = unstuck_testkit::fuzz::check_parser("[planner]", &base, 3, 3000, parse, render);

@@ -12,8 +12,8 @@ use anyhow::{Context, Result};
 use unstuck_msgs::{ModeEvent, PlanMsg, PlannerStatus, StateMsg, TrajectoryMsg};
 use unstuck_runtime::{ClockSetting, Ipc, Message, StackSection};
 
+use crate::config::PlannerConfig;
 use crate::node::{Announce, Dropped, PlannerNode};
-use crate::section::PlannerSection;
 
 /// Longest wait on `state` before goal requests are checked again.
 pub const POLL: Duration = Duration::from_millis(20);
@@ -26,7 +26,7 @@ pub const RESEND_PERIOD: Duration = Duration::from_millis(50);
 
 /// Runs the planner until SIGINT/SIGTERM or until `stop` is set. Errors are the shared-memory
 /// layer's (a port that cannot be created or a send that fails).
-pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerSection, stop: &AtomicBool) -> Result<()> {
+pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerConfig, stop: &AtomicBool) -> Result<()> {
     let lockstep = stack.clock == ClockSetting::Lockstep;
     let mut node = PlannerNode::new(*cfg, lockstep).context("planner config")?;
     let mut states = ipc.intake::<StateMsg>()?;

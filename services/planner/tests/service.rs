@@ -15,7 +15,7 @@ use unstuck_msgs::{
     GoalStatus, Mode, ModeEvent, ModeReason, PlanMsg, PlanStatus, PlannerState, PlannerStatus,
     StateMsg, NJ, NO_TICK, TICK,
 };
-use unstuck_planner::{service, PlannerSection};
+use unstuck_planner::{service, PlannerConfig};
 use unstuck_runtime::{ClockSetting, Ipc, StackSection};
 use unstuck_testkit::build;
 use unstuck_trajectory::Plan;
@@ -83,7 +83,7 @@ fn lockstep_replans_acks_keeps_previous_and_suspends() {
         clock: ClockSetting::Lockstep,
         ..Default::default()
     };
-    let cfg = PlannerSection::default();
+    let cfg = PlannerConfig::default();
     let (delay_ticks, mp_ticks) = (cfg.delay_ticks() as u64, cfg.metaperiod_ticks() as u64);
 
     // The bridge's ports exist before the planner starts, so its first status reaches them.
