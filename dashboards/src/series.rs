@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use unstuck_model::{euler_zyx, JointVec, Panda};
+use unstuck_model::{euler_zyx, ArmModel, JointVec};
 use unstuck_msgs::{
     FrictionStatsMsg, Mode, ModeEvent, StateMsg, TickOrder, TrajectoryMsg, MAX_VELOCITY_BINS, NJ,
 };
@@ -79,7 +79,7 @@ pub struct SavedFiles {
 /// so recording costs one row copy per tick.
 #[derive(Debug)]
 pub struct Series {
-    panda: Panda,
+    panda: ArmModel,
     rows: Vec<Row>,
     order: TickOrder,
     /// (tick at which it takes effect, mode), in arrival order.
@@ -94,12 +94,12 @@ pub struct Series {
 impl Series {
     /// An empty series with the vendored Panda model; room for `capacity` ticks before growing.
     pub fn new(capacity: usize) -> Result<Self, SeriesError> {
-        let panda = Panda::from_embedded().map_err(|e| SeriesError::Model(e.to_string()))?;
+        let panda = ArmModel::panda().map_err(|e| SeriesError::Model(e.to_string()))?;
         Ok(Self::with_panda(panda, capacity))
     }
 
     /// An empty series computing the end-effector pose with `panda` (e.g. with a tool set).
-    pub fn with_panda(panda: Panda, capacity: usize) -> Self {
+    pub fn with_panda(panda: ArmModel, capacity: usize) -> Self {
         Series {
             panda,
             rows: Vec::with_capacity(capacity),
@@ -346,7 +346,7 @@ mod tests {
 
     #[test]
     fn trajectories_join_their_state_tick_and_bad_input_is_counted() {
-        let mut s = Series::with_panda(Panda::from_embedded().unwrap(), 8);
+        let mut s = Series::with_panda(ArmModel::panda().unwrap(), 8);
         s.on_state(&state(0, 0.0));
         s.on_trajectory(&traj(0, 0.1));
         s.on_state(&state(1, 0.0));
@@ -373,7 +373,7 @@ mod tests {
 
     #[test]
     fn trajectories_find_their_state_whatever_the_order_of_reading() {
-        let mut s = Series::with_panda(Panda::from_embedded().unwrap(), 8);
+        let mut s = Series::with_panda(ArmModel::panda().unwrap(), 8);
         s.on_state(&state(0, 0.0));
         // The observer drained state 0, then finds the trajectories of ticks 0..=3.
         for k in 0..=3 {
@@ -401,7 +401,7 @@ mod tests {
 
     #[test]
     fn saved_series_has_the_header_columns_modes_and_forward_kinematics() {
-        let panda = Panda::from_embedded().unwrap();
+        let panda = ArmModel::panda().unwrap();
         let mut s = Series::with_panda(panda.clone(), 8);
         for k in 0..5 {
             s.on_state(&state(k, 0.1 * k as f64));

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use unstuck_bridge::{Backend, BackendCommand, BackendMode, SimBackend};
 use unstuck_dashboards::{render, FigureSet, RenderError, Series, FRICTION_FILE, SERIES_FILE};
 use unstuck_friction::{FrictionConfig, FrictionNode};
-use unstuck_model::{JointVec, Panda};
+use unstuck_model::{ArmModel, JointVec};
 use unstuck_msgs::{Mode, TrajectoryMsg, NJ};
 use unstuck_sim::{Sim, SimConfig};
 use unstuck_testkit::build;
@@ -46,7 +46,7 @@ fn run_dir(tag: &str) -> PathBuf {
 
 /// Drives the simulator for 2 s and saves the series (and friction statistics) into `dir`.
 fn record(dir: &Path) -> Series {
-    let panda = Panda::from_embedded().unwrap();
+    let panda = ArmModel::panda().unwrap();
     let mut robot = SimBackend::new(Sim::new(panda.clone(), SimConfig::default()).unwrap());
     let mut node = FrictionNode::new(panda.clone(), FrictionConfig::default()).unwrap();
     let mut series = Series::with_panda(panda.clone(), TICKS as usize + 1);

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use unstuck_model::{JointVec, Panda};
+use unstuck_model::{ArmModel, JointVec};
 use unstuck_sim::{Command, Push, Sim, SimConfig};
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -11,7 +11,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn run(name: &str, cfg: SimConfig, n: usize) {
-    let panda = Panda::from_embedded().expect("vendored URDF");
+    let panda = ArmModel::panda().expect("vendored URDF");
     let mut sim = Sim::new(panda, cfg).expect("config");
     let mut times = Vec::with_capacity(n);
     let warmup = 1000;

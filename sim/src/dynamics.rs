@@ -21,7 +21,7 @@
 //! what remains is RK4's own error, O(h⁴).
 
 use nalgebra::{Cholesky, Vector3, Vector6};
-use unstuck_model::{JointMatrix, JointVec, Panda, NJ};
+use unstuck_model::{ArmModel, JointMatrix, JointVec, NJ};
 
 use crate::config::FrictionConfig;
 use crate::friction::{breakaway_level, SlidingLaw};
@@ -142,7 +142,7 @@ impl Plant {
     /// Accelerations and friction torques at (q, dq) with the joints in `lock` held at rest.
     pub(crate) fn eval(
         &self,
-        panda: &Panda,
+        panda: &ArmModel,
         q: &JointVec,
         dq: &JointVec,
         lock: &[bool; NJ],
@@ -156,7 +156,7 @@ impl Plant {
     #[allow(clippy::too_many_arguments)]
     fn eval_with(
         &self,
-        panda: &Panda,
+        panda: &ArmModel,
         m: &JointMatrix,
         q: &JointVec,
         dq: &JointVec,
@@ -227,7 +227,7 @@ impl Plant {
     }
 
     /// Step 1 of the substep: decide which joints are stuck, return the first RK4 stage.
-    fn decide(&mut self, panda: &Panda, inputs: &Inputs<'_>, t: f64, rng: &mut SimRng) -> Eval {
+    fn decide(&mut self, panda: &ArmModel, inputs: &Inputs<'_>, t: f64, rng: &mut SimRng) -> Eval {
         let mut trial: [bool; NJ] = std::array::from_fn(|i| self.stuck[i] || self.candidate[i]);
         let level = self.breakaway;
         let m = panda.mass_matrix(&self.q);
@@ -272,7 +272,7 @@ impl Plant {
     /// through later calls to [`Plant::eval`].
     pub(crate) fn substep(
         &mut self,
-        panda: &Panda,
+        panda: &ArmModel,
         inputs: &Inputs<'_>,
         t: f64,
         h: f64,

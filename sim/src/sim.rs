@@ -1,7 +1,7 @@
 //! The simulator: one 1 ms [`Sim::step`] = the robot's command checks and internal controller,
 //! the plant's substeps, the sensors.
 
-use unstuck_model::{JointVec, LimitKind, LimitViolation, Limits, Panda, NJ};
+use unstuck_model::{ArmModel, JointVec, LimitKind, LimitViolation, Limits, NJ};
 
 use crate::config::{ConfigError, SimConfig};
 use crate::dynamics::{Inputs, Plant};
@@ -46,7 +46,7 @@ struct Internal {
 /// The simulated Panda.
 #[derive(Debug, Clone)]
 pub struct Sim {
-    panda: Panda,
+    panda: ArmModel,
     config: SimConfig,
     rng: SimRng,
     plant: Plant,
@@ -57,7 +57,7 @@ pub struct Sim {
 
 impl Sim {
     /// Builds a simulator at `config.q0`, `config.dq0`, in [`RobotMode::Idle`] (holding q0).
-    pub fn new(panda: Panda, config: SimConfig) -> Result<Sim, SimError> {
+    pub fn new(panda: ArmModel, config: SimConfig) -> Result<Sim, SimError> {
         config.validate()?;
         let q0 = JointVec::from(config.q0);
         panda
@@ -197,7 +197,7 @@ impl Sim {
     }
 
     /// The robot model the simulator integrates.
-    pub fn panda(&self) -> &Panda {
+    pub fn panda(&self) -> &ArmModel {
         &self.panda
     }
 

@@ -2,7 +2,7 @@
 
 mod common;
 
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_sim::{Sim, SimConfig, SimError};
 
 #[test]
@@ -46,7 +46,7 @@ fn bad_values_are_named() {
         q0: [0.0, -0.79, 0.0, 0.5, 0.0, 1.57, 0.0],
         ..SimConfig::default()
     };
-    match Sim::new(Panda::from_embedded().expect("urdf"), c) {
+    match Sim::new(ArmModel::panda().expect("urdf"), c) {
         Err(SimError::InitialPosition(v)) => assert_eq!(v.joint, 4),
         other => panic!("got {other:?}"),
     }

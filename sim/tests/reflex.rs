@@ -3,7 +3,7 @@
 
 mod common;
 
-use unstuck_model::{JointVec, LimitKind, Panda};
+use unstuck_model::{ArmModel, JointVec, LimitKind};
 use unstuck_sim::{Command, ReflexError, RobotMode, Sim, SimConfig};
 
 fn sim() -> Sim {
@@ -49,7 +49,7 @@ fn assert_stops(s: &mut Sim) {
 #[test]
 fn velocity_above_limit_is_refused() {
     let mut s = sim();
-    let lim = Panda::from_embedded().expect("urdf").limits().dq_max;
+    let lim = ArmModel::panda().expect("urdf").limits().dq_max;
     // Ramp joint 5 legally to just below its limit (tolerance 1 %), then exceed it.
     ramp_to(&mut s, 4, 5.0, lim[4] * 1.005, 600);
     let mut dq = JointVec::zeros();

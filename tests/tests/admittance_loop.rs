@@ -4,7 +4,7 @@
 //! is refused by the robot.
 
 use unstuck_bridge::{Bridge, BridgeConfig, SimBackend};
-use unstuck_model::{Limits, Panda};
+use unstuck_model::{ArmModel, Limits};
 use unstuck_msgs::{ClockMode, Mode, RobotModeCode, TrajectoryMsg, NJ};
 use unstuck_sim::{Push, Sim, SimConfig};
 use unstuck_supervisor::{Supervisor, SupervisorConfig};
@@ -18,7 +18,7 @@ fn hold(tick: u64) -> TrajectoryMsg {
 /// The real bridge on the simulator from `q0`, pushed by `push`, and the real supervisor, in
 /// lockstep; and the robot's limits.
 fn pushed_stack(q0: [f64; NJ], push: Push) -> (Bridge<SimBackend>, Supervisor, Limits) {
-    let panda = Panda::from_embedded().expect("urdf");
+    let panda = ArmModel::panda().expect("urdf");
     let sim = Sim::new(
         panda.clone(),
         SimConfig {

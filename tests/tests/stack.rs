@@ -347,7 +347,7 @@ fn bad_goals_and_a_second_stack_on_a_running_stack_are_refused_and_the_arm_stays
     // planner takes it as it takes --qf (the arm stays where it is).
     let q = |v: &Value| f64s(&v["state"]["q"]);
     let here = wait_for_state(&ns);
-    let panda = unstuck_model::Panda::from_embedded().expect("model");
+    let panda = unstuck_model::ArmModel::panda().expect("model");
     let ee = panda.ee_pose(&unstuck_model::JointVec::from_column_slice(&q(&here)));
     let (p, r) = (
         ee.translation.vector,

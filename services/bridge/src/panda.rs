@@ -26,7 +26,7 @@ use std::time::Duration;
 use franka::{
     Finishable, JointVelocities, RealtimeConfig, Robot, RobotState, MAX_CUTOFF_FREQUENCY,
 };
-use unstuck_model::{JointVec, Limits, Panda};
+use unstuck_model::{ArmModel, JointVec, Limits};
 use unstuck_msgs::Text;
 
 use crate::backend::{BackendError, BackendMode, BackendState};
@@ -61,7 +61,7 @@ pub enum MotionEnd {
 /// the error text (formatted once per reflex, not per tick).
 #[derive(Debug)]
 pub struct StateMap {
-    model: Panda,
+    model: ArmModel,
     lockstep: bool,
     t0_ms: Option<u64>,
     /// The tick of the first state (a session that continues the stack's clock).
@@ -75,7 +75,7 @@ pub struct StateMap {
 impl StateMap {
     /// A map for a robot that runs its own clock (`lockstep = false`) or waits for every
     /// command (`lockstep = true`: one tick per state).
-    pub fn new(model: Panda, lockstep: bool) -> Self {
+    pub fn new(model: ArmModel, lockstep: bool) -> Self {
         StateMap {
             model,
             lockstep,
@@ -448,7 +448,7 @@ mod tests {
 
     #[test]
     fn the_map_flips_the_external_torque_computes_gravity_and_counts_ticks() {
-        let model = Panda::from_embedded().expect("model");
+        let model = ArmModel::panda().expect("model");
         let q = [0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.3];
         let g = model.gravity(&JointVec::from(q));
         let tau = [1.0, -2.0, 0.5, 0.0, 0.25, -0.125, 3.0];

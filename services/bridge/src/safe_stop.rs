@@ -255,7 +255,7 @@ pub fn start_limit(dq: &JointVec, target: &JointVec, limits: &Limits) -> (JointV
 #[cfg(test)]
 mod tests {
     use super::*;
-    use unstuck_model::Panda;
+    use unstuck_model::ArmModel;
     use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
 
     /// Runs a stop from (v0, a0) and checks every tick against the unscaled limits, returning
@@ -370,7 +370,7 @@ mod tests {
         // Ramp the simulated arm up to 60 % of q̇_max on every joint with the rate limiter, then
         // stop: the robot's own checks (with its reflex tolerance) never refuse a command, and
         // the arm comes to rest.
-        let panda = Panda::from_embedded().expect("model");
+        let panda = ArmModel::panda().expect("model");
         let l = *panda.limits();
         let mut sim = Sim::new(panda, SimConfig::default()).expect("sim");
         assert!(sim.config().reflex.tolerance <= 0.01);

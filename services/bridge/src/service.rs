@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use tracing::{debug, error, info, warn};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, ClockMode, CommandMsg, MsgError, PlannerStatus, RunReport,
     StateMsg,
@@ -60,7 +60,7 @@ const CLOCK_WAIT: Duration = Duration::from_millis(300);
 pub fn run(ipc: &Ipc, stack: &StackSection, config: &BridgeConfig) -> Result<Outcome> {
     match config.backend {
         BackendKind::Sim => {
-            let panda = Panda::from_embedded().context("robot model")?;
+            let panda = ArmModel::panda().context("robot model")?;
             let sim = Sim::new(panda, config.sim.clone()).context("[bridge.sim]")?;
             run_with(ipc, stack, config, SimBackend::new(sim))
         }
@@ -732,7 +732,7 @@ mod panda_loop {
             ClockSetting::Lockstep => ClockMode::Lockstep,
             ClockSetting::Realtime => ClockMode::Realtime,
         };
-        let model = Panda::from_embedded().context("robot model")?;
+        let model = ArmModel::panda().context("robot model")?;
         let mut io = Io::new(ipc)?;
         let mut before = None;
         loop {
@@ -765,7 +765,7 @@ mod panda_loop {
         stack: &StackSection,
         config: &BridgeConfig,
         clock: ClockMode,
-        model: &Panda,
+        model: &ArmModel,
         mut io: Io,
         before: Option<Policy>,
     ) -> Result<Session> {

@@ -4,7 +4,7 @@
 //! count. A counting global allocator watches.
 
 use unstuck_bridge::{Bridge, BridgeConfig, SimBackend};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{ClockMode, CommandMsg, NJ};
 use unstuck_sim::Sim;
 
@@ -18,7 +18,7 @@ fn command(tick: u64, v: f64) -> CommandMsg {
 #[test]
 fn ticks_do_not_allocate() {
     let config = BridgeConfig::default();
-    let sim = Sim::new(Panda::from_embedded().expect("model"), config.sim.clone()).expect("sim");
+    let sim = Sim::new(ArmModel::panda().expect("model"), config.sim.clone()).expect("sim");
     let mut b = Bridge::new(SimBackend::new(sim), &config, ClockMode::Realtime);
     let mut allocs = 0;
     let mut events = 0;

@@ -1,7 +1,7 @@
 //! The estimator and the statistics behind the checks every message from shared memory gets:
 //! what the service does per state, without the transport (unit-testable).
 
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, FrictionMsg, FrictionStatsMsg, MsgError, RobotModeCode,
     SessionChange, SessionWatch, StateMsg, TickOrder,
@@ -58,7 +58,7 @@ pub struct FrictionNode {
 
 impl FrictionNode {
     /// A node with a validated config.
-    pub fn new(panda: Panda, config: FrictionConfig) -> Result<Self, String> {
+    pub fn new(panda: ArmModel, config: FrictionConfig) -> Result<Self, String> {
         config.validate()?;
         let estimator = FrictionEstimator::new(panda, config.window, config.torque_filter)?;
         let stats = VelocityStats::new(&config.bin_edges)?;
@@ -210,7 +210,7 @@ mod tests {
             include_idle: true,
             ..FrictionConfig::default()
         };
-        FrictionNode::new(Panda::from_embedded().expect("model"), config).expect("node")
+        FrictionNode::new(ArmModel::panda().expect("model"), config).expect("node")
     }
 
     fn state(tick: u64) -> StateMsg {
@@ -338,7 +338,7 @@ mod tests {
             window: 2,
             ..FrictionConfig::default()
         };
-        let mut n = FrictionNode::new(Panda::from_embedded().expect("model"), config).expect("n");
+        let mut n = FrictionNode::new(ArmModel::panda().expect("model"), config).expect("n");
         for k in 0..20 {
             let mut s = state(k);
             if k < 10 {

@@ -5,7 +5,7 @@
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{service, BridgeEvent, FrictionMsg, FrictionStatsMsg, StateMsg};
 use unstuck_runtime::{Ipc, Publisher, WAIT_SLICE};
 
@@ -14,7 +14,7 @@ use crate::{FrictionConfig, FrictionNode, RateLimited};
 
 /// Runs the estimator until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
 pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
-    let panda = Panda::from_embedded().context("robot model")?;
+    let panda = ArmModel::panda().context("robot model")?;
     let mut node = Box::new(FrictionNode::new(panda, config).map_err(anyhow::Error::msg)?);
     let mut events = ipc.intake::<BridgeEvent>()?;
     let estimates = ipc.publisher::<FrictionMsg>()?;

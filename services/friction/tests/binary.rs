@@ -98,7 +98,7 @@ fn waits_for_state_then_estimates_and_stops_cleanly() {
     let stats = ipc.subscriber::<FrictionStatsMsg>().expect("stats sub");
     // A robot at rest in Move, its gravity held by the motors: zero friction.
     let q = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
-    let g = unstuck_model::Panda::from_embedded()
+    let g = unstuck_model::ArmModel::panda()
         .expect("model")
         .gravity(&q.into());
     let state = |k: u64| {

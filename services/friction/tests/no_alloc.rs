@@ -4,7 +4,7 @@
 
 use unstuck_bridge::{Backend, BackendCommand, SimBackend};
 use unstuck_friction::{FrictionConfig, FrictionNode};
-use unstuck_model::{JointVec, Panda};
+use unstuck_model::{ArmModel, JointVec};
 use unstuck_sim::{Sim, SimConfig};
 
 #[global_allocator]
@@ -14,7 +14,7 @@ use unstuck_bench::allocations as allocs;
 
 #[test]
 fn the_tick_path_does_not_allocate() {
-    let panda = Panda::from_embedded().expect("model");
+    let panda = ArmModel::panda().expect("model");
     let mut robot = SimBackend::new(Sim::new(panda.clone(), SimConfig::default()).expect("sim"));
     let mut node = Box::new(FrictionNode::new(panda, FrictionConfig::default()).expect("n"));
     // Precompute the states (the simulator and the message mapping are not under test).

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use unstuck_runtime::RateLimited;
 
-use unstuck_model::{LimitKind, LimitViolation, Limits, Panda, NJ};
+use unstuck_model::{ArmModel, LimitKind, LimitViolation, Limits, NJ};
 use unstuck_msgs::{
     GoalRequest, GoalResponse, GoalStatus, Mode, ModeEvent, MsgError, PlanMsg, PlanStatus,
     PlannerState, PlannerStatus, SessionChange, SessionWatch, StateMsg, Text, TickOrder,
@@ -120,7 +120,7 @@ impl PlannerNode {
         if cfg.goal_update == GoalUpdate::SelfMotion {
             // The embedded model is validated at build time (unstuck-model's tests); were it
             // unreadable, the goal would simply stay fixed.
-            if let Ok(panda) = Panda::from_embedded() {
+            if let Ok(panda) = ArmModel::panda() {
                 mpc = mpc.with_kinematics(panda);
             }
         }

@@ -2,7 +2,7 @@
 //! §4.5, paper Sec. II-B) and [`Mpc`], which runs both around a [`Planner`].
 
 use nalgebra::Isometry3;
-use unstuck_model::{JointVec, Panda, NJ};
+use unstuck_model::{ArmModel, JointVec, NJ};
 use unstuck_trajectory::{Plan, HORIZON as H};
 
 use crate::config::{GoalUpdate, InitialStateMode, PlannerConfig};
@@ -128,7 +128,7 @@ const PROJECTION_STEPS: usize = 6;
 #[derive(Debug)]
 pub struct Mpc {
     planner: Planner,
-    kinematics: Option<Box<Panda>>,
+    kinematics: Option<Box<ArmModel>>,
     goal: Option<ActiveGoal>,
     plan: Option<Plan>,
     fresh: Plan,
@@ -156,7 +156,7 @@ impl Mpc {
 
     /// Gives the MPC the robot's kinematics, which [`GoalUpdate::SelfMotion`] needs (without
     /// it the goal stays fixed).
-    pub fn with_kinematics(mut self, panda: Panda) -> Self {
+    pub fn with_kinematics(mut self, panda: ArmModel) -> Self {
         self.kinematics = Some(Box::new(panda));
         self
     }

@@ -6,7 +6,7 @@
 mod common;
 
 use common::Follower;
-use unstuck_model::{JointVec, Panda, NJ};
+use unstuck_model::{ArmModel, JointVec, NJ};
 use unstuck_planner::{InitialStateMode, Mpc, Planner, PlannerConfig};
 use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
 
@@ -15,7 +15,7 @@ const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
 /// Runs one goal; returns (joint error at T_F (rad, max over joints), end-effector error (m)).
 fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64) {
-    let panda = Panda::from_embedded().expect("urdf");
+    let panda = ArmModel::panda().expect("urdf");
     let cfg = PlannerConfig {
         initial_state: mode,
         ..Default::default()

@@ -39,7 +39,7 @@ use std::fmt::Write as _;
 use common::{worst_sampled, Follower};
 use rand_core::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use unstuck_model::{Limits, Panda, NJ};
+use unstuck_model::{ArmModel, Limits, NJ};
 use unstuck_planner::{
     JointState, Mpc, PlanError, Planner, PlannerConfig, PlanningLimits, Schedule, SolveInfo,
     SolverKind, R_WEIGHT,
@@ -723,7 +723,7 @@ fn record(
     pushes: Vec<Push>,
 ) -> Vec<Recorded> {
     const DT: f64 = 1e-3;
-    let panda = Panda::from_embedded().expect("urdf");
+    let panda = ArmModel::panda().expect("urdf");
     let mut mpc = Mpc::new(Planner::new(panda.limits(), cfg).expect("planner"));
     let mut sim = Sim::new(
         panda.clone(),

@@ -10,7 +10,7 @@ use anyhow::Context;
 use rerun::sink::{FileSink, GrpcSink, LogSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 use tracing::{debug, info, warn};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, ModeEvent, MsgError,
     PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
@@ -250,7 +250,7 @@ fn drain<T: Message>(
 /// friction statistics) or SIGINT/SIGTERM, flushes and returns. Errors are failures of the
 /// shared-memory layer or of the sinks.
 pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
-    let panda = Panda::from_embedded().context("robot model")?;
+    let panda = ArmModel::panda().context("robot model")?;
     let rec = open_stream(&config)?;
     let final_wait = Duration::from_secs_f64(config.final_wait);
     let flush_timeout = Duration::from_secs_f64(config.flush_timeout);

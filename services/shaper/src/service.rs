@@ -3,7 +3,7 @@
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{service, ModeEvent, MsgError, PlanMsg, StateMsg, TrajectoryMsg};
 use unstuck_runtime::{Ipc, WAIT_SLICE};
 
@@ -11,7 +11,7 @@ use crate::{RateLimited, Shaper, ShaperConfig};
 
 /// Runs the shaper until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
 pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
-    let panda = Panda::from_embedded().context("robot model")?;
+    let panda = ArmModel::panda().context("robot model")?;
     let mut shaper = Box::new(Shaper::new(panda, config).map_err(anyhow::Error::msg)?);
     let mut states = ipc.intake::<StateMsg>()?;
     let mut plans = ipc.intake::<PlanMsg>()?;

@@ -1,6 +1,6 @@
 //! [`Shaper`]: the 1 kHz reference q̇_ref = q̇_MPC + q̇_NS (eqs. 16–19), no transport.
 
-use unstuck_model::{align_sign, JointVec, NullSpace, Panda};
+use unstuck_model::{align_sign, ArmModel, JointVec, NullSpace};
 use unstuck_msgs::{
     Mode, ModeEvent, MsgError, PlanMsg, PlanStatus, SessionChange, SessionWatch, StateMsg,
     TickOrder, TrajectoryMsg, HORIZON, NJ, NO_TICK, TICK,
@@ -77,7 +77,7 @@ pub struct GoalStart {
 /// state with a [`TrajectoryMsg`].
 #[derive(Debug, Clone)]
 pub struct Shaper {
-    panda: Panda,
+    panda: ArmModel,
     config: ShaperConfig,
     period_ticks: u64,
     queue: [Option<PlanMsg>; PLAN_QUEUE],
@@ -106,7 +106,7 @@ pub struct Shaper {
 
 impl Shaper {
     /// A shaper with a validated config.
-    pub fn new(panda: Panda, config: ShaperConfig) -> Result<Self, String> {
+    pub fn new(panda: ArmModel, config: ShaperConfig) -> Result<Self, String> {
         config.validate()?;
         Ok(Shaper {
             panda,
@@ -528,8 +528,8 @@ mod tests {
 
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
-    fn panda() -> Panda {
-        Panda::from_embedded().expect("model")
+    fn panda() -> ArmModel {
+        ArmModel::panda().expect("model")
     }
 
     fn shaper(config: ShaperConfig) -> Shaper {

@@ -2,7 +2,7 @@
 //! run with plans, plan switches, a deadline miss and null-space sampling. Separate test binary,
 //! so the allocator only affects this test.
 
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{NJ, NO_TICK, TICK};
 use unstuck_shaper::{Shaper, ShaperConfig};
 use unstuck_testkit::build;
@@ -17,7 +17,7 @@ fn the_tick_path_does_not_allocate() {
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
     let mut shaper = Box::new(
         Shaper::new(
-            Panda::from_embedded().expect("model"),
+            ArmModel::panda().expect("model"),
             ShaperConfig {
                 nullspace_period: 0.002,
                 ..ShaperConfig::default()

@@ -810,7 +810,7 @@ mod tests {
         // arm (the model's mass matrix, gravity compensated, Coriolis left out) integrated at
         // 1 kHz under the gate's commands and the push. Judged by the bound the bridge's
         // guard refuses torques past, and by where the joint comes to rest.
-        let panda = unstuck_model::Panda::from_embedded().expect("model");
+        let panda = unstuck_model::ArmModel::panda().expect("model");
         let l = *panda.limits();
         let mut g = Gate::new(
             l,

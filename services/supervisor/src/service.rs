@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{
     service, CommandMsg, ModeEvent, ModeRequest, MsgError, StateMsg, TrajectoryMsg,
 };
@@ -15,7 +15,7 @@ use crate::{RateLimited, Supervisor, SupervisorConfig};
 
 /// Runs the supervisor until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
 pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
-    let panda = Panda::from_embedded().context("robot model")?;
+    let panda = ArmModel::panda().context("robot model")?;
     let state_wait = Duration::from_secs_f64(config.state_wait);
     let mut sup = Supervisor::new(panda.clone(), config).map_err(anyhow::Error::msg)?;
     let mut states = ipc.intake::<StateMsg>()?;

@@ -1,7 +1,7 @@
 //! [`Supervisor`]: Algorithm 1 (hybrid dual-mode controller) behind the safety gate, no
 //! transport.
 
-use unstuck_model::{JointVec, Panda};
+use unstuck_model::{ArmModel, JointVec};
 use unstuck_msgs::{
     CommandKind, CommandMsg, Mode, ModeEvent, ModeRequest, MsgError, SessionChange, SessionWatch,
     StateMsg, TickOrder, TrajectoryMsg, NJ,
@@ -66,14 +66,14 @@ pub struct Supervisor {
     latest: Option<StateMsg>,
     session: SessionWatch,
     /// The robot model, for the joint inertias the torque-mode speed brake needs.
-    panda: Panda,
+    panda: ArmModel,
     /// In admittance: torque commands have taken over (after [`Gate::handover_brake`]).
     torque_handed_over: bool,
 }
 
 impl Supervisor {
     /// A supervisor for the robot's `limits` with a validated config.
-    pub fn new(panda: Panda, config: SupervisorConfig) -> Result<Self, String> {
+    pub fn new(panda: ArmModel, config: SupervisorConfig) -> Result<Self, String> {
         config.validate()?;
         Ok(Supervisor {
             modes: ModeMachine::new(&config),
@@ -88,7 +88,7 @@ impl Supervisor {
         })
     }
 
-    fn gate(panda: &Panda, config: &SupervisorConfig) -> Gate {
+    fn gate(panda: &ArmModel, config: &SupervisorConfig) -> Gate {
         Gate::new(
             *panda.limits(),
             GateSettings {
@@ -268,7 +268,7 @@ mod tests {
 
     fn sup() -> Supervisor {
         Supervisor::new(
-            Panda::from_embedded().expect("urdf"),
+            ArmModel::panda().expect("urdf"),
             SupervisorConfig::default(),
         )
         .expect("config")
@@ -293,7 +293,7 @@ mod tests {
         let mut config = SupervisorConfig::default();
         config.enter_threshold[1] = 1.0;
         config.exit_threshold[1] = 0.5;
-        let mut s = Supervisor::new(Panda::from_embedded().expect("urdf"), config).expect("config");
+        let mut s = Supervisor::new(ArmModel::panda().expect("urdf"), config).expect("config");
         let push = [0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0];
         let mut event_at = None;
         for k in 0..60u64 {
@@ -330,7 +330,7 @@ mod tests {
         assert_eq!(s.mode(), Mode::Admittance);
         // Pure eq. (21) with zero damping and a settled torque: τ = τ_ext exactly.
         let mut s = Supervisor::new(
-            Panda::from_embedded().expect("urdf"),
+            ArmModel::panda().expect("urdf"),
             SupervisorConfig {
                 admittance_damping: [0.0; NJ],
                 ..SupervisorConfig::default()

@@ -14,7 +14,7 @@ use unstuck_testkit::build;
 #[test]
 fn the_tick_path_does_not_allocate() {
     let mut sup = Supervisor::new(
-        unstuck_model::Panda::from_embedded().expect("urdf"),
+        unstuck_model::ArmModel::panda().expect("urdf"),
         SupervisorConfig::default(),
     )
     .expect("config");

@@ -16,7 +16,7 @@ use std::fmt;
 
 use anyhow::{bail, Result};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use unstuck_model::{IkError, IkOptions, IkSolution, JointVec, Panda};
+use unstuck_model::{ArmModel, IkError, IkOptions, IkSolution, JointVec};
 
 use crate::args::parse_vec;
 
@@ -130,7 +130,7 @@ impl GoalPose {
 
     /// The joint goal at this pose, solved from `seed` with the default IK settings (1e-6 m,
     /// 1e-6 rad). An unreachable pose is one line naming `field` with the best residual.
-    pub fn solve(&self, panda: &Panda, seed: &JointVec, field: &str) -> Result<IkSolution> {
+    pub fn solve(&self, panda: &ArmModel, seed: &JointVec, field: &str) -> Result<IkSolution> {
         match panda.inverse_kinematics(&self.isometry(), seed, &IkOptions::default()) {
             Ok(s) => Ok(s),
             Err(IkError::Unreachable {
@@ -150,12 +150,12 @@ mod tests {
     use super::*;
     use unstuck_model::{euler_zyx, pose_error};
 
-    fn panda() -> Panda {
-        Panda::from_embedded().expect("model")
+    fn panda() -> ArmModel {
+        ArmModel::panda().expect("model")
     }
 
     /// The pose `unstuck model` reports at `q`, as a goal.
-    fn pose_at(p: &Panda, q: &[f64; 7]) -> GoalPose {
+    fn pose_at(p: &ArmModel, q: &[f64; 7]) -> GoalPose {
         let ee = p.ee_pose(&JointVec::from(*q));
         GoalPose {
             position: ee.translation.vector.into(),

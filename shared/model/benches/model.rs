@@ -3,10 +3,10 @@
 use std::hint::black_box;
 
 use unstuck_bench::measure;
-use unstuck_model::{JointVec, NullSpace, Panda};
+use unstuck_model::{ArmModel, JointVec, NullSpace};
 
 fn main() {
-    let p = Panda::from_embedded().expect("vendored URDF");
+    let p = ArmModel::panda().expect("vendored URDF");
     let q = JointVec::from_column_slice(&[0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.3]);
     let dq = JointVec::from_column_slice(&[0.3, -0.2, 0.1, 0.4, -0.5, 0.2, 0.6]);
     let ddq = JointVec::from_column_slice(&[1.0, -2.0, 0.5, 1.5, -1.0, 2.0, 3.0]);

@@ -8,11 +8,11 @@
 
 use nalgebra::{Cholesky, Matrix3, SMatrix, Vector3, Vector6};
 
-use crate::{JointMatrix, JointVec, Panda, NJ};
+use crate::{ArmModel, JointMatrix, JointVec, NJ};
 
 type Matrix6 = SMatrix<f64, 6, 6>;
 
-impl Panda {
+impl ArmModel {
     /// Inverse dynamics by RNEA: the joint torques τ = M(q) q̈ + C(q, q̇) q̇ + g(q) that give the
     /// accelerations `ddq` at state (`q`, `dq`), gravity included.
     pub fn inverse_dynamics(&self, q: &JointVec, dq: &JointVec, ddq: &JointVec) -> JointVec {

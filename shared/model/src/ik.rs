@@ -12,7 +12,7 @@
 
 use nalgebra::{Isometry3, Matrix6, Vector6};
 
-use crate::{JointVec, NullSpace, Panda};
+use crate::{ArmModel, JointVec, NullSpace};
 
 /// Settings of the IK solver.
 #[derive(Debug, Clone, Copy)]
@@ -84,7 +84,7 @@ pub fn pose_error(goal: &Isometry3<f64>, current: &Isometry3<f64>) -> Vector6<f6
     Vector6::new(w.x, w.y, w.z, p.x, p.y, p.z)
 }
 
-impl Panda {
+impl ArmModel {
     /// Solves for joint positions that put the end effector at `goal`, starting at `seed` (the
     /// solution stays close to the seed when it can). See the module docs for the method.
     pub fn inverse_kinematics(

@@ -2,7 +2,7 @@
 //! Lagrangian structure of the dynamics, closed-form values of the zero configuration.
 
 use nalgebra::{Isometry3, Matrix3, Vector3};
-use unstuck_model::{IkError, IkOptions, JointVec, NullSpace, Panda, NJ};
+use unstuck_model::{ArmModel, IkError, IkOptions, JointVec, NullSpace, NJ};
 
 /// Small deterministic generator for test configurations (splitmix64).
 struct Rng(u64);
@@ -15,7 +15,7 @@ impl Rng {
         z ^= z >> 31;
         (z >> 11) as f64 / (1u64 << 53) as f64
     }
-    fn q(&mut self, p: &Panda) -> JointVec {
+    fn q(&mut self, p: &ArmModel) -> JointVec {
         let l = p.limits();
         JointVec::from_fn(|i, _| {
             let m = 0.05 * (l.q_max[i] - l.q_min[i]);
@@ -27,8 +27,8 @@ impl Rng {
     }
 }
 
-fn panda() -> Panda {
-    Panda::from_embedded().expect("vendored URDF loads")
+fn panda() -> ArmModel {
+    ArmModel::panda().expect("vendored URDF loads")
 }
 
 #[test]
@@ -277,9 +277,9 @@ fn ik_reports_unreachable_poses() {
 
 #[test]
 fn malformed_urdf_is_an_error() {
-    assert!(Panda::from_urdf_str("<robot name='x'>").is_err());
+    assert!(ArmModel::from_urdf_str("<robot name='x'>").is_err());
     let no_arm = "<robot name='x'><link name='panda_link0'/></robot>";
-    let e = Panda::from_urdf_str(no_arm).unwrap_err().to_string();
+    let e = ArmModel::from_urdf_str(no_arm).unwrap_err().to_string();
     assert!(e.contains("found 0 revolute joints"), "{e}");
 }
 

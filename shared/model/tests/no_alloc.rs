@@ -1,13 +1,13 @@
 //! The per-tick model functions allocate nothing: a counting global allocator watches them.
 
-use unstuck_model::{align_sign, JointVec, NullSpace, Panda};
+use unstuck_model::{align_sign, ArmModel, JointVec, NullSpace};
 
 #[global_allocator]
 static GLOBAL: unstuck_bench::CountingAllocator = unstuck_bench::CountingAllocator;
 
 #[test]
 fn per_tick_functions_do_not_allocate() {
-    let p = Panda::from_embedded().expect("vendored URDF");
+    let p = ArmModel::panda().expect("vendored URDF");
     let q = JointVec::from_column_slice(&[0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.3]);
     let dq = JointVec::from_element(0.2);
     let qa = JointVec::from_element(1.0);

@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Matrix4, SMatrix, Vector3, Vector6};
-use unstuck_model::{Jacobian, JointVec, LimitKind, LimitViolation, Limits, Panda, NJ};
+use unstuck_model::{ArmModel, Jacobian, JointVec, LimitKind, LimitViolation, Limits, NJ};
 use unstuck_sim::{Command as SimCommand, ReflexError, RobotMode as SimMode, Sim, SimError, DT};
 
 use crate::wire::{
@@ -209,7 +209,7 @@ impl Robot {
         lockstep: bool,
         lockstep_timeout: f64,
     ) -> Result<Robot, SimError> {
-        let panda = Panda::from_embedded().map_err(|e| {
+        let panda = ArmModel::panda().map_err(|e| {
             SimError::Config(unstuck_sim::ConfigError {
                 field: "model".into(),
                 value: e.to_string(),

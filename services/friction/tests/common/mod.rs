@@ -4,7 +4,7 @@
 
 use unstuck_bridge::{Backend, BackendCommand, SimBackend};
 use unstuck_friction::{FrictionConfig, FrictionNode};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 use unstuck_msgs::FrictionMsg;
 use unstuck_sim::{Sim, SimConfig, Truth};
 
@@ -24,7 +24,7 @@ pub fn run(
     ticks: u64,
     mut command: impl FnMut(f64) -> BackendCommand,
 ) -> (Vec<Pair>, FrictionNode) {
-    let panda = Panda::from_embedded().expect("model");
+    let panda = ArmModel::panda().expect("model");
     let mut robot = SimBackend::new(Sim::new(panda.clone(), sim_config).expect("sim"));
     let mut node = FrictionNode::new(panda, config).expect("node");
     let mut truths: Vec<Truth> = Vec::new();

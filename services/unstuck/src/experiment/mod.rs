@@ -31,7 +31,7 @@ use nalgebra::Rotation3;
 use serde::Serialize;
 use serde_json::Value;
 use unstuck_dashboards::{Figure, Line, Panel, Source, Style, Table};
-use unstuck_model::Panda;
+use unstuck_model::ArmModel;
 
 use crate::scenario::Scenario;
 
@@ -73,7 +73,7 @@ pub struct Ctx {
     pub jobs: usize,
     /// Shortened settings (`--quick`).
     pub quick: bool,
-    pub panda: Panda,
+    pub panda: ArmModel,
     /// Cases started so far (for unique namespaces).
     seq: AtomicUsize,
 }
@@ -159,7 +159,7 @@ fn parse_args(args: &ExperimentArgs) -> Result<(Vec<&'static str>, Ctx)> {
             repeats,
             jobs,
             quick: args.quick,
-            panda: Panda::from_embedded()?,
+            panda: ArmModel::panda()?,
             seq: AtomicUsize::new(0),
         },
     ))
