@@ -760,3 +760,47 @@ fn unstuck_run_with_a_panda_nobody_runs_says_so_in_one_line() {
         "{err}"
     );
 }
+
+/// `probe_arm` (one FCI Connect for version 10) against the real emulator: a Panda answers
+/// "incompatible, version 5"; the probe leaves it as it was (a second probe, then a bridge's own
+/// connection, find it the same); `unstuck-bridge --probe-arm` prints the arm.
+#[test]
+fn the_probe_tells_the_emulators_arm_and_leaves_it_as_it_was() {
+    let _turn = turn();
+    let (dir, _ns) = place("probe");
+    let address = "127.0.3.12";
+    let mut fci = emulator(&dir, address, "realtime");
+    let t = Duration::from_secs(5);
+    assert_eq!(
+        unstuck_bridge::probe_arm(address, t),
+        Ok(unstuck_model::Arm::Panda)
+    );
+    assert_eq!(
+        unstuck_bridge::probe_arm(address, t),
+        Ok(unstuck_model::Arm::Panda)
+    );
+    let out = unstuck_e2e::bin("unstuck-bridge")
+        .args(["--probe-arm", "--robot-ip", address])
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "panda");
+    let log = std::fs::read_to_string(dir.join(format!("fci-{address}.log"))).expect("log");
+    assert!(
+        log.contains("library protocol version 10, this robot speaks 5"),
+        "{log}"
+    );
+    // Nobody at another address: one line, exit 1.
+    let out = unstuck_e2e::bin("unstuck-bridge")
+        .args(["--probe-arm", "--robot-ip", "127.0.3.13"])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.trim()
+            .starts_with("error: robot at 127.0.3.13:1337: cannot connect"),
+        "{err}"
+    );
+    stop(&mut fci);
+}
