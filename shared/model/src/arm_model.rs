@@ -1,23 +1,49 @@
-//! The arm as a kinematic chain of seven revolute joints, built from the URDF at start.
+//! The arm as a kinematic chain of seven revolute joints, built from the arm's URDF at start.
 //!
-//! Every link that hangs on a moving link through a fixed joint (the flange `panda_link8`, the
-//! hand) or through a joint held still (the fingers, held at 0) is merged into that moving link as
-//! one rigid body, so the hand and fingers are part of the arm's dynamics (ARCHITECTURE §8).
+//! Every link that hangs on a moving link through a fixed joint (the flange `<arm>_link8`, the
+//! Panda's hand) or through a joint held still (the Panda's fingers, held at 0) is merged into
+//! that moving link as one rigid body, so a mounted hand is part of the arm's dynamics
+//! (ARCHITECTURE §8). The vendored FR3 description has no hand.
 
 use std::collections::HashMap;
 use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use crate::{Jacobian, JointVec, Limits, NJ};
+use crate::{Arm, Jacobian, JointVec, Limits, NJ};
 
-/// The vendored URDF (`robot/panda_description/urdf/panda.urdf`, Apache-2.0).
+/// The vendored Panda URDF (`robot/panda_description/urdf/panda.urdf`, Apache-2.0), hand and
+/// fingers included.
 pub const PANDA_URDF: &str = include_str!("../robot/panda_description/urdf/panda.urdf");
 
-/// Name of the root link of the Panda URDF.
-pub const BASE_LINK: &str = "panda_link0";
-/// Name of the flange link, the default end effector.
-pub const FLANGE_LINK: &str = "panda_link8";
+/// The vendored FR3 URDF (`robot/fr3_description/urdf/fr3.urdf`, Apache-2.0), without a hand.
+pub const FR3_URDF: &str = include_str!("../robot/fr3_description/urdf/fr3.urdf");
+
+impl Arm {
+    /// The arm's vendored URDF text.
+    pub fn urdf(self) -> &'static str {
+        match self {
+            Arm::Panda => PANDA_URDF,
+            Arm::Fr3 => FR3_URDF,
+        }
+    }
+
+    /// Name of the root link of the arm's chain (`panda_link0`, `fr3_link0`).
+    pub fn base_link(self) -> &'static str {
+        match self {
+            Arm::Panda => "panda_link0",
+            Arm::Fr3 => "fr3_link0",
+        }
+    }
+
+    /// Name of the flange link, the default end effector (`panda_link8`, `fr3_link8`).
+    pub fn flange_link(self) -> &'static str {
+        match self {
+            Arm::Panda => "panda_link8",
+            Arm::Fr3 => "fr3_link8",
+        }
+    }
+}
 
 /// Standard gravity (m/s²).
 pub const STANDARD_GRAVITY: f64 = 9.81;
@@ -31,6 +57,9 @@ pub enum ModelError {
     /// The URDF parsed but is not a 7-joint serial arm with the expected links.
     #[error("URDF is not a 7-DOF serial arm: {0}")]
     Structure(String),
+    /// The URDF has neither arm's base link, so which arm it describes is unknown.
+    #[error("URDF names no known arm: expected a link panda_link0 (panda) or fr3_link0 (fr3)")]
+    UnknownArm,
 }
 
 /// One moving body: the joint that carries it and the merged inertia of everything rigidly
@@ -96,12 +125,14 @@ impl MassAccumulator {
     }
 }
 
-/// The Panda model: a 7-joint serial chain with merged rigid bodies, the flange frame, an
-/// optional tool frame, the gravity vector and the limits.
+/// The model of one Franka arm: a 7-joint serial chain with merged rigid bodies, the flange
+/// frame, an optional tool frame, the gravity vector and the arm's limits.
 #[derive(Debug, Clone)]
-pub struct Panda {
+pub struct ArmModel {
+    /// Which arm the description is of.
+    arm: Arm,
     pub(crate) bodies: [Body; NJ],
-    /// Flange frame (`panda_link8`) in the frame of body 7.
+    /// Flange frame (`<arm>_link8`) in the frame of body 7.
     flange: Isometry3<f64>,
     /// Optional tool frame relative to the flange.
     tool: Option<Isometry3<f64>>,
@@ -113,43 +144,71 @@ pub struct Panda {
     pub(crate) armature: [f64; NJ],
 }
 
-/// Default reflected rotor (armature) inertia per joint (kg·m²). The URDF has none; the Panda's
-/// motors behind ~100:1 gears reflect an inertia of this order, and it is what keeps a 1 kHz
-/// joint impedance loop stable where the links alone are nearly weightless (joint 7, or joints 1
-/// and 3 turning against each other when joint 2 is near 0). 0.1 kg·m² as in MuJoCo Menagerie's
-/// Panda model; `set_armature` changes it.
+/// Default reflected rotor (armature) inertia per joint (kg·m²). Neither URDF has one; the
+/// Panda's motors behind ~100:1 gears reflect an inertia of this order, and it is what keeps a
+/// 1 kHz joint impedance loop stable where the links alone are nearly weightless (joint 7, or
+/// joints 1 and 3 turning against each other when joint 2 is near 0). 0.1 kg·m² as in MuJoCo
+/// Menagerie's Panda model, used for the FR3 too (Franka publishes no rotor inertia for either);
+/// `set_armature` changes it.
 pub const DEFAULT_ARMATURE: [f64; NJ] = [0.1; NJ];
+
+/// The arm a parsed description is of, from its base link.
+fn detect_arm(robot: &urdf_rs::Robot) -> Result<Arm, ModelError> {
+    Arm::ALL
+        .into_iter()
+        .find(|a| robot.links.iter().any(|l| l.name == a.base_link()))
+        .ok_or(ModelError::UnknownArm)
+}
 
 fn pose_to_isometry(p: &urdf_rs::Pose) -> Isometry3<f64> {
     let rot = UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]);
     Isometry3::from_parts(Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]), rot)
 }
 
-impl Panda {
-    /// Parses the vendored Panda URDF.
-    pub fn from_embedded() -> Result<Self, ModelError> {
-        Self::from_urdf_str(PANDA_URDF)
+impl ArmModel {
+    /// The model of `arm` from its vendored URDF.
+    pub fn new(arm: Arm) -> Result<Self, ModelError> {
+        Self::from_robot(&urdf_rs::read_from_string(arm.urdf())?, arm)
     }
 
-    /// Parses a URDF file (e.g. a Panda with another tool mounted).
+    /// The Panda from its vendored URDF (hand and fingers merged into link 7).
+    pub fn panda() -> Result<Self, ModelError> {
+        Self::new(Arm::Panda)
+    }
+
+    /// The FR3 from its vendored URDF (no hand).
+    pub fn fr3() -> Result<Self, ModelError> {
+        Self::new(Arm::Fr3)
+    }
+
+    /// Parses a URDF file (e.g. an arm with another tool mounted). The arm is recognised by its
+    /// base link, as in [`ArmModel::from_urdf_str`].
     pub fn from_urdf_file(path: &Path) -> Result<Self, ModelError> {
-        Self::from_robot(&urdf_rs::read_file(path)?)
+        let robot = urdf_rs::read_file(path)?;
+        let arm = detect_arm(&robot)?;
+        Self::from_robot(&robot, arm)
     }
 
-    /// Parses URDF text.
+    /// Parses URDF text. Which arm it describes (and so its link names and the limits other than
+    /// the positions) is recognised from the base link: `panda_link0` is a Panda, `fr3_link0` an
+    /// FR3; a description with neither is [`ModelError::UnknownArm`].
     pub fn from_urdf_str(text: &str) -> Result<Self, ModelError> {
-        Self::from_robot(&urdf_rs::read_from_string(text)?)
+        let robot = urdf_rs::read_from_string(text)?;
+        let arm = detect_arm(&robot)?;
+        Self::from_robot(&robot, arm)
     }
 
-    fn from_robot(robot: &urdf_rs::Robot) -> Result<Self, ModelError> {
+    fn from_robot(robot: &urdf_rs::Robot, arm: Arm) -> Result<Self, ModelError> {
+        let base_link = arm.base_link();
+        let flange_link = arm.flange_link();
         let links: HashMap<&str, &urdf_rs::Link> =
             robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
         let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
         for j in &robot.joints {
             children.entry(j.parent.link.as_str()).or_default().push(j);
         }
-        if !links.contains_key(BASE_LINK) {
-            return Err(ModelError::Structure(format!("no link named {BASE_LINK}")));
+        if !links.contains_key(base_link) {
+            return Err(ModelError::Structure(format!("no link named {base_link}")));
         }
 
         // Depth-first walk from the base: a revolute joint starts a new body, anything else is
@@ -225,7 +284,7 @@ impl Panda {
             frames: HashMap::new(),
         };
         visit(
-            BASE_LINK,
+            base_link,
             0,
             Isometry3::identity(),
             &links,
@@ -250,11 +309,11 @@ impl Panda {
         }
         let (flange_body, flange) = *walk
             .frames
-            .get(FLANGE_LINK)
-            .ok_or_else(|| ModelError::Structure(format!("no link named {FLANGE_LINK}")))?;
+            .get(flange_link)
+            .ok_or_else(|| ModelError::Structure(format!("no link named {flange_link}")))?;
         if flange_body != NJ {
             return Err(ModelError::Structure(format!(
-                "{FLANGE_LINK} is not fixed to the last joint"
+                "{flange_link} is not fixed to the last joint"
             )));
         }
 
@@ -284,18 +343,25 @@ impl Panda {
             }
         }
         let joint_names = std::array::from_fn(|k| walk.bodies[k].3.name.clone());
-        Ok(Panda {
+        Ok(ArmModel {
+            arm,
             bodies,
             flange,
             tool: None,
             gravity: Vector3::new(0.0, 0.0, -STANDARD_GRAVITY),
-            limits: Limits::panda_with_positions(q_min, q_max),
+            limits: Limits::for_arm_with_positions(arm, q_min, q_max),
             joint_names,
             armature: DEFAULT_ARMATURE,
         })
     }
 
-    /// The joint limits: positions from the URDF, the rest from the datasheet (ARCHITECTURE §8).
+    /// Which arm this is.
+    pub fn arm(&self) -> Arm {
+        self.arm
+    }
+
+    /// The arm's joint limits: positions from the URDF, the rest as Franka publishes them for
+    /// the arm (ARCHITECTURE §8, [`Limits::for_arm`]).
     pub fn limits(&self) -> &Limits {
         &self.limits
     }
@@ -335,13 +401,13 @@ impl Panda {
         &self.armature
     }
 
-    /// Total mass of the moving bodies (kg), hand and fingers included.
+    /// Total mass of the moving bodies (kg), the Panda's hand and fingers included.
     pub fn total_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.mass).sum()
     }
 
-    /// Forward kinematics of every moving body: the poses of `panda_link1` … `panda_link7` and
-    /// of the flange `panda_link8`, in the base frame.
+    /// Forward kinematics of every moving body: the poses of `<arm>_link1` … `<arm>_link7` and
+    /// of the flange `<arm>_link8`, in the base frame.
     pub fn link_poses(&self, q: &JointVec) -> [Isometry3<f64>; NJ + 1] {
         let mut out = [Isometry3::identity(); NJ + 1];
         let mut r = Matrix3::identity();

@@ -1,16 +1,18 @@
 #![doc = include_str!("../README.md")]
 
+mod arm;
+mod arm_model;
 mod dynamics;
 mod ik;
 pub mod limits;
 mod nullspace;
-mod panda;
 
+pub use arm::{Arm, UnknownArm};
+pub use arm_model::{
+    euler_zyx, ArmModel, ModelError, DEFAULT_ARMATURE, FR3_URDF, PANDA_URDF, STANDARD_GRAVITY,
+};
 pub use ik::{pose_error, IkError, IkOptions, IkSolution};
 pub use nullspace::{align_sign, NullSpace, DEFAULT_RANK_TOLERANCE};
-pub use panda::{
-    euler_zyx, ModelError, Panda, BASE_LINK, FLANGE_LINK, PANDA_URDF, STANDARD_GRAVITY,
-};
 
 pub use limits::{LimitKind, LimitViolation, Limits, TORQUE_STOP_ROOM};
 
