@@ -208,6 +208,10 @@ pub struct StackSection {
     /// Lockstep: how long a participant may take to answer before the run is stopped and the
     /// participant reported (s).
     pub lockstep_timeout: f64,
+    /// Which arm the stack drives: `"panda"` (Franka Emika Panda) or `"fr3"` (Franka Research
+    /// 3). Every service builds its model and limits from it (`ArmModel::new(arm)`); the
+    /// simulator simulates it. Default `"panda"`.
+    pub arm: unstuck_model::Arm,
 }
 
 impl Default for StackSection {
@@ -216,6 +220,7 @@ impl Default for StackSection {
             namespace: "unstuck".into(),
             clock: ClockSetting::Lockstep,
             lockstep_timeout: 5.0,
+            arm: unstuck_model::Arm::Panda,
         }
     }
 }
@@ -294,6 +299,13 @@ mod tests {
         let f = ConfigFile::parse("[stack]\nclock = \"fast\"\n", None).expect("top level ok");
         let e = f.section::<StackSection>("stack").unwrap_err().to_string();
         assert!(e.contains("[stack] clock: unknown variant `fast`"), "{e}");
+        let f = ConfigFile::parse("[stack]\narm = \"ur5\"\n", None).expect("top level ok");
+        let e = f.section::<StackSection>("stack").unwrap_err().to_string();
+        assert!(e.contains("[stack] arm: unknown variant `ur5`"), "{e}");
+        assert!(e.contains("`panda`") && e.contains("`fr3`"), "{e}");
+        let f = ConfigFile::parse("[stack]\narm = \"fr3\"\n", None).expect("valid");
+        let s: StackSection = f.section("stack").expect("stack");
+        assert_eq!(s.arm, unstuck_model::Arm::Fr3);
         let f = ConfigFile::parse("[shaper]\ngain = \"x\"\n", None).expect("top level ok");
         let e = f.section::<Demo>("shaper").unwrap_err().to_string();
         assert!(
@@ -321,7 +333,9 @@ mod tests {
     fn default_renders() {
         let t = default_section_toml::<StackSection>("stack");
         assert!(
-            t.contains("[stack]") && t.contains("namespace = \"unstuck\""),
+            t.contains("[stack]")
+                && t.contains("namespace = \"unstuck\"")
+                && t.contains("arm = \"panda\""),
             "{t}"
         );
         let back = ConfigFile::parse(&t, None).expect("parses");
