@@ -18,7 +18,9 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     match unstuck_runtime::start(PROCESS, "friction", &args.process, FrictionConfig::validate) {
-        Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_friction::run(&ipc, config)),
+        Ok((ipc, stack, config)) => {
+            unstuck_runtime::exit_code(unstuck_friction::run(&ipc, stack.arm, config))
+        }
         Err(code) => code,
     }
 }

@@ -5,16 +5,17 @@
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
-use unstuck_model::ArmModel;
+use unstuck_model::{Arm, ArmModel};
 use unstuck_msgs::{service, BridgeEvent, FrictionMsg, FrictionStatsMsg, StateMsg};
 use unstuck_runtime::{Ipc, Publisher, WAIT_SLICE};
 
 use crate::stats::dispersion;
 use crate::{FrictionConfig, FrictionNode, RateLimited};
 
-/// Runs the estimator until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
-pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
-    let panda = ArmModel::panda().context("robot model")?;
+/// Runs the estimator for `arm` (`[stack] arm`) until SIGINT/SIGTERM. Errors are failures of
+/// the shared-memory layer.
+pub fn run(ipc: &Ipc, arm: Arm, config: FrictionConfig) -> anyhow::Result<()> {
+    let panda = ArmModel::new(arm).context("robot model")?;
     let mut node = Box::new(FrictionNode::new(panda, config).map_err(anyhow::Error::msg)?);
     let mut events = ipc.intake::<BridgeEvent>()?;
     let estimates = ipc.publisher::<FrictionMsg>()?;
@@ -24,6 +25,7 @@ pub fn run(ipc: &Ipc, config: FrictionConfig) -> anyhow::Result<()> {
     let c = node.config();
     info!(
         namespace = ipc.namespace(),
+        %arm,
         window = c.window,
         torque_filter = ?c.torque_filter,
         bins = c.bin_edges.len() - 1,

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use unstuck_runtime::RateLimited;
 
-use unstuck_model::{ArmModel, LimitKind, LimitViolation, Limits, NJ};
+use unstuck_model::{Arm, ArmModel, LimitKind, LimitViolation, Limits, NJ};
 use unstuck_msgs::{
     GoalRequest, GoalResponse, GoalStatus, Mode, ModeEvent, MsgError, PlanMsg, PlanStatus,
     PlannerState, PlannerStatus, SessionChange, SessionWatch, StateMsg, Text, TickOrder,
@@ -99,7 +99,12 @@ fn deploy_tick(t: f64) -> u64 {
 impl PlannerNode {
     /// A node for the Panda's limits. `lockstep` follows `[stack] clock`.
     pub fn new(cfg: PlannerConfig, lockstep: bool) -> Result<Self, ConfigError> {
-        Self::with_limits(&Limits::panda(), cfg, lockstep)
+        Self::for_arm(Arm::Panda, cfg, lockstep)
+    }
+
+    /// A node for `arm`'s limits (`[stack] arm`). `lockstep` follows `[stack] clock`.
+    pub fn for_arm(arm: Arm, cfg: PlannerConfig, lockstep: bool) -> Result<Self, ConfigError> {
+        Self::with_limits(&Limits::for_arm(arm), cfg, lockstep)
     }
 
     /// A node for given robot limits.
@@ -120,8 +125,8 @@ impl PlannerNode {
         if cfg.goal_update == GoalUpdate::SelfMotion {
             // The embedded model is validated at build time (unstuck-model's tests); were it
             // unreadable, the goal would simply stay fixed.
-            if let Ok(panda) = ArmModel::panda() {
-                mpc = mpc.with_kinematics(panda);
+            if let Ok(model) = ArmModel::new(limits.arm) {
+                mpc = mpc.with_kinematics(model);
             }
         }
         Ok(PlannerNode {

@@ -13,6 +13,10 @@ use crate::qp::{Enforced, JointBounds, JointOutcome, JointQp, SolverFailure, Str
 /// Smallest MPC step `h` the planner accepts (s).
 pub const MIN_STEP: f64 = 1e-4;
 
+/// Solves of one replan at most while position-dependent velocity bounds widen each joint's
+/// position range to the plan's ([`Planner::plan`]).
+const MAX_RANGE_PASSES: usize = 4;
+
 /// Position, velocity and acceleration of every joint at one time (the MPC state `x`, eq. 2).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct JointState {
@@ -36,6 +40,11 @@ impl JointState {
 
 /// The box the planner keeps every 1 ms sample in: the robot's limits with the velocity bound
 /// reduced by the null-space margin and the acceleration/jerk bounds scaled (eqs. 12–13).
+///
+/// On an arm whose velocity bounds depend on the position (the FR3, [`Limits::dq_bounds`]) the
+/// velocity bound of a joint is, in addition, the tightest of those bounds over the positions
+/// the joint's motion covers, less the same margin ([`PlanningLimits::dq_over`]); the plan check
+/// holds every segment to the bounds over the positions of that segment.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanningLimits {
     /// rad
@@ -48,6 +57,10 @@ pub struct PlanningLimits {
     pub ddq_max: [f64; NJ],
     /// rad/s³, symmetric
     pub jerk_max: [f64; NJ],
+    /// The null-space velocity margin taken off each joint's velocity bound (rad/s).
+    pub dq_margin: [f64; NJ],
+    /// The robot's own limits (for its position-dependent velocity bounds).
+    pub robot: Limits,
 }
 
 impl PlanningLimits {
@@ -59,7 +72,41 @@ impl PlanningLimits {
             dq_max: std::array::from_fn(|i| limits.dq_max[i] - cfg.dq_margin[i]),
             ddq_max: limits.ddq_max.map(|v| v * cfg.ddq_scale),
             jerk_max: limits.jerk_max.map(|v| v * cfg.jerk_scale),
+            dq_margin: cfg.dq_margin,
+            robot: *limits,
         }
+    }
+
+    /// Joint `i`'s robot velocity bounds over positions in `[q_lo, q_hi]`, less the margin,
+    /// never wider than the constant box and never excluding 0: `(lower, upper)` (rad/s).
+    /// `None` where they are the constant box (always on a Panda).
+    fn dq_range_over(&self, i: usize, q_lo: f64, q_hi: f64) -> Option<(f64, f64)> {
+        let (lo, hi) = self.robot.dq_bounds_over(i, q_lo, q_hi);
+        let v = self.robot.dq_max[i];
+        if hi >= v && -lo >= v {
+            return None;
+        }
+        let m = self.dq_margin[i];
+        let cap = self.dq_max[i];
+        Some(((lo + m).min(0.0).max(-cap), (hi - m).max(0.0).min(cap)))
+    }
+
+    /// The symmetric velocity bound (rad/s) of joint `i` for a motion whose positions stay in
+    /// `[q_lo, q_hi]`: `dq_max[i]`, or less where the robot's position-dependent bounds are
+    /// tighter somewhere in that range (less the margin, at least 0).
+    pub fn dq_over(&self, i: usize, q_lo: f64, q_hi: f64) -> f64 {
+        match self.dq_range_over(i, q_lo, q_hi) {
+            None => self.dq_max[i],
+            Some((lo, hi)) => hi.min(-lo),
+        }
+    }
+
+    /// Whether any joint's velocity bound depends on its position.
+    pub fn position_dependent(&self) -> bool {
+        (0..NJ).any(|i| {
+            self.dq_range_over(i, self.q_min[i], self.q_max[i])
+                .is_some()
+        })
     }
 
     /// `[lower, upper]` of joint `i` (0-based) for `kind` (position … jerk).
@@ -69,6 +116,14 @@ impl PlanningLimits {
             LimitKind::Velocity => (-self.dq_max[i], self.dq_max[i]),
             LimitKind::Acceleration => (-self.ddq_max[i], self.ddq_max[i]),
             _ => (-self.jerk_max[i], self.jerk_max[i]),
+        }
+    }
+
+    /// Joint `i`'s bounds with velocity bound `dq` (rad/s).
+    fn joint_with_dq(&self, i: usize, dq: f64) -> JointBounds {
+        JointBounds {
+            dq,
+            ..self.joint(i)
         }
     }
 
@@ -133,6 +188,11 @@ impl PlanningLimits {
                 for c in dc {
                     ok &= c.abs() <= v;
                 }
+                if let Some((lo, hi)) = self.segment_dq_range(&qc, i) {
+                    for c in dc {
+                        ok &= c >= lo * h && c <= hi * h;
+                    }
+                }
                 for c in ac {
                     ok &= c.abs() <= a;
                 }
@@ -144,6 +204,26 @@ impl PlanningLimits {
             return Ok(());
         }
         self.first_violation(p)
+    }
+
+    /// The position-dependent velocity bounds of joint `i` over a segment whose position control
+    /// points are `qc` (the segment's positions lie in their hull), `None` where constant.
+    fn segment_dq_range(&self, qc: &[f64; 5], i: usize) -> Option<(f64, f64)> {
+        let lo = qc.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let hi = qc.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+        if !(lo.is_finite() && hi.is_finite()) {
+            return None; // the position check reports it
+        }
+        self.dq_range_over(i, lo, hi)
+    }
+
+    /// The range `[lowest, highest]` of joint `i`'s positions over the whole plan `p`: the hull
+    /// of its segments' Bernstein control points (every value in between lies inside it).
+    pub fn q_range(&self, p: &Plan, i: usize) -> (f64, f64) {
+        (0..H).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), j| {
+            let (qc, _, _) = control_points(p, i, j);
+            qc.iter().fold((lo, hi), |(l, u), &c| (l.min(c), u.max(c)))
+        })
     }
 
     /// The first control point of `p` outside the box, in [`PlanningLimits::check_plan`]'s
@@ -158,6 +238,20 @@ impl PlanningLimits {
                 }
                 for v in dc {
                     self.check_value(LimitKind::Velocity, i, v / h)?;
+                }
+                if let Some((lower, upper)) = self.segment_dq_range(&qc, i) {
+                    for v in dc {
+                        let value = v / h;
+                        if !(value >= lower && value <= upper) {
+                            return Err(LimitViolation {
+                                joint: i + 1,
+                                kind: LimitKind::Velocity,
+                                value,
+                                lower,
+                                upper,
+                            });
+                        }
+                    }
                 }
                 for v in ac {
                     self.check_value(LimitKind::Acceleration, i, v / (h * h))?;
@@ -338,6 +432,8 @@ impl Backend {
 pub struct Planner {
     cfg: PlannerConfig,
     limits: PlanningLimits,
+    /// Each joint's velocity bound in the solve under way ([`PlanningLimits::dq_over`]).
+    dq_box: [f64; NJ],
     st: Structure,
     backend: Backend,
     scratch: Plan,
@@ -363,9 +459,11 @@ impl Planner {
                     })?,
             ),
         };
+        let limits = PlanningLimits::new(limits, &cfg);
         Ok(Planner {
             cfg,
-            limits: PlanningLimits::new(limits, &cfg),
+            dq_box: limits.dq_max,
+            limits,
             st,
             backend,
             scratch: Plan::hold([0.0; NJ], 0.0),
@@ -442,11 +540,62 @@ impl Planner {
             .map_err(PlanError::InitialState)?;
         let h = remaining / H as f64;
 
+        // Position-dependent velocity bounds (FR3): each joint's box is the tightest bound over
+        // the positions its motion covers. Start from [q0, q_F], solve, and while a joint's plan
+        // leaves the range its box was made for, widen the range to the plan's and solve again;
+        // the plan check below holds every segment to its own bounds in any case.
+        let mut range: [(f64, f64); NJ] =
+            std::array::from_fn(|i| (x0.q[i].min(q_f[i]), x0.q[i].max(q_f[i])));
+        let dependent = self.limits.position_dependent();
         let mut iterations = 0;
         let mut jerk = [[0.0; KNOTS]; NJ];
+        for _ in 0..if dependent { MAX_RANGE_PASSES } else { 1 } {
+            self.dq_box = std::array::from_fn(|i| self.limits.dq_over(i, range[i].0, range[i].1));
+            iterations = self.solve_joints(x0, q_f, h, remaining, &mut jerk)?;
+            if !dependent {
+                break;
+            }
+            let p = &mut self.scratch;
+            p.t_k = t_k;
+            p.h = h;
+            p.jerk = jerk;
+            p.integrate(&x0.q, &x0.dq, &x0.ddq);
+            let mut inside = true;
+            for (i, r) in range.iter_mut().enumerate() {
+                let (lo, hi) = self.limits.q_range(p, i);
+                if lo < r.0 || hi > r.1 {
+                    inside = false;
+                    *r = (lo.min(r.0), hi.max(r.1));
+                }
+            }
+            if inside {
+                break;
+            }
+        }
+        let p = &mut self.scratch;
+        p.t_k = t_k;
+        p.h = h;
+        p.t_f = t_k + H as f64 * h;
+        p.jerk = jerk;
+        p.integrate(&x0.q, &x0.dq, &x0.ddq);
+        self.limits.check_plan(p).map_err(PlanError::Check)?;
+        self.finish(q_f, start, iterations, out)
+    }
+
+    /// Solves every joint's QP with the velocity bounds of `dq_box`; the largest iteration
+    /// count.
+    fn solve_joints(
+        &mut self,
+        x0: &JointState,
+        q_f: &[f64; NJ],
+        h: f64,
+        remaining: f64,
+        jerk: &mut [[f64; KNOTS]; NJ],
+    ) -> Result<u32, PlanError> {
+        let mut iterations = 0;
         for i in 0..NJ {
             let xi = [x0.q[i], x0.dq[i], x0.ddq[i]];
-            let bd = self.limits.joint(i);
+            let bd = self.limits.joint_with_dq(i, self.dq_box[i]);
             match self.backend.solve(
                 &self.st,
                 i,
@@ -470,14 +619,18 @@ impl Planner {
                 }
             }
         }
-        let p = &mut self.scratch;
-        p.t_k = t_k;
-        p.h = h;
-        p.t_f = t_k + H as f64 * h;
-        p.jerk = jerk;
-        p.integrate(&x0.q, &x0.dq, &x0.ddq);
-        self.limits.check_plan(p).map_err(PlanError::Check)?;
+        Ok(iterations)
+    }
 
+    /// The solved plan in `scratch` to `out`, with its cost and terminal error.
+    fn finish(
+        &mut self,
+        q_f: &[f64; NJ],
+        start: Instant,
+        iterations: u32,
+        out: &mut Plan,
+    ) -> Result<SolveInfo, PlanError> {
+        let p = &self.scratch;
         let mut cost = 0.0;
         let mut terminal_error: f64 = 0.0;
         for (i, qf) in q_f.iter().enumerate() {
@@ -506,7 +659,7 @@ impl Planner {
 
     /// Is joint `i` feasible in `duration` with the `enforced` limits?
     fn feasible(&mut self, i: usize, x: [f64; 3], q_f: f64, duration: f64, en: Enforced) -> bool {
-        let bd = self.limits.joint(i);
+        let bd = self.limits.joint_with_dq(i, self.dq_box[i]);
         let mut jerk = [0.0; H];
         matches!(
             self.backend.solve(

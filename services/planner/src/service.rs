@@ -28,7 +28,7 @@ pub const RESEND_PERIOD: Duration = Duration::from_millis(50);
 /// layer's (a port that cannot be created or a send that fails).
 pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerConfig, stop: &AtomicBool) -> Result<()> {
     let lockstep = stack.clock == ClockSetting::Lockstep;
-    let mut node = PlannerNode::new(*cfg, lockstep).context("planner config")?;
+    let mut node = PlannerNode::for_arm(stack.arm, *cfg, lockstep).context("planner config")?;
     let mut states = ipc.intake::<StateMsg>()?;
     let mut modes = ipc.intake::<ModeEvent>()?;
     // The shaper's reference carries the goal in force: what a restarted planner takes up.
@@ -39,6 +39,7 @@ pub fn run(ipc: &Ipc, stack: &StackSection, cfg: &PlannerConfig, stop: &AtomicBo
 
     tracing::info!(
         namespace = ipc.namespace(),
+        arm = %stack.arm,
         clock = ?stack.clock,
         metaperiod = cfg.metaperiod,
         delay = cfg.delay,

@@ -37,11 +37,11 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let validate = |c: &RecorderConfig| with_flags(c, &args).validate();
     match unstuck_runtime::start(PROCESS, "recorder", &args.process, validate) {
-        Ok((ipc, _, config)) => unstuck_runtime::exit_code(
+        Ok((ipc, stack, config)) => unstuck_runtime::exit_code(
             with_flags(&config, &args)
                 .with_friction(args.process.config.as_deref())
                 .map_err(anyhow::Error::from)
-                .and_then(|c| unstuck_recorder::run(&ipc, c)),
+                .and_then(|c| unstuck_recorder::run(&ipc, stack.arm, c)),
         ),
         Err(code) => code,
     }

@@ -249,8 +249,10 @@ fn drain<T: Message>(
 /// Records until the bridge finishes the run (then waits up to `final_wait` for the final
 /// friction statistics) or SIGINT/SIGTERM, flushes and returns. Errors are failures of the
 /// shared-memory layer or of the sinks.
-pub fn run(ipc: &Ipc, config: RecorderConfig) -> anyhow::Result<()> {
-    let panda = ArmModel::panda().context("robot model")?;
+///
+/// The arm drawn and the model for the derived series are `arm`'s (`[stack] arm`).
+pub fn run(ipc: &Ipc, arm: unstuck_model::Arm, config: RecorderConfig) -> anyhow::Result<()> {
+    let panda = ArmModel::new(arm).context("robot model")?;
     let rec = open_stream(&config)?;
     let final_wait = Duration::from_secs_f64(config.final_wait);
     let flush_timeout = Duration::from_secs_f64(config.flush_timeout);

@@ -22,7 +22,9 @@ fn main() -> ExitCode {
         &args.process,
         ShaperConfig::validate,
     ) {
-        Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_shaper::run(&ipc, config)),
+        Ok((ipc, stack, config)) => {
+            unstuck_runtime::exit_code(unstuck_shaper::run(&ipc, stack.arm, config))
+        }
         Err(code) => code,
     }
 }

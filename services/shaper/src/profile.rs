@@ -10,8 +10,9 @@
 //!    `min_speed`: |vᵢ + σ S q̇_nsu,i| ≥ `min_speed`. Each joint rules out one open interval of S
 //!    (where the null-space motion would cancel the MPC's), so the answer is S_base or the upper
 //!    end of one of the intervals: 1-D interval elimination over 7 joints.
-//! 3. **Budget.** S ≤ α and |vᵢ + S q̇_nsu,i| ≤ q̇_max,i (the planner keeps α of velocity free,
-//!    Sec. II-B); |ṡ| ≤ min(`accel`, minᵢ (q̈_max,i − |q̈_MPC,i|)/|q̇_nsu,i|) and |s̈| ≤
+//! 3. **Budget.** S ≤ α and vᵢ ± S q̇_nsu,i within joint i's velocity bounds at the measured q
+//!    (±q̇_max,i on a Panda, narrower near the ends of an FR3's joints: `Limits::dq_bounds`; the
+//!    planner keeps α of velocity free, Sec. II-B); |ṡ| ≤ min(`accel`, minᵢ (q̈_max,i − |q̈_MPC,i|)/|q̇_nsu,i|) and |s̈| ≤
 //!    min(`jerk`, minᵢ (jerk_max,i − |jerk_MPC,i|)/|q̇_nsu,i|): what the MPC's motion leaves of
 //!    the acceleration and jerk limits (each at least a tenth of the setting, so that the motion
 //!    can always end; the supervisor's gate holds the limits in any case).
@@ -139,7 +140,10 @@ impl Sustained {
             if w < 1e-9 {
                 continue;
             }
-            s_cap = s_cap.min((limits.dq_max[i] - inp.dq[i].abs()).max(0.0) / w);
+            // The velocity bound at the measured q (position-dependent on an FR3), either way.
+            let (lo, hi) = limits.dq_bounds_joint(i, inp.q[i]);
+            let room = (hi - inp.dq[i]).min(inp.dq[i] - lo);
+            s_cap = s_cap.min(room.max(0.0) / w);
             a_cap = a_cap.min((limits.ddq_max[i] - inp.ddq[i].abs()).max(0.0) / w);
             j_cap = j_cap.min((limits.jerk_max[i] - inp.jerk[i].abs()).max(0.0) / w);
         }

@@ -3,15 +3,16 @@
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
-use unstuck_model::ArmModel;
+use unstuck_model::{Arm, ArmModel};
 use unstuck_msgs::{service, ModeEvent, MsgError, PlanMsg, StateMsg, TrajectoryMsg};
 use unstuck_runtime::{Ipc, WAIT_SLICE};
 
 use crate::{RateLimited, Shaper, ShaperConfig};
 
-/// Runs the shaper until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
-pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
-    let panda = ArmModel::panda().context("robot model")?;
+/// Runs the shaper for `arm` (`[stack] arm`) until SIGINT/SIGTERM. Errors are failures of the
+/// shared-memory layer.
+pub fn run(ipc: &Ipc, arm: Arm, config: ShaperConfig) -> anyhow::Result<()> {
+    let panda = ArmModel::new(arm).context("robot model")?;
     let mut shaper = Box::new(Shaper::new(panda, config).map_err(anyhow::Error::msg)?);
     let mut states = ipc.intake::<StateMsg>()?;
     let mut plans = ipc.intake::<PlanMsg>()?;
@@ -20,6 +21,7 @@ pub fn run(ipc: &Ipc, config: ShaperConfig) -> anyhow::Result<()> {
     let c = shaper.config();
     info!(
         namespace = ipc.namespace(),
+        %arm,
         nullspace = c.nullspace,
         alpha = c.alpha,
         nullspace_period = c.nullspace_period,

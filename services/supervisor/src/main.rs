@@ -22,7 +22,9 @@ fn main() -> ExitCode {
         &args.process,
         SupervisorConfig::validate,
     ) {
-        Ok((ipc, _, config)) => unstuck_runtime::exit_code(unstuck_supervisor::run(&ipc, config)),
+        Ok((ipc, stack, config)) => {
+            unstuck_runtime::exit_code(unstuck_supervisor::run(&ipc, stack.arm, config))
+        }
         Err(code) => code,
     }
 }

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use tracing::{debug, info, warn};
-use unstuck_model::ArmModel;
+use unstuck_model::{Arm, ArmModel};
 use unstuck_msgs::{
     service, CommandMsg, ModeEvent, ModeRequest, MsgError, StateMsg, TrajectoryMsg,
 };
@@ -13,9 +13,10 @@ use unstuck_runtime::{Ipc, WAIT_SLICE};
 
 use crate::{RateLimited, Supervisor, SupervisorConfig};
 
-/// Runs the supervisor until SIGINT/SIGTERM. Errors are failures of the shared-memory layer.
-pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
-    let panda = ArmModel::panda().context("robot model")?;
+/// Runs the supervisor for `arm` (`[stack] arm`) until SIGINT/SIGTERM. Errors are failures of
+/// the shared-memory layer.
+pub fn run(ipc: &Ipc, arm: Arm, config: SupervisorConfig) -> anyhow::Result<()> {
+    let panda = ArmModel::new(arm).context("robot model")?;
     let state_wait = Duration::from_secs_f64(config.state_wait);
     let mut sup = Supervisor::new(panda.clone(), config).map_err(anyhow::Error::msg)?;
     let mut states = ipc.intake::<StateMsg>()?;
@@ -26,6 +27,7 @@ pub fn run(ipc: &Ipc, config: SupervisorConfig) -> anyhow::Result<()> {
     let c = sup.config();
     info!(
         namespace = ipc.namespace(),
+        %arm,
         enter_threshold = ?c.enter_threshold,
         exit_threshold = ?c.exit_threshold,
         enter_dwell = c.enter_dwell,
