@@ -1,12 +1,12 @@
-//! `unstuck model --q Q [--dq Q] [--json]`: the robot model at one configuration
-//! (ARCHITECTURE §11.2).
+//! `unstuck model --q Q [--dq Q] [--arm panda|fr3] [--json]`: the robot model at one
+//! configuration (ARCHITECTURE §11.2).
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::Serialize;
-use unstuck_model::{euler_zyx, JointVec, LimitKind, NullSpace, Panda, NJ};
+use unstuck_model::{euler_zyx, Arm, ArmModel, JointVec, LimitKind, NullSpace, NJ};
 
 use crate::args::{parse_joints, parse_vec};
 
@@ -22,7 +22,11 @@ pub struct ModelArgs {
     /// Tool frame relative to the flange: x,y,z (m) and optionally roll,pitch,yaw (rad).
     #[arg(long, allow_hyphen_values = true, value_name = "X,Y,Z[,R,P,Y]")]
     tool: Option<String>,
-    /// Load this URDF instead of the vendored Panda description.
+    /// The arm: "panda" (the default) or "fr3", its vendored description and limits.
+    #[arg(long, value_name = "ARM")]
+    arm: Option<Arm>,
+    /// Load this URDF instead of the arm's vendored description (the arm is recognised from
+    /// its base link, panda_link0 or fr3_link0; a given --arm must agree).
     #[arg(long, value_name = "FILE")]
     urdf: Option<PathBuf>,
     /// Print JSON instead of a human-readable report.
@@ -33,6 +37,8 @@ pub struct ModelArgs {
 /// The JSON report; field names are part of the CLI contract (ARCHITECTURE §11.3).
 #[derive(Debug, Serialize)]
 struct ModelReport {
+    /// "panda" or "fr3".
+    arm: Arm,
     q: [f64; NJ],
     dq: [f64; NJ],
     /// End-effector position in the base frame (m).
@@ -79,24 +85,37 @@ fn rows<const R: usize>(m: &nalgebra::SMatrix<f64, R, NJ>) -> Vec<[f64; NJ]> {
 
 /// Runs `unstuck model`.
 pub fn run(args: &ModelArgs) -> Result<()> {
-    let mut panda = match &args.urdf {
-        Some(p) => Panda::from_urdf_file(p).with_context(|| format!("--urdf {}", p.display()))?,
-        None => Panda::from_embedded()?,
+    let mut model = match &args.urdf {
+        Some(p) => {
+            let m =
+                ArmModel::from_urdf_file(p).with_context(|| format!("--urdf {}", p.display()))?;
+            if let Some(a) = args.arm.filter(|a| *a != m.arm()) {
+                bail!(
+                    "--arm {a}: --urdf {} describes a {} (its base link is {})",
+                    p.display(),
+                    m.arm(),
+                    m.arm().base_link()
+                );
+            }
+            m
+        }
+        None => ArmModel::new(args.arm.unwrap_or_default())?,
     };
-    let limits = *panda.limits();
+    let limits = *model.limits();
     let q = parse_joints("--q", &args.q, &limits, LimitKind::Position)?;
     let dq = match &args.dq {
         Some(t) => parse_joints("--dq", t, &limits, LimitKind::Velocity)?,
         None => JointVec::zeros(),
     };
     if let Some(t) = &args.tool {
-        panda.set_tool(Some(parse_tool(t)?));
+        model.set_tool(Some(parse_tool(t)?));
     }
-    let pose = panda.ee_pose(&q);
-    let j = panda.jacobian(&q);
+    let pose = model.ee_pose(&q);
+    let j = model.jacobian(&q);
     let ns = NullSpace::of(&j);
     let r = pose.rotation.to_rotation_matrix().into_inner();
     let report = ModelReport {
+        arm: model.arm(),
         q: q.into(),
         dq: dq.into(),
         position: pose.translation.vector.into(),
@@ -107,11 +126,11 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         jacobian_rank: ns.rank,
         sigma_min: ns.sigma_min,
         manipulability: ns.manipulability,
-        mass_matrix: rows(&panda.mass_matrix(&q)),
-        gravity: panda.gravity(&q).into(),
-        coriolis: panda.coriolis(&q, &dq).into(),
-        kinetic_energy: panda.kinetic_energy(&q, &dq),
-        potential_energy: panda.potential_energy(&q),
+        mass_matrix: rows(&model.mass_matrix(&q)),
+        gravity: model.gravity(&q).into(),
+        coriolis: model.coriolis(&q, &dq).into(),
+        kinetic_energy: model.kinetic_energy(&q, &dq),
+        potential_energy: model.potential_energy(&q),
     };
     if args.json {
         out!("{}", serde_json::to_string_pretty(&report)?);
@@ -129,6 +148,7 @@ fn fmt_row(v: &[f64]) -> String {
 }
 
 fn print_human(r: &ModelReport) {
+    out!("arm                  {}", r.arm);
     out!("q            [rad]   {}", fmt_row(&r.q));
     out!("dq           [rad/s] {}", fmt_row(&r.dq));
     out!(

@@ -1,9 +1,11 @@
-//! `unstuck plan --q0 Q --qf Q --tf S [--dq0 Q --ddq0 Q] [--solver NAME] [--json]`: one MPC
-//! solve, no processes (ARCHITECTURE §11.2).
+//! `unstuck plan --q0 Q --qf Q --tf S [--dq0 Q --ddq0 Q] [--arm panda|fr3] [--solver NAME]
+//! [--json]`: one MPC solve for the arm's limits, no processes (ARCHITECTURE §11.2). The plan is
+//! then sampled every 1 ms and each sample checked against the arm's own limits (the FR3's
+//! velocity bounds at the sample's position included): what lies between the knots.
 
 use anyhow::{bail, Result};
 use serde::Serialize;
-use unstuck_model::{LimitKind, Limits, NJ};
+use unstuck_model::{Arm, JointVec, LimitKind, LimitViolation, Limits, NJ};
 use unstuck_planner::{JointState, PlanError, Planner, PlannerConfig, SolverKind, MIN_STEP};
 use unstuck_trajectory::{Plan, HORIZON, KNOTS};
 
@@ -35,6 +37,9 @@ pub struct PlanArgs {
         default_value_t = 0.0
     )]
     alpha: f64,
+    /// The arm whose limits the plan keeps: "panda" (the default) or "fr3".
+    #[arg(long, value_name = "ARM", default_value_t = Arm::Panda)]
+    arm: Arm,
     /// QP solver: "active-set" (the default) or "clarabel" (the reference). Same problem, same
     /// optimum.
     #[arg(long, value_name = "NAME", default_value_t = SolverKind::default().to_string())]
@@ -48,6 +53,7 @@ pub struct PlanArgs {
 #[derive(Debug, Serialize)]
 struct PlanReport {
     status: &'static str,
+    arm: Arm,
     solver: &'static str,
     h: f64,
     horizon: usize,
@@ -61,12 +67,47 @@ struct PlanReport {
     solve_time_us: f64,
     iterations: u32,
     terminal_error: f64,
+    /// The 1 ms samples outside the arm's limits (at most [`MAX_REPORTED`]; empty: none).
+    exceeded_between_knots: Vec<String>,
+}
+
+/// Violations between knots listed at most.
+const MAX_REPORTED: usize = 10;
+
+/// Every 1 ms sample of `p` (and the last knot) against the robot's limits `l`: position,
+/// velocity within the bounds at the sample's position ([`Limits::dq_bounds`]), acceleration and
+/// jerk. The first [`MAX_REPORTED`] violations, and how many samples were checked.
+fn between_knots(p: &Plan, l: &Limits) -> (Vec<LimitViolation>, usize) {
+    let n = ((p.t_f - p.t_k) / 1e-3).floor() as usize;
+    let mut out = Vec::new();
+    for k in 0..=n + 1 {
+        let t = if k <= n {
+            p.t_k + k as f64 * 1e-3
+        } else {
+            p.t_f
+        };
+        let s = p.sample(t);
+        let q = JointVec::from(s.q);
+        let checks = [
+            l.check_q(&q),
+            l.check_dq_at(&q, &JointVec::from(s.dq), 0.0),
+            l.check_ddq(&JointVec::from(s.ddq)),
+            l.check(LimitKind::Jerk, &JointVec::from(s.jerk), 0.0),
+        ];
+        for e in checks.into_iter().filter_map(Result::err) {
+            if out.len() < MAX_REPORTED {
+                out.push(e);
+            }
+        }
+    }
+    (out, n + 2)
 }
 
 /// The JSON report of a goal without a plan.
 #[derive(Debug, Serialize)]
 struct FailureReport {
     status: &'static str,
+    arm: Arm,
     solver: &'static str,
     message: String,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -108,7 +149,7 @@ fn rows(a: &[[f64; KNOTS]; NJ]) -> Vec<[f64; KNOTS]> {
 
 /// Runs `unstuck plan`.
 pub fn run(args: &PlanArgs) -> Result<()> {
-    let limits = Limits::panda();
+    let limits = Limits::for_arm(args.arm);
     let solver = parse_solver("--solver", &args.solver)?;
     let cfg = PlannerConfig {
         solver,
@@ -126,9 +167,11 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let mut plan = Plan::hold(x0.q, 0.0);
     match planner.plan(&x0, &qf, 0.0, args.tf, &mut plan) {
         Ok(info) => {
+            let (exceeded, samples) = between_knots(&plan, &limits);
             if args.json {
                 let report = PlanReport {
                     status: "solved",
+                    arm: args.arm,
                     solver: solver.as_str(),
                     h: plan.h,
                     horizon: HORIZON,
@@ -141,12 +184,34 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                     solve_time_us: info.solve_time_us,
                     iterations: info.iterations,
                     terminal_error: info.terminal_error,
+                    exceeded_between_knots: exceeded.iter().map(|e| e.to_string()).collect(),
                 };
                 out!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print_human(&plan, planner.limits(), &info, solver);
+                let what = format!(
+                    "between knots ({samples} samples every 1 ms) against the {} limits{}",
+                    args.arm,
+                    if planner.limits().position_dependent() {
+                        " (velocity bounds at each sample's position)"
+                    } else {
+                        ""
+                    }
+                );
+                if exceeded.is_empty() {
+                    out!("{what}: none exceeded");
+                } else {
+                    out!("{what}: exceeded");
+                    for e in &exceeded {
+                        out!("    {e}");
+                    }
+                }
             }
-            Ok(())
+            if exceeded.is_empty() {
+                Ok(())
+            } else {
+                bail!("the plan exceeds the {} limits between knots", args.arm)
+            }
         }
         Err(e) => {
             if args.json {
@@ -166,6 +231,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 };
                 let report = FailureReport {
                     status: e.status(),
+                    arm: args.arm,
                     solver: solver.as_str(),
                     message: e.to_string(),
                     joint,
@@ -225,7 +291,11 @@ fn print_human(
             p.q[i][0],
             p.q[i][HORIZON],
             v,
-            lim.dq_max[i],
+            {
+                // On an FR3, the tightest position-dependent bound over the joint's positions.
+                let (lo, hi) = lim.q_range(p, i);
+                lim.dq_over(i, lo, hi)
+            },
             a,
             lim.ddq_max[i],
             j,
