@@ -60,6 +60,8 @@ pub struct Output {
 pub struct PlannerNode {
     mpc: Mpc,
     cfg: PlannerConfig,
+    /// The arm of the limits it plans in (its status names it).
+    arm: Arm,
     lockstep: bool,
     goal: Option<Goal>,
     /// Idle, Pending, Active or Finishing; Suspended is reported from `suspended`.
@@ -132,6 +134,7 @@ impl PlannerNode {
         Ok(PlannerNode {
             mpc,
             cfg,
+            arm: limits.arm,
             lockstep,
             goal: None,
             phase: PlannerState::Idle,
@@ -205,7 +208,7 @@ impl PlannerNode {
             state: self.state() as u32,
             metaperiod_ticks: self.cfg.metaperiod_ticks(),
             delay_ticks: self.cfg.delay_ticks(),
-            reserved: 0,
+            arm: u32::from(self.arm.fci_version()),
             goal_id,
             goal_q,
             t_f,

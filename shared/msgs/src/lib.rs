@@ -45,7 +45,7 @@ pub use command::{CommandKind, CommandMsg};
 pub use friction::{FrictionMsg, FrictionStatsMsg, MAX_VELOCITY_BINS};
 pub use goal::{GoalRequest, GoalResponse, GoalStatus};
 pub use mode::{Mode, ModeEvent, ModeReason, ModeRequest};
-pub use plan::{PlanMsg, PlanStatus, PlannerState, PlannerStatus};
+pub use plan::{PlanMsg, PlanStatus, PlannerState, PlannerStatus, ARM_FR3, ARM_PANDA};
 pub use state::{ClockMode, RobotModeCode, StateMsg};
 pub use text::Text;
 pub use trajectory::TrajectoryMsg;

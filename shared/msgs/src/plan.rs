@@ -122,6 +122,11 @@ impl PlannerState {
     }
 }
 
+/// [`PlannerStatus::arm`] of a Franka Emika Panda (FCI protocol version 5).
+pub const ARM_PANDA: u32 = 5;
+/// [`PlannerStatus::arm`] of a Franka Research 3 (FCI protocol version 10).
+pub const ARM_FR3: u32 = 10;
+
 /// The planner's status. Published once at start-up, at every replan slot (in lockstep the bridge
 /// waits for it: it acknowledges state `tick`), and whenever the goal changes.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -136,8 +141,9 @@ pub struct PlannerStatus {
     pub metaperiod_ticks: u32,
     /// Planning delay δ in ticks.
     pub delay_ticks: u32,
-    /// Padding, zero.
-    pub reserved: u32,
+    /// The arm the planner plans for, as the FCI protocol version its controller speaks:
+    /// [`ARM_PANDA`] or [`ARM_FR3`] (clients check goals against that arm's limits).
+    pub arm: u32,
     /// Current goal id (0: none).
     pub goal_id: u64,
     /// Goal joint positions (rad).
@@ -163,6 +169,18 @@ impl PlannerStatus {
             self.state,
             PlannerState::from_code,
         )
+    }
+
+    /// The arm's code, [`ARM_PANDA`] or [`ARM_FR3`]; any other value is invalid.
+    pub fn arm_code(&self) -> Result<u32, MsgError> {
+        match self.arm {
+            ARM_PANDA | ARM_FR3 => Ok(self.arm),
+            v => Err(MsgError::Invalid {
+                msg: "planner_status",
+                field: "arm",
+                detail: format!("{v} is neither {ARM_PANDA} (Panda) nor {ARM_FR3} (FR3)"),
+            }),
+        }
     }
 }
 

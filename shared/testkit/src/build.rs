@@ -302,15 +302,15 @@ impl Build<BridgeEvent> {
     }
 }
 
-/// An idle planner's status answering state `tick` ([`NO_TICK`]: before the first state): no
-/// goal, the process's metaperiod of 100 ticks and delay of 20, no replan slot ahead.
+/// An idle Panda planner's status answering state `tick` ([`NO_TICK`]: before the first state):
+/// no goal, the process's metaperiod of 100 ticks and delay of 20, no replan slot ahead.
 pub fn planner_status(tick: u64) -> Build<PlannerStatus> {
     Build(PlannerStatus {
         tick,
         state: PlannerState::Idle as u32,
         metaperiod_ticks: 100,
         delay_ticks: 20,
-        reserved: 0,
+        arm: unstuck_msgs::ARM_PANDA,
         goal_id: 0,
         goal_q: [0.0; NJ],
         t_f: 0.0,
@@ -325,6 +325,7 @@ fields!(PlannerStatus {
     tick: u64,
     metaperiod_ticks: u32,
     delay_ticks: u32,
+    arm: u32,
     goal_id: u64,
     goal_q: [f64; NJ],
     t_f: f64,
