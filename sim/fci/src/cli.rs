@@ -1,5 +1,5 @@
-//! The command line: `unstuck-fci [--address IP] [--clock realtime|lockstep] [--q0 Q]
-//! [--config FILE] [--print-default-config] [--check-config]`.
+//! The command line: `unstuck-fci [--arm panda|fr3] [--address IP] [--clock realtime|lockstep]
+//! [--q0 Q] [--config FILE] [--print-default-config] [--check-config]`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,11 +12,15 @@ use clap::Parser;
 use crate::config::{parse_address, parse_q, Clock, FciConfig, InputError};
 use crate::server::{Server, StartError};
 
-/// A Franka Emika Panda on loopback: the FCI wire protocol (version 5) in front of the unstuck
-/// simulator. Any libfranka 0.9 client connects to ADDRESS (TCP port 1337).
+/// A Franka robot on loopback: the FCI wire protocol in front of the unstuck simulator, a Panda
+/// (version 5: libfranka 0.9 clients) or an FR3 (version 10: libfranka 0.18–0.21). Clients
+/// connect to ADDRESS (TCP port 1337).
 #[derive(Debug, Parser)]
 #[command(name = "unstuck-fci", version)]
 pub struct Cli {
+    /// panda (FCI protocol version 5) or fr3 (version 10) [default: panda]
+    #[arg(long, value_name = "ARM")]
+    pub arm: Option<String>,
     /// IPv4 loopback address to listen on (port 1337) [default: 127.0.0.1]
     #[arg(long, value_name = "IP")]
     pub address: Option<String>,
@@ -46,6 +50,11 @@ impl Cli {
             Some(p) => FciConfig::from_file(p)?,
             None => FciConfig::default(),
         };
+        if let Some(a) = &self.arm {
+            c.arm = a
+                .parse()
+                .map_err(|e: unstuck_model::UnknownArm| InputError::new("--arm", e.to_string()))?;
+        }
         if let Some(a) = &self.address {
             parse_address(a, "--address")?;
             c.address = a.clone();
@@ -57,6 +66,7 @@ impl Cli {
         }
         if let Some(q) = &self.q0 {
             c.sim.q0 = parse_q(q, "--q0")?;
+            crate::config::check_q0(c.arm, &c.sim.q0, "--q0")?;
         }
         c.validate()?;
         Ok(c)

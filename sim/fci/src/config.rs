@@ -4,7 +4,7 @@ use std::net::Ipv4Addr;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use unstuck_model::{JointVec, Limits, NJ};
+use unstuck_model::{Arm, JointVec, Limits, NJ};
 use unstuck_sim::SimConfig;
 
 /// How the emulator paces the robot.
@@ -40,6 +40,8 @@ impl Clock {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FciConfig {
+    /// Which arm: `panda` (FCI protocol version 5) or `fr3` (version 10).
+    pub arm: Arm,
     /// IPv4 loopback address to listen on (TCP port 1337, UDP from an ephemeral port).
     pub address: String,
     /// `realtime` or `lockstep`.
@@ -54,6 +56,7 @@ pub struct FciConfig {
 impl Default for FciConfig {
     fn default() -> Self {
         FciConfig {
+            arm: Arm::Panda,
             address: "127.0.0.1".into(),
             clock: Clock::Realtime,
             lockstep_timeout: 10.0,
@@ -112,7 +115,7 @@ impl FciConfig {
                 format!("{} is outside the accepted range {}", e.value, e.range),
             )
         })?;
-        check_q0(&self.sim.q0, "fci.sim.q0")?;
+        check_q0(self.arm, &self.sim.q0, "fci.sim.q0")?;
         Ok(())
     }
 
@@ -178,7 +181,8 @@ pub fn parse_address(s: &str, name: &str) -> Result<Ipv4Addr, InputError> {
     }
 }
 
-/// Parses 7 comma-separated radians inside the Panda's joint limits.
+/// Parses 7 comma-separated radians (checked against the arm's joint limits by
+/// [`FciConfig::validate`]).
 pub fn parse_q(s: &str, name: &str) -> Result<[f64; NJ], InputError> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != NJ {
@@ -199,14 +203,20 @@ pub fn parse_q(s: &str, name: &str) -> Result<[f64; NJ], InputError> {
             )
         })?;
     }
-    check_q0(&q, name)?;
+    if let Some(i) = q.iter().position(|x| !x.is_finite()) {
+        return Err(InputError::new(
+            name,
+            format!("joint {}: {} is not a finite number (rad)", i + 1, q[i]),
+        ));
+    }
     Ok(q)
 }
 
-fn check_q0(q: &[f64; NJ], name: &str) -> Result<(), InputError> {
-    Limits::panda()
+/// Checks `q` against `arm`'s joint limits.
+pub fn check_q0(arm: Arm, q: &[f64; NJ], name: &str) -> Result<(), InputError> {
+    Limits::for_arm(arm)
         .check_q(&JointVec::from(*q))
-        .map_err(|v| InputError::new(name, v.to_string()))
+        .map_err(|v| InputError::new(name, format!("{v} (the {arm}'s joint limits)")))
 }
 
 #[cfg(test)]
@@ -262,8 +272,23 @@ mod tests {
         assert!(parse_q("0,-0.79,0,-2.36,0,1.57,0", "--q0").is_ok());
         assert!(parse_q("0,0,0", "--q0").unwrap_err().problem.contains("7"));
         assert!(parse_q("0,-0.79,0,-2.36,0,1.57,x", "--q0").is_err());
-        let e = parse_q("0,-0.79,0,0.5,0,1.57,0", "--q0").unwrap_err();
+        let e = check_q0(
+            Arm::Panda,
+            &parse_q("0,-0.79,0,0.5,0,1.57,0", "--q0").unwrap(),
+            "--q0",
+        )
+        .unwrap_err();
         assert!(e.problem.contains("joint 4"), "{e}");
+        // q6 = 0.3 is inside the Panda's range, below the FR3's (0.5445).
+        let q = parse_q("0,-0.79,0,-2.36,0,0.3,0", "--q0").unwrap();
+        assert!(check_q0(Arm::Panda, &q, "--q0").is_ok());
+        let e = check_q0(Arm::Fr3, &q, "--q0").unwrap_err();
+        assert!(
+            e.problem.contains("joint 6") && e.problem.contains("fr3"),
+            "{e}"
+        );
+        let c = FciConfig::from_toml("[fci]\narm = \"ur5\"\n", "f").unwrap_err();
+        assert!(c.problem.contains("ur5"), "{c}");
         assert!(parse_q("0,-0.79,0,-2.36,0,1.57,NaN", "--q0").is_err());
     }
 }

@@ -3,6 +3,7 @@
 pub mod cli;
 pub mod config;
 pub mod robot;
+pub mod robot_model;
 pub mod server;
 pub mod wire;
 

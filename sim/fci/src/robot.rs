@@ -5,14 +5,13 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Matrix4, SMatrix, Vector3, Vector6};
-use unstuck_model::{ArmModel, Jacobian, JointVec, LimitKind, LimitViolation, Limits, NJ};
+use unstuck_model::{Arm, ArmModel, Jacobian, JointVec, LimitKind, LimitViolation, Limits, NJ};
 use unstuck_sim::{Command as SimCommand, ReflexError, RobotMode as SimMode, Sim, SimError, DT};
 
 use crate::wire::{
-    self, move_status, recovery_status, setter_status, stop_move_status, CollisionBehavior,
-    Command, ControllerMode, Error, MotionGeneratorMode, MoveControllerMode,
-    MoveMotionGeneratorMode, Reply, ReplyBody, Request, RobotCommandMsg, RobotMode, RobotStateMsg,
-    NUM_ERRORS,
+    self, CollisionBehavior, Command, ControllerMode, Error, MotionGeneratorMode,
+    MoveControllerMode, MoveMotionGeneratorMode, Protocol, Reply, ReplyBody, Request,
+    RobotCommandMsg, RobotMode, RobotStateMsg, Status, NUM_ERRORS,
 };
 
 /// Consecutive cycles without a fresh command after which a motion is aborted with
@@ -35,8 +34,8 @@ pub const LOCKSTEP_SECOND_STATE_MS: u64 = 3;
 /// See [`LOCKSTEP_SECOND_STATE_MS`].
 pub const LOCKSTEP_RESEND_MS: u64 = 100;
 
-/// The Franka Hand's flange-to-nominal-end-effector transform (the URDF's `panda_hand_joint`
-/// and `panda_hand_tcp_joint`): rotation −π/4 about z, 0.1034 m along z.
+/// The Franka Hand's flange-to-nominal-end-effector transform (the Panda URDF's
+/// `panda_hand_joint` and `panda_hand_tcp_joint`): rotation −π/4 about z, 0.1034 m along z.
 pub fn f_t_ne() -> Matrix4<f64> {
     let (s, c) = (-std::f64::consts::FRAC_PI_4).sin_cos();
     Matrix4::new(
@@ -48,20 +47,57 @@ pub fn f_t_ne() -> Matrix4<f64> {
 }
 
 /// The Franka Hand's mass (kg), centre of mass in the flange frame (m) and inertia (kg m²,
-/// column-major), from the URDF's `panda_hand` link.
+/// column-major), from the Panda URDF's `panda_hand` link.
 pub const M_EE: f64 = 0.73;
 /// See [`M_EE`].
 pub const F_X_CEE: [f64; 3] = [-0.01, 0.0, 0.03];
 /// See [`M_EE`].
 pub const I_EE: [f64; 9] = [0.001, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 0.0017];
 
-/// Maximum payload (kg) SetLoad accepts (the Panda's 3 kg).
+/// The end effector the robot is configured with (Desk's end-effector settings), as the state
+/// reports it: flange → nominal end effector, mass, centre of mass, inertia.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EndEffector {
+    /// `F_T_NE`.
+    pub f_t_ne: Matrix4<f64>,
+    /// `m_ee` (kg).
+    pub m: f64,
+    /// `F_x_Cee` (m).
+    pub com: [f64; 3],
+    /// `I_ee` (kg m², column-major).
+    pub inertia: [f64; 9],
+}
+
+impl EndEffector {
+    /// What `arm`'s model carries: the Panda's URDF has the Franka Hand (merged into link 7 of
+    /// its model), the vendored FR3 description has none (flange = nominal end effector).
+    pub fn of_arm(arm: Arm) -> EndEffector {
+        match arm {
+            Arm::Panda => EndEffector {
+                f_t_ne: f_t_ne(),
+                m: M_EE,
+                com: F_X_CEE,
+                inertia: I_EE,
+            },
+            Arm::Fr3 => EndEffector {
+                f_t_ne: Matrix4::identity(),
+                m: 0.0,
+                com: [0.0; 3],
+                inertia: [0.0; 9],
+            },
+        }
+    }
+}
+
+/// Maximum payload (kg) SetLoad accepts (3 kg, the Panda's and the FR3's).
 pub const MAX_LOAD: f64 = 3.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Generator {
     JointPosition,
     JointVelocity,
+    /// Version 10's `kNone`: the external controller alone, ended by `torque_command_finished`.
+    None,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -174,10 +210,15 @@ pub struct Stats {
     pub reflexes: u64,
 }
 
-/// The emulated Panda.
+/// The emulated robot (a Panda or an FR3).
 #[derive(Debug)]
 pub struct Robot {
     sim: Sim,
+    arm: Arm,
+    protocol: Protocol,
+    ee: EndEffector,
+    /// What GetRobotModel serves (version 10).
+    urdf: String,
     limits: Limits,
     lockstep: bool,
     lockstep_timeout_ticks: u64,
@@ -195,6 +236,10 @@ pub struct Robot {
     last_motion_errors: [bool; NUM_ERRORS],
     settings: Settings,
     dtau_j: JointVec,
+    /// A recovery that ended: its command id, answered after the next tick's state.
+    recovered: Option<u32>,
+    /// The declared load's gravity torque added to the last torque command (zero otherwise).
+    load_comp: JointVec,
     dp_c: Vector6<f64>,
     ddp_c: Vector6<f64>,
     window: VecDeque<bool>,
@@ -202,25 +247,31 @@ pub struct Robot {
 }
 
 impl Robot {
-    /// A robot around a simulator built from `sim_config`. `lockstep_timeout` (s, > 0) is how
-    /// long a lockstep motion waits for a command.
+    /// A robot `arm` (speaking its protocol version) around a simulator of its model built
+    /// from `sim_config`. `lockstep_timeout` (s, > 0) is how long a lockstep motion waits for a
+    /// command.
     pub fn new(
+        arm: Arm,
         sim_config: unstuck_sim::SimConfig,
         lockstep: bool,
         lockstep_timeout: f64,
     ) -> Result<Robot, SimError> {
-        let panda = ArmModel::panda().map_err(|e| {
+        let model = ArmModel::new(arm).map_err(|e| {
             SimError::Config(unstuck_sim::ConfigError {
                 field: "model".into(),
                 value: e.to_string(),
-                range: "the embedded Panda URDF".into(),
+                range: format!("the embedded {arm} URDF"),
             })
         })?;
-        let limits = *panda.limits();
-        let sim = Sim::new(panda, sim_config)?;
+        let limits = *model.limits();
+        let sim = Sim::new(model, sim_config)?;
         let dp_c = Vector6::zeros();
         Ok(Robot {
             sim,
+            arm,
+            protocol: Protocol::of_arm(arm),
+            ee: EndEffector::of_arm(arm),
+            urdf: crate::robot_model::served_urdf(arm),
             limits,
             lockstep,
             lockstep_timeout_ticks: (lockstep_timeout * 1000.0).ceil().max(1.0) as u64,
@@ -235,6 +286,8 @@ impl Robot {
             last_motion_errors: [false; NUM_ERRORS],
             settings: Settings::default(),
             dtau_j: JointVec::zeros(),
+            recovered: None,
+            load_comp: JointVec::zeros(),
             dp_c,
             ddp_c: Vector6::zeros(),
             window: VecDeque::with_capacity(SUCCESS_WINDOW),
@@ -245,6 +298,16 @@ impl Robot {
     /// The simulator (ground truth for tests).
     pub fn sim(&self) -> &Sim {
         &self.sim
+    }
+
+    /// Which arm it is.
+    pub fn arm(&self) -> Arm {
+        self.arm
+    }
+
+    /// The protocol version it speaks.
+    pub fn protocol(&self) -> Protocol {
+        self.protocol
     }
 
     /// Whether it runs on the lockstep clock.
@@ -276,10 +339,9 @@ impl Robot {
     pub fn pop_reply(&mut self) -> Option<Reply> {
         let r = self.outbox.pop_front()?;
         if self.ended_modes.is_some()
-            && !self
-                .outbox
-                .iter()
-                .any(|x| x.command == Command::Move && is_final_move_status(x.status_byte()))
+            && !self.outbox.iter().any(|x| {
+                x.command == Command::Move && is_final_move_status(x.status_in(self.protocol))
+            })
         {
             self.ended_modes = None;
         }
@@ -296,9 +358,9 @@ impl Robot {
         !self.outbox.is_empty()
     }
 
-    fn reply(&mut self, command: Command, command_id: u32, status: u8) {
+    fn reply(&mut self, command: Command, command_id: u32, status: Status) {
         self.outbox
-            .push_back(Reply::status(command, command_id, status));
+            .push_back(Reply::status(self.protocol, command, command_id, status));
     }
 
     /// Handles a request other than Connect (the server answers Connect).
@@ -309,7 +371,7 @@ impl Robot {
         match request {
             Request::Connect { version, .. } => {
                 // The server answers Connect (it owns the UDP target); this is the same check.
-                let status = if *version == wire::VERSION {
+                let status = if *version == self.protocol.version() {
                     wire::connect_status::SUCCESS
                 } else {
                     wire::connect_status::INCOMPATIBLE_LIBRARY_VERSION
@@ -319,7 +381,7 @@ impl Robot {
                     command_id,
                     body: ReplyBody::Connect {
                         status,
-                        version: wire::VERSION,
+                        version: self.protocol.version(),
                     },
                 });
             }
@@ -336,10 +398,10 @@ impl Robot {
                             self.settled = false;
                             self.settle_ticks = 0;
                         }
-                        stop_move_status::SUCCESS
+                        Status::Success
                     }
-                    Phase::Recovering { .. } => stop_move_status::COMMAND_NOT_POSSIBLE_REJECTED,
-                    Phase::Idle | Phase::Reflex => stop_move_status::SUCCESS,
+                    Phase::Recovering { .. } => Status::CommandNotPossibleRejected,
+                    Phase::Idle | Phase::Reflex => Status::Success,
                 };
                 self.reply(command, command_id, status);
             }
@@ -348,30 +410,38 @@ impl Robot {
                     tracing::info!("automatic error recovery: waiting for the arm to be at rest");
                     self.phase = Phase::Recovering { command_id };
                 }
-                Phase::Idle => self.reply(command, command_id, recovery_status::SUCCESS),
-                Phase::Motion(_) | Phase::Recovering { .. } => self.reply(
-                    command,
-                    command_id,
-                    recovery_status::COMMAND_NOT_POSSIBLE_REJECTED,
-                ),
+                Phase::Idle => self.reply(command, command_id, Status::Success),
+                Phase::Motion(_) | Phase::Recovering { .. } => {
+                    self.reply(command, command_id, Status::CommandNotPossibleRejected)
+                }
             },
             Request::GetCartesianLimit { .. } => {
                 // No virtual walls: success, inactive.
-                self.reply(command, command_id, setter_status::SUCCESS);
+                self.reply(command, command_id, Status::Success);
             }
             Request::LoadModelLibrary { .. } => {
                 // The emulator has no model library to hand out.
-                self.reply(command, command_id, wire::load_model_status::ERROR);
+                self.reply(command, command_id, Status::Error);
+            }
+            Request::GetRobotModel => {
+                self.outbox.push_back(Reply {
+                    command,
+                    command_id,
+                    body: ReplyBody::RobotModel {
+                        status: wire::connect_status::SUCCESS,
+                        urdf: self.urdf.clone(),
+                    },
+                });
             }
             _ => {
                 let status = if busy {
-                    setter_status::COMMAND_NOT_POSSIBLE_REJECTED
+                    Status::CommandNotPossibleRejected
                 } else {
                     match self.set(request) {
-                        Ok(()) => setter_status::SUCCESS,
+                        Ok(()) => Status::Success,
                         Err(why) => {
                             tracing::warn!("{}: rejected: {why}", command.name());
-                            setter_status::INVALID_ARGUMENT_REJECTED
+                            Status::InvalidArgumentRejected
                         }
                     }
                 };
@@ -455,17 +525,17 @@ impl Robot {
         Ok(())
     }
 
-    fn start_motion(&mut self, command_id: u32, m: &wire::MoveRequest) -> u8 {
+    fn start_motion(&mut self, command_id: u32, m: &wire::MoveRequest) -> Status {
         let (Some(ctrl), Some(generator)) = (
             MoveControllerMode::from_u32(m.controller_mode),
-            MoveMotionGeneratorMode::from_u32(m.motion_generator_mode),
+            MoveMotionGeneratorMode::from_u32(self.protocol, m.motion_generator_mode),
         ) else {
             tracing::warn!(
                 "Move rejected: controller mode {} / motion generator mode {} are not in the protocol",
                 m.controller_mode,
                 m.motion_generator_mode
             );
-            return move_status::INVALID_ARGUMENT_REJECTED;
+            return Status::InvalidArgumentRejected;
         };
         let devs = [m.maximum_path_deviation, m.maximum_goal_pose_deviation];
         if devs
@@ -473,7 +543,17 @@ impl Robot {
             .any(|d| !(d.translation >= 0.0 && d.rotation >= 0.0 && d.elbow >= 0.0))
         {
             tracing::warn!("Move rejected: a maximum deviation is negative or not finite");
-            return move_status::INVALID_ARGUMENT_REJECTED;
+            return Status::InvalidArgumentRejected;
+        }
+        if m.use_async_motion_generator {
+            tracing::warn!("Move rejected: the asynchronous motion generator is not emulated");
+            return Status::CommandNotPossibleRejected;
+        }
+        if generator == MoveMotionGeneratorMode::None
+            && ctrl != MoveControllerMode::ExternalController
+        {
+            tracing::warn!("Move rejected: no motion generator needs the external controller");
+            return Status::InvalidArgumentRejected;
         }
         match self.phase {
             Phase::Idle => {}
@@ -482,15 +562,16 @@ impl Robot {
                     "Move rejected: the robot is not idle ({:?})",
                     self.robot_mode()
                 );
-                return move_status::COMMAND_NOT_POSSIBLE_REJECTED;
+                return Status::CommandNotPossibleRejected;
             }
         }
         let generator = match generator {
             MoveMotionGeneratorMode::JointPosition => Generator::JointPosition,
             MoveMotionGeneratorMode::JointVelocity => Generator::JointVelocity,
+            MoveMotionGeneratorMode::None => Generator::None,
             other => {
                 tracing::warn!("Move rejected: {other:?} motion generators are not emulated");
-                return move_status::COMMAND_NOT_POSSIBLE_REJECTED;
+                return Status::CommandNotPossibleRejected;
             }
         };
         let controller = match ctrl {
@@ -498,7 +579,7 @@ impl Robot {
             MoveControllerMode::ExternalController => Controller::External,
             MoveControllerMode::CartesianImpedance => {
                 tracing::warn!("Move rejected: the Cartesian impedance controller is not emulated");
-                return move_status::COMMAND_NOT_POSSIBLE_REJECTED;
+                return Status::CommandNotPossibleRejected;
             }
         };
         tracing::info!("motion started: {generator:?} with {controller:?}");
@@ -521,7 +602,7 @@ impl Robot {
             stopping: None,
             min_id: self.message_id + 1,
         }));
-        move_status::MOTION_STARTED
+        Status::MotionStarted
     }
 
     /// Whether a motion is running and takes commands (not stopping).
@@ -653,6 +734,7 @@ impl Robot {
     pub fn client_lost(&mut self) {
         self.outbox.clear();
         self.ended_modes = None;
+        self.recovered = None;
         match &self.phase {
             Phase::Motion(m) if m.stopping.is_none() => {
                 tracing::warn!("the client left during a motion: communication_constraints_violation, stopping the arm");
@@ -672,17 +754,16 @@ impl Robot {
     /// Shutdown: ends a running motion (`kAborted`) and steps the arm until it is at rest
     /// (at most [`MAX_SETTLE_TICKS`]), as fast as it computes.
     pub fn shutdown(&mut self) {
+        if let Some(id) = self.recovered.take() {
+            self.reply(Command::AutomaticErrorRecovery, id, Status::Success);
+        }
         if let Phase::Motion(m) = &self.phase {
             let id = m.command_id;
-            self.end_motion(id, move_status::ABORTED, Phase::Idle);
+            self.end_motion(id, Status::Aborted, Phase::Idle);
             self.settled = false;
         }
         if let Phase::Recovering { command_id } = self.phase {
-            self.reply(
-                Command::AutomaticErrorRecovery,
-                command_id,
-                recovery_status::ABORTED,
-            );
+            self.reply(Command::AutomaticErrorRecovery, command_id, Status::Aborted);
             self.phase = Phase::Reflex;
         }
         while !self.settled {
@@ -693,6 +774,7 @@ impl Robot {
     /// Applies a fresh command and steps once.
     fn apply_command(&mut self, c: RobotCommandMsg) {
         self.stats.commands += 1;
+        let comp = self.load_compensation(&self.sim.state().q);
         let Phase::Motion(m) = &mut self.phase else {
             self.step_hold();
             return;
@@ -700,15 +782,23 @@ impl Robot {
         let first = !m.started;
         m.started = true;
         let q_d = self.sim.state().q_d;
+        let generator = m.generator;
         let sim_cmd = match m.controller {
             Controller::External => {
-                if !c.dq_c.iter().chain(c.q_c.iter()).all(|x| x.is_finite()) {
+                // The motion generator's part is only checked (none runs with kNone).
+                let mg_finite = generator == Generator::None
+                    || c.dq_c.iter().chain(c.q_c.iter()).all(|x| x.is_finite());
+                if !mg_finite {
                     SimCommand::Torque(JointVec::from_element(f64::NAN))
                 } else {
-                    SimCommand::Torque(JointVec::from(c.tau_J_d))
+                    // The command excludes gravity: the sim adds its model's g(q), this adds
+                    // the gravity of the load SetLoad declared (the robot's model has both).
+                    self.load_comp = comp;
+                    SimCommand::Torque(JointVec::from(c.tau_J_d) + comp)
                 }
             }
-            Controller::JointImpedance => match m.generator {
+            Controller::JointImpedance => match generator {
+                Generator::None => SimCommand::Idle,
                 Generator::JointVelocity => SimCommand::Velocity(JointVec::from(c.dq_c)),
                 Generator::JointPosition => {
                     let q_c = JointVec::from(c.q_c);
@@ -748,7 +838,21 @@ impl Robot {
             },
         };
         m.last_sim = sim_cmd;
-        let finished = c.motion_generation_finished;
+        let finished = match generator {
+            Generator::None => c.torque_command_finished,
+            _ => c.motion_generation_finished,
+        };
+        if let (Arm::Fr3, SimCommand::Velocity(dq)) = (self.arm, &sim_cmd) {
+            // The FR3's velocity limits depend on the position (libfranka's rate_limiting.h):
+            // the robot checks the generator's velocity against them where it commands it.
+            let margin = self.sim.config().reflex.tolerance;
+            if let Err(v) = self.limits.check_dq_at(&q_d, dq, margin) {
+                tracing::warn!("velocity command refused: {v}");
+                self.abort_by(Error::JointMotionGeneratorVelocityLimitsViolation, true);
+                self.step_hold();
+                return;
+            }
+        }
         self.step_physics(&sim_cmd);
         if !finished || !matches!(self.phase, Phase::Motion(_)) {
             return;
@@ -775,10 +879,35 @@ impl Robot {
             }
         }
         tracing::info!("motion finished");
-        self.end_motion(id, move_status::SUCCESS, Phase::Idle);
-        // A finished motion ends at rest: lockstep freezes here.
-        self.settled = true;
-        self.rest_count = REST_TICKS;
+        self.end_motion(id, Status::Success, Phase::Idle);
+        if generator == Generator::None {
+            // A torque motion can end with the arm moving: the robot's controller takes over
+            // and holds it, stepped through until it is at rest.
+            self.settled = false;
+            self.settle_ticks = 0;
+        } else {
+            // A finished motion ends at rest: lockstep freezes here.
+            self.settled = true;
+            self.rest_count = REST_TICKS;
+        }
+    }
+
+    /// The torque that holds the load SetLoad declared against gravity at `q` (its mass at
+    /// `F_x_Cload` in the flange frame): −J_Cᵀ m g, J_C the linear Jacobian at its centre of mass.
+    /// Zero without a load.
+    fn load_compensation(&self, q: &JointVec) -> JointVec {
+        let m = self.settings.m_load;
+        if m == 0.0 {
+            return JointVec::zeros();
+        }
+        let model = self.sim.panda();
+        let o_t_f = model.link_poses(q)[NJ].to_homogeneous();
+        let c = self.settings.f_x_cload;
+        let o_t_c = o_t_f * Matrix4::new_translation(&Vector3::new(c[0], c[1], c[2]));
+        let j = jacobian_at(&model.jacobian(q), &o_t_f, &o_t_c);
+        let f = model.gravity_vector() * m;
+        let w = Vector6::new(f.x, f.y, f.z, 0.0, 0.0, 0.0);
+        -(j.transpose() * w)
     }
 
     /// A cycle without a fresh command: the last command again (a position command is
@@ -804,6 +933,9 @@ impl Robot {
     }
 
     fn step_physics(&mut self, cmd: &SimCommand) {
+        if !matches!(cmd, SimCommand::Torque(_)) {
+            self.load_comp = JointVec::zeros();
+        }
         let prev_tau = self.sim.state().tau_j;
         let s = *self.sim.step(cmd);
         self.stats.steps += 1;
@@ -811,7 +943,7 @@ impl Robot {
         let panda = self.sim.panda();
         let j = panda.jacobian(&s.q_d);
         let o_t_f = panda.link_poses(&s.q_d)[NJ].to_homogeneous();
-        let o_t_ee = o_t_f * f_t_ne() * self.settings.ne_t_ee;
+        let o_t_ee = o_t_f * self.ee.f_t_ne * self.settings.ne_t_ee;
         let dp = twist_at(&j, &o_t_f, &o_t_ee, &s.dq_d);
         self.ddp_c = (dp - self.dp_c) / DT;
         self.dp_c = dp;
@@ -833,6 +965,14 @@ impl Robot {
             let flag = flag_of(&e, self.motion_controller());
             tracing::warn!("reflex: {e}");
             self.abort_by(flag, true);
+        } else if self.motion_controller() == Some(Controller::External) {
+            // Under the external controller nothing generates the motion: the robot's joint
+            // velocity reflex watches the measured speed against the arm's bounds at q.
+            let margin = self.sim.config().reflex.tolerance;
+            if let Err(v) = self.limits.check_dq_at(&s.q, &s.dq, margin) {
+                tracing::warn!("joint velocity reflex: {v}");
+                self.abort_by(Error::JointVelocityViolation, true);
+            }
         }
     }
 
@@ -856,7 +996,7 @@ impl Robot {
         self.last_motion_errors = self.current_errors;
         tracing::warn!("motion aborted by reflex: {flag}");
         if reply {
-            self.end_motion(id, move_status::REFLEX_ABORTED, Phase::Reflex);
+            self.end_motion(id, Status::ReflexAborted, Phase::Reflex);
         } else {
             self.phase = Phase::Reflex;
         }
@@ -864,7 +1004,7 @@ impl Robot {
         self.settle_ticks = 0;
     }
 
-    fn end_motion(&mut self, command_id: u32, status: u8, next: Phase) {
+    fn end_motion(&mut self, command_id: u32, status: Status, next: Phase) {
         let (mg, ctrl, _) = self.modes();
         self.ended_modes = Some((mg, ctrl));
         self.reply(Command::Move, command_id, status);
@@ -873,6 +1013,9 @@ impl Robot {
 
     /// Bookkeeping after each tick: stops in progress, recovery.
     fn after_tick(&mut self) {
+        if let Some(id) = self.recovered.take() {
+            self.reply(Command::AutomaticErrorRecovery, id, Status::Success);
+        }
         match &mut self.phase {
             Phase::Motion(m) => {
                 if let Some(t) = m.stopping.as_mut() {
@@ -880,7 +1023,7 @@ impl Robot {
                     if *t >= MIN_STOP_TICKS && self.settled {
                         let id = m.command_id;
                         tracing::info!("motion stopped (StopMove)");
-                        self.end_motion(id, move_status::PREEMPTED, Phase::Idle);
+                        self.end_motion(id, Status::Preempted, Phase::Idle);
                     }
                 }
             }
@@ -896,11 +1039,9 @@ impl Robot {
                     );
                     self.current_errors = [false; NUM_ERRORS];
                     self.phase = Phase::Idle;
-                    self.reply(
-                        Command::AutomaticErrorRecovery,
-                        id,
-                        recovery_status::SUCCESS,
-                    );
+                    // The reply follows the first state that shows the robot idle (a client
+                    // reading the newest state after the reply must not see the recovery).
+                    self.recovered = Some(id);
                 }
             }
             Phase::Idle | Phase::Reflex => {}
@@ -921,6 +1062,7 @@ impl Robot {
                 match m.generator {
                     Generator::JointPosition => MotionGeneratorMode::JointPosition,
                     Generator::JointVelocity => MotionGeneratorMode::JointVelocity,
+                    Generator::None => MotionGeneratorMode::None,
                 },
                 match m.controller {
                     Controller::JointImpedance => ControllerMode::JointImpedance,
@@ -948,7 +1090,8 @@ impl Robot {
         let s = *self.sim.state();
         let panda = self.sim.panda();
         let set = &self.settings;
-        let f_t_ne = f_t_ne();
+        let ee = self.ee;
+        let f_t_ne = ee.f_t_ne;
         let f_t_ee = f_t_ne * set.ne_t_ee;
         let o_t_f = panda.link_poses(&s.q)[NJ].to_homogeneous();
         let o_t_f_d = panda.link_poses(&s.q_d)[NJ].to_homogeneous();
@@ -957,8 +1100,10 @@ impl Robot {
         let o_t_k = o_t_ee * set.ee_t_k;
         let j = panda.jacobian(&s.q);
         let j_d = panda.jacobian(&s.q_d);
-        // libfranka's sign: the torque the robot applies to the environment.
-        let tau_ext = -s.tau_ext_hat;
+        // The robot's estimate is the torque its model does not explain: a load SetLoad
+        // declared is part of the model (its weight is not external). libfranka's sign: the
+        // torque the robot applies to the environment.
+        let tau_ext = -(s.tau_ext_hat + self.load_compensation(&s.q));
         let o_f = wrench_at(&j, &o_t_f, &o_t_k, &tau_ext);
         let r_ok: Matrix3<f64> = o_t_k.fixed_view::<3, 3>(0, 0).into_owned();
         let f_k = r_ok.transpose() * o_f.fixed_rows::<3>(0);
@@ -1005,16 +1150,17 @@ impl Robot {
             EE_T_K: col_major(&set.ee_t_k),
             F_T_NE: col_major(&f_t_ne),
             NE_T_EE: col_major(&set.ne_t_ee),
-            m_ee: M_EE,
-            I_ee: I_EE,
-            F_x_Cee: F_X_CEE,
+            m_ee: ee.m,
+            I_ee: ee.inertia,
+            F_x_Cee: ee.com,
             m_load: set.m_load,
             I_load: set.i_load,
             F_x_Cload: set.f_x_cload,
             elbow: elbow(&s.q),
             elbow_d: elbow(&s.q_d),
             tau_J: s.tau_j.into(),
-            tau_J_d: s.tau_j_d.into(),
+            // In torque control the client's command (without gravity and the declared load).
+            tau_J_d: (s.tau_j_d - self.load_comp).into(),
             dtau_J: self.dtau_j.into(),
             q: s.q.into(),
             q_d: s.q_d.into(),
@@ -1038,6 +1184,8 @@ impl Robot {
             O_ddP_EE_c: self.ddp_c.into(),
             theta: s.q.into(),
             dtheta: s.dq.into(),
+            accelerometer_top: [0.0; 18],
+            accelerometer_bottom: [0.0; 18],
             motion_generator_mode: mg as u8,
             controller_mode: ctrl as u8,
             errors: self.current_errors,
@@ -1048,11 +1196,17 @@ impl Robot {
     }
 }
 
-fn is_final_move_status(s: u8) -> bool {
-    s != move_status::MOTION_STARTED
-        && s != move_status::COMMAND_NOT_POSSIBLE_REJECTED
-        && s != move_status::INVALID_ARGUMENT_REJECTED
-        && s != move_status::START_AT_SINGULAR_POSE_REJECTED
+fn is_final_move_status(s: Option<Status>) -> bool {
+    s.is_some_and(|s| {
+        !matches!(
+            s,
+            Status::MotionStarted
+                | Status::CommandNotPossibleRejected
+                | Status::InvalidArgumentRejected
+                | Status::StartAtSingularPoseRejected
+                | Status::CommandRejectedDueToActivatedSafetyFunctions
+        )
+    })
 }
 
 /// The libfranka flag of a simulator reflex.
@@ -1152,7 +1306,7 @@ mod tests {
     use super::*;
 
     fn robot() -> Robot {
-        Robot::new(unstuck_sim::SimConfig::default(), true, 10.0).unwrap()
+        Robot::new(Arm::Panda, unstuck_sim::SimConfig::default(), true, 10.0).unwrap()
     }
 
     #[test]

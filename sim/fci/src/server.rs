@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 use crate::config::{Clock, FciConfig, InputError};
 use crate::robot::{Robot, Stats};
 use crate::wire::{
-    connect_status, Command, CommandHeader, Reply, ReplyBody, Request, RobotCommandMsg,
-    COMMAND_PORT, HEADER_SIZE, ROBOT_COMMAND_SIZE, VERSION,
+    connect_status, Command, CommandHeader, Protocol, Reply, ReplyBody, Request, RobotCommandMsg,
+    COMMAND_PORT, HEADER_SIZE,
 };
 
 /// The robot's cycle.
@@ -59,6 +59,7 @@ impl Server {
         config.validate()?;
         let ip = config.ip()?;
         let robot = Robot::new(
+            config.arm,
             config.sim.clone(),
             config.clock == Clock::Lockstep,
             config.lockstep_timeout,
@@ -88,7 +89,9 @@ impl Server {
             })?;
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Mutex::new(Stats::default()));
+        let protocol = robot.protocol();
         let mut looper = Loop {
+            protocol,
             clock: config.clock,
             robot,
             listener,
@@ -103,7 +106,8 @@ impl Server {
             .spawn(move || looper.run())
             .map_err(StartError::Thread)?;
         tracing::info!(
-            "unstuck-fci ready: a Panda (FCI protocol version {VERSION}) on {ip}:{COMMAND_PORT}, clock {}",
+            "unstuck-fci ready: {} ({protocol}) on {ip}:{COMMAND_PORT}, clock {}",
+            arm_article(config.arm),
             config.clock.name()
         );
         Ok(Server {
@@ -167,6 +171,7 @@ struct Connection {
 }
 
 struct Loop {
+    protocol: Protocol,
     clock: Clock,
     robot: Robot,
     listener: TcpListener,
@@ -270,14 +275,15 @@ impl Loop {
             tracing::debug!("UDP datagram from {from} ignored (not the connected client)");
             return;
         }
-        if bytes.len() != ROBOT_COMMAND_SIZE {
+        let size = self.protocol.robot_command_size();
+        if bytes.len() != size {
             tracing::warn!(
-                "UDP datagram of {} bytes ignored (a RobotCommand has {ROBOT_COMMAND_SIZE})",
+                "UDP datagram of {} bytes ignored (a RobotCommand has {size})",
                 bytes.len()
             );
             return;
         }
-        let Ok(cmd) = RobotCommandMsg::decode(bytes) else {
+        let Ok(cmd) = RobotCommandMsg::decode(self.protocol, bytes) else {
             return;
         };
         match self.clock {
@@ -295,7 +301,7 @@ impl Loop {
         let Some(target) = self.conn.as_ref().and_then(|c| c.udp_target) else {
             return;
         };
-        let msg = self.robot.state_msg().encode();
+        let msg = self.robot.state_msg().encode(self.protocol);
         if let Err(e) = self.udp.send_to(&msg, target) {
             tracing::debug!("UDP send to {target}: {e}");
         }
@@ -321,7 +327,7 @@ impl Loop {
                 r.command_id,
                 r.status_byte()
             );
-            conn.tx.extend_from_slice(&r.encode());
+            conn.tx.extend_from_slice(&r.encode(self.protocol));
             self.last_reply = Some(Instant::now());
             self.flush();
         }
@@ -427,7 +433,7 @@ impl Loop {
             let Some(conn) = &mut self.conn else {
                 return;
             };
-            match next_request(&conn.rx) {
+            match next_request(self.protocol, &conn.rx) {
                 Ok(None) => break,
                 Ok(Some((len, header, request))) => {
                     conn.rx.drain(..len);
@@ -463,8 +469,9 @@ impl Loop {
             request.command().name(),
             header.command_id
         );
+        let ours = self.protocol.version();
         if let Request::Connect { version, udp_port } = request {
-            let status = if version == VERSION {
+            let status = if version == ours {
                 conn.udp_target = Some(SocketAddr::new(conn.peer.ip(), udp_port));
                 tracing::info!(
                     "client {} connected (library version {version}, UDP port {udp_port})",
@@ -473,7 +480,7 @@ impl Loop {
                 connect_status::SUCCESS
             } else {
                 tracing::warn!(
-                    "client {}: library protocol version {version}, this robot speaks {VERSION}",
+                    "client {}: library protocol version {version}, this robot speaks {ours}",
                     conn.peer
                 );
                 connect_status::INCOMPATIBLE_LIBRARY_VERSION
@@ -484,7 +491,7 @@ impl Loop {
                 command_id: header.command_id,
                 body: ReplyBody::Connect {
                     status,
-                    version: VERSION,
+                    version: ours,
                 },
             };
             self.robot_reply(reply);
@@ -507,15 +514,25 @@ impl Loop {
     }
 }
 
-/// The first complete request in `rx`: its length, header and decoded request; `Ok(None)` if
-/// incomplete; `Err` for bytes that cannot be a request (unknown command, wrong size).
-fn next_request(rx: &[u8]) -> Result<Option<(usize, CommandHeader, Request)>, String> {
+/// "a Panda", "an FR3": the ready line's words for `arm`.
+fn arm_article(arm: unstuck_model::Arm) -> &'static str {
+    match arm {
+        unstuck_model::Arm::Panda => "a Panda",
+        unstuck_model::Arm::Fr3 => "an FR3",
+    }
+}
+
+/// The first complete request of protocol `p` in `rx`: its length, header and decoded request;
+/// `Ok(None)` if incomplete; `Err` for bytes that cannot be a request (unknown command, wrong
+/// size). A Connect is read whatever the version: its layout is the same in every version, so
+/// that a client of another version gets its kIncompatibleLibraryVersion.
+fn next_request(p: Protocol, rx: &[u8]) -> Result<Option<(usize, CommandHeader, Request)>, String> {
     if rx.len() < HEADER_SIZE {
         return Ok(None);
     }
     let header = CommandHeader::decode(&rx[..HEADER_SIZE]).map_err(|e| e.to_string())?;
-    let command = Command::from_u32(header.command).map_err(|e| e.to_string())?;
-    let size = command.request_size();
+    let command = Command::from_wire(p, header.command).map_err(|e| e.to_string())?;
+    let size = command.request_size(p);
     if header.size as usize != size {
         return Err(format!(
             "{} request with size {} (it has {size} bytes)",
@@ -526,7 +543,7 @@ fn next_request(rx: &[u8]) -> Result<Option<(usize, CommandHeader, Request)>, St
     if rx.len() < size {
         return Ok(None);
     }
-    let (h, r) = Request::decode(&rx[..size]).map_err(|e| e.to_string())?;
+    let (h, r) = Request::decode(p, &rx[..size]).map_err(|e| e.to_string())?;
     Ok(Some((size, h, r)))
 }
 
@@ -536,15 +553,27 @@ mod tests {
 
     #[test]
     fn partial_and_bad_requests() {
-        let bytes = Request::StopMove.encode(7);
-        assert!(next_request(&bytes[..5]).unwrap().is_none());
-        let (n, h, r) = next_request(&bytes).unwrap().unwrap();
-        assert_eq!((n, h.command_id, r), (12, 7, Request::StopMove));
-        let mut bad = bytes.clone();
-        bad[0] = 99;
-        assert!(next_request(&bad).is_err());
-        let mut bad = bytes;
-        bad[8] = 13;
-        assert!(next_request(&bad).is_err());
+        for p in Protocol::ALL {
+            let bytes = Request::StopMove.encode(p, 7);
+            assert!(next_request(p, &bytes[..5]).unwrap().is_none());
+            let (n, h, r) = next_request(p, &bytes).unwrap().unwrap();
+            assert_eq!((n, h.command_id, r), (12, 7, Request::StopMove));
+            let mut bad = bytes.clone();
+            bad[0] = 99;
+            assert!(next_request(p, &bad).is_err());
+            let mut bad = bytes;
+            bad[8] = 13;
+            assert!(next_request(p, &bad).is_err());
+        }
+        // Version 10 has no SetFilters (11 is GetRobotModel there).
+        let filters = Request::SetFilters {
+            frequencies: [100.0; 5],
+        };
+        assert!(next_request(Protocol::V10, &filters.encode(Protocol::V10, 1)).is_err());
+        let model = Request::GetRobotModel.encode(Protocol::V10, 2);
+        assert_eq!(
+            next_request(Protocol::V10, &model).unwrap().unwrap().2,
+            Request::GetRobotModel
+        );
     }
 }

@@ -1,26 +1,132 @@
-//! The FCI wire format, protocol version 5, written from the Apache-2.0 libfranka-common headers
-//! (`research_interface/robot/service_types.h`, `rbk_types.h`, `error.h`; commit b482ee0).
+//! The FCI wire format, written from the Apache-2.0 libfranka-common headers
+//! (`research_interface/robot/service_types.h`, `rbk_types.h`, `error.h`, `service_traits.h`):
+//! protocol **version 5** (the Panda, libfranka 0.9; commit b482ee0) and **version 10** (the
+//! FR3, libfranka 0.18–0.21; commit d96c221, the one libfranka 0.18.0–0.20.x pins).
+//!
+//! One codec serves both: what differs between the versions is data, looked up from a
+//! [`Protocol`]: the command numbering ([`Protocol::commands`]), the Move request's size, the
+//! status values of each reply ([`statuses`]), the robot state's float width and its
+//! accelerometer fields ([`robot_state_layout`]), the command's `torque_command_finished` byte.
 //!
 //! Every structure is `#pragma pack(1)` in the headers and sent as its memory image on a
-//! little-endian machine: integers and doubles little-endian, `bool` one byte (0 or 1), enums
+//! little-endian machine: integers and floats little-endian, `bool` one byte (0 or 1), enums
 //! their underlying type (`Command`, `Move::ControllerMode`, `Move::MotionGeneratorMode`: u32;
 //! every `Status` and the `rbk_types` modes: u8). Nothing here panics on any input: decoding
 //! returns a [`WireError`].
 
 use std::fmt;
 
-/// Protocol version (`kVersion`).
-pub const VERSION: u16 = 5;
-/// TCP command port (`kCommandPort`).
+use unstuck_model::Arm;
+
+/// TCP command port (`kCommandPort`, the same in every version).
 pub const COMMAND_PORT: u16 = 1337;
 /// Size of [`CommandHeader`] on the wire.
 pub const HEADER_SIZE: usize = 12;
-/// Size of [`RobotStateMsg`] on the wire.
-pub const ROBOT_STATE_SIZE: usize = 2373;
-/// Size of [`RobotCommandMsg`] on the wire.
-pub const ROBOT_COMMAND_SIZE: usize = 370;
-/// Number of error flags (`research_interface::robot::Error`).
+/// Number of error flags (`research_interface::robot::Error`, the same 41 in both versions).
 pub const NUM_ERRORS: usize = 41;
+
+/// A protocol version the emulator speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Protocol {
+    /// Version 5: the Panda (system ≤ 4.2.x), libfranka 0.9.
+    V5,
+    /// Version 10: the FR3, libfranka 0.18–0.21.
+    V10,
+}
+
+impl Protocol {
+    /// Both versions.
+    pub const ALL: [Protocol; 2] = [Protocol::V5, Protocol::V10];
+
+    /// `kVersion`.
+    pub fn version(self) -> u16 {
+        match self {
+            Protocol::V5 => 5,
+            Protocol::V10 => 10,
+        }
+    }
+
+    /// The version with number `v`, if the emulator speaks it.
+    pub fn from_version(v: u16) -> Option<Protocol> {
+        Protocol::ALL.into_iter().find(|p| p.version() == v)
+    }
+
+    /// The version `arm`'s controller speaks.
+    pub fn of_arm(arm: Arm) -> Protocol {
+        match arm {
+            Arm::Panda => Protocol::V5,
+            Arm::Fr3 => Protocol::V10,
+        }
+    }
+
+    /// Every command of this version, at the index of its wire number (`enum class Command`).
+    pub fn commands(self) -> &'static [Command] {
+        use Command as C;
+        match self {
+            Protocol::V5 => &[
+                C::Connect,
+                C::Move,
+                C::StopMove,
+                C::GetCartesianLimit,
+                C::SetCollisionBehavior,
+                C::SetJointImpedance,
+                C::SetCartesianImpedance,
+                C::SetGuidingMode,
+                C::SetEeToK,
+                C::SetNeToEe,
+                C::SetLoad,
+                C::SetFilters,
+                C::AutomaticErrorRecovery,
+                C::LoadModelLibrary,
+            ],
+            Protocol::V10 => &[
+                C::Connect,
+                C::Move,
+                C::StopMove,
+                C::SetCollisionBehavior,
+                C::SetJointImpedance,
+                C::SetCartesianImpedance,
+                C::SetGuidingMode,
+                C::SetEeToK,
+                C::SetNeToEe,
+                C::SetLoad,
+                C::AutomaticErrorRecovery,
+                C::GetRobotModel,
+            ],
+        }
+    }
+
+    /// Bytes of one float of the robot state: `double` in version 5, `float` in version 10.
+    pub fn state_float_size(self) -> usize {
+        match self {
+            Protocol::V5 => 8,
+            Protocol::V10 => 4,
+        }
+    }
+
+    /// Size of [`RobotStateMsg`] on the wire: 2373 (v5), 1377 (v10).
+    pub fn robot_state_size(self) -> usize {
+        let (_, off, size) = robot_state_layout(self)
+            .last()
+            .copied()
+            .unwrap_or(("", 0, 0));
+        off + size
+    }
+
+    /// Size of [`RobotCommandMsg`] on the wire: 370 (v5), 371 (v10, `torque_command_finished`).
+    pub fn robot_command_size(self) -> usize {
+        match self {
+            Protocol::V5 => 370,
+            Protocol::V10 => 371,
+        }
+    }
+}
+
+impl fmt::Display for Protocol {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "FCI protocol version {}", self.version())
+    }
+}
 
 /// Why bytes could not be decoded.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -48,74 +154,75 @@ pub enum WireError {
     },
 }
 
-/// `research_interface::robot::Command`.
+/// A request type (`research_interface::robot::Command`), in either version. Its wire number
+/// depends on the version: [`Command::wire`], [`Command::from_wire`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u32)]
 pub enum Command {
     /// `kConnect`
-    Connect = 0,
+    Connect,
     /// `kMove`
-    Move = 1,
+    Move,
     /// `kStopMove`
-    StopMove = 2,
-    /// `kGetCartesianLimit`
-    GetCartesianLimit = 3,
+    StopMove,
+    /// `kGetCartesianLimit` (version 5 only)
+    GetCartesianLimit,
     /// `kSetCollisionBehavior`
-    SetCollisionBehavior = 4,
+    SetCollisionBehavior,
     /// `kSetJointImpedance`
-    SetJointImpedance = 5,
+    SetJointImpedance,
     /// `kSetCartesianImpedance`
-    SetCartesianImpedance = 6,
+    SetCartesianImpedance,
     /// `kSetGuidingMode`
-    SetGuidingMode = 7,
+    SetGuidingMode,
     /// `kSetEEToK`
-    SetEeToK = 8,
+    SetEeToK,
     /// `kSetNEToEE`
-    SetNeToEe = 9,
+    SetNeToEe,
     /// `kSetLoad`
-    SetLoad = 10,
-    /// `kSetFilters`
-    SetFilters = 11,
+    SetLoad,
+    /// `kSetFilters` (version 5 only)
+    SetFilters,
     /// `kAutomaticErrorRecovery`
-    AutomaticErrorRecovery = 12,
-    /// `kLoadModelLibrary`
-    LoadModelLibrary = 13,
+    AutomaticErrorRecovery,
+    /// `kLoadModelLibrary` (version 5 only)
+    LoadModelLibrary,
+    /// `kGetRobotModel` (version 10 only): the robot's URDF.
+    GetRobotModel,
 }
 
 impl Command {
-    /// Every command, in protocol order.
-    pub const ALL: [Command; 14] = [
-        Command::Connect,
-        Command::Move,
-        Command::StopMove,
-        Command::GetCartesianLimit,
-        Command::SetCollisionBehavior,
-        Command::SetJointImpedance,
-        Command::SetCartesianImpedance,
-        Command::SetGuidingMode,
-        Command::SetEeToK,
-        Command::SetNeToEe,
-        Command::SetLoad,
-        Command::SetFilters,
-        Command::AutomaticErrorRecovery,
-        Command::LoadModelLibrary,
-    ];
-
-    /// The command with wire number `v`.
-    pub fn from_u32(v: u32) -> Result<Command, WireError> {
-        Command::ALL
+    /// The command with wire number `v` in protocol `p`.
+    pub fn from_wire(p: Protocol, v: u32) -> Result<Command, WireError> {
+        p.commands()
             .get(v as usize)
             .copied()
             .ok_or(WireError::UnknownCommand(v))
     }
 
+    /// Its wire number in protocol `p` (`None`: `p` does not have it).
+    pub fn wire(self, p: Protocol) -> Option<u32> {
+        p.commands()
+            .iter()
+            .position(|c| *c == self)
+            .map(|i| i as u32)
+    }
+
     /// Total request size on the wire, header included (the header's `size` field).
-    pub fn request_size(self) -> usize {
+    pub fn request_size(self, p: Protocol) -> usize {
         HEADER_SIZE
             + match self {
                 Command::Connect => 4,
-                Command::Move => 4 + 4 + 24 + 24,
-                Command::StopMove | Command::AutomaticErrorRecovery => 0,
+                // v10: `use_async_motion_generator` (bool) and `maximum_velocity` (7 double).
+                Command::Move => {
+                    4 + 4
+                        + 24
+                        + 24
+                        + match p {
+                            Protocol::V5 => 0,
+                            Protocol::V10 => 1 + 7 * 8,
+                        }
+                }
+                Command::StopMove | Command::AutomaticErrorRecovery | Command::GetRobotModel => 0,
                 Command::GetCartesianLimit => 4,
                 Command::SetCollisionBehavior => 4 * 7 * 8 + 4 * 6 * 8,
                 Command::SetJointImpedance => 7 * 8,
@@ -128,8 +235,9 @@ impl Command {
             }
     }
 
-    /// Total reply size on the wire, header included. `LoadModelLibrary`'s reply is this size
-    /// plus the library's bytes on success (the emulator has none, see [`ReplyBody`]).
+    /// Total reply size on the wire, header included. `GetRobotModel`'s reply is this size
+    /// plus the URDF's bytes; `LoadModelLibrary`'s plus the library's on success (the
+    /// emulator has none, see [`ReplyBody`]).
     pub fn reply_size(self) -> usize {
         HEADER_SIZE
             + match self {
@@ -156,6 +264,7 @@ impl Command {
             Command::SetFilters => "Set Filters",
             Command::AutomaticErrorRecovery => "Automatic Error Recovery",
             Command::LoadModelLibrary => "Load Model Library",
+            Command::GetRobotModel => "Get Robot Model",
         }
     }
 }
@@ -174,7 +283,7 @@ pub struct CommandHeader {
 impl CommandHeader {
     /// Decodes the first 12 bytes.
     pub fn decode(b: &[u8]) -> Result<CommandHeader, WireError> {
-        let mut r = Reader::new(b, "CommandHeader", HEADER_SIZE)?;
+        let mut r = Reader::new(b, "CommandHeader", HEADER_SIZE, Protocol::V5)?;
         Ok(CommandHeader {
             command: r.u32(),
             command_id: r.u32(),
@@ -223,16 +332,19 @@ pub enum MoveMotionGeneratorMode {
     CartesianPosition = 2,
     /// `kCartesianVelocity`
     CartesianVelocity = 3,
+    /// `kNone` (version 10): no motion generator, the external controller alone.
+    None = 4,
 }
 
 impl MoveMotionGeneratorMode {
-    /// From the wire value.
-    pub fn from_u32(v: u32) -> Option<Self> {
+    /// From the wire value in protocol `p`.
+    pub fn from_u32(p: Protocol, v: u32) -> Option<Self> {
         match v {
             0 => Some(Self::JointPosition),
             1 => Some(Self::JointVelocity),
             2 => Some(Self::CartesianPosition),
             3 => Some(Self::CartesianVelocity),
+            4 if p == Protocol::V10 => Some(Self::None),
             _ => None,
         }
     }
@@ -261,6 +373,25 @@ pub struct MoveRequest {
     pub maximum_path_deviation: Deviation,
     /// `maximum_goal_pose_deviation`
     pub maximum_goal_pose_deviation: Deviation,
+    /// `use_async_motion_generator` (version 10; false in version 5).
+    pub use_async_motion_generator: bool,
+    /// `maximum_velocity` (rad/s) of the asynchronous motion generator (version 10; zeros in
+    /// version 5).
+    pub maximum_velocity: [f64; 7],
+}
+
+impl MoveRequest {
+    /// A request for these raw modes with the given deviations, no asynchronous generator.
+    pub fn new(controller_mode: u32, motion_generator_mode: u32, deviation: Deviation) -> Self {
+        MoveRequest {
+            controller_mode,
+            motion_generator_mode,
+            maximum_path_deviation: deviation,
+            maximum_goal_pose_deviation: deviation,
+            use_async_motion_generator: false,
+            maximum_velocity: [0.0; 7],
+        }
+    }
 }
 
 /// `SetCollisionBehavior::Request` (Nm for joints, N / Nm for (x, y, z, R, P, Y)).
@@ -320,6 +451,7 @@ pub enum Request {
         architecture: u8,
         system: u8,
     },
+    GetRobotModel,
 }
 
 impl Request {
@@ -340,15 +472,16 @@ impl Request {
             Request::SetFilters { .. } => Command::SetFilters,
             Request::AutomaticErrorRecovery => Command::AutomaticErrorRecovery,
             Request::LoadModelLibrary { .. } => Command::LoadModelLibrary,
+            Request::GetRobotModel => Command::GetRobotModel,
         }
     }
 
-    /// Decodes a whole request message (header and payload). The header's `size` must be the
-    /// command's request size and `bytes` exactly that long.
-    pub fn decode(bytes: &[u8]) -> Result<(CommandHeader, Request), WireError> {
+    /// Decodes a whole request message (header and payload) of protocol `p`. The header's
+    /// `size` must be the command's request size and `bytes` exactly that long.
+    pub fn decode(p: Protocol, bytes: &[u8]) -> Result<(CommandHeader, Request), WireError> {
         let header = CommandHeader::decode(bytes.get(..HEADER_SIZE).unwrap_or(bytes))?;
-        let command = Command::from_u32(header.command)?;
-        let expected = command.request_size();
+        let command = Command::from_wire(p, header.command)?;
+        let expected = command.request_size(p);
         if header.size as usize != expected {
             return Err(WireError::Size {
                 what: command.name(),
@@ -356,7 +489,7 @@ impl Request {
                 expected,
             });
         }
-        let mut r = Reader::new(bytes, command.name(), expected)?;
+        let mut r = Reader::new(bytes, command.name(), expected, p)?;
         r.skip(HEADER_SIZE);
         let request = match command {
             Command::Connect => Request::Connect {
@@ -368,6 +501,12 @@ impl Request {
                 motion_generator_mode: r.u32(),
                 maximum_path_deviation: r.deviation(),
                 maximum_goal_pose_deviation: r.deviation(),
+                use_async_motion_generator: p == Protocol::V10 && r.bool(),
+                maximum_velocity: if p == Protocol::V10 {
+                    r.f64s()
+                } else {
+                    [0.0; 7]
+                },
             }),
             Command::StopMove => Request::StopMove,
             Command::GetCartesianLimit => Request::GetCartesianLimit { id: r.u32() as i32 },
@@ -404,18 +543,20 @@ impl Request {
                 architecture: r.u8(),
                 system: r.u8(),
             },
+            Command::GetRobotModel => Request::GetRobotModel,
         };
         Ok((header, request))
     }
 
-    /// Encodes the request with its header (what a client sends).
-    pub fn encode(&self, command_id: u32) -> Vec<u8> {
+    /// Encodes the request with its header in protocol `p` (what a client sends). A command
+    /// `p` does not have is sent with number `u32::MAX` (a robot refuses it as unknown).
+    pub fn encode(&self, p: Protocol, command_id: u32) -> Vec<u8> {
         let command = self.command();
-        let mut w = Vec::with_capacity(command.request_size());
+        let mut w = Vec::with_capacity(command.request_size(p));
         CommandHeader {
-            command: command as u32,
+            command: command.wire(p).unwrap_or(u32::MAX),
             command_id,
-            size: command.request_size() as u32,
+            size: command.request_size(p) as u32,
         }
         .write(&mut w);
         match self {
@@ -429,8 +570,12 @@ impl Request {
                 for d in [&m.maximum_path_deviation, &m.maximum_goal_pose_deviation] {
                     put_f64s(&mut w, &[d.translation, d.rotation, d.elbow]);
                 }
+                if p == Protocol::V10 {
+                    w.push(u8::from(m.use_async_motion_generator));
+                    put_f64s(&mut w, &m.maximum_velocity);
+                }
             }
-            Request::StopMove | Request::AutomaticErrorRecovery => {}
+            Request::StopMove | Request::AutomaticErrorRecovery | Request::GetRobotModel => {}
             Request::GetCartesianLimit { id } => w.extend_from_slice(&id.to_le_bytes()),
             Request::SetCollisionBehavior(c) => {
                 put_f64s(&mut w, &c.lower_torque_thresholds_acceleration);
@@ -475,7 +620,132 @@ impl Request {
     }
 }
 
-/// `Connect::Status`
+/// A reply status, by its name in the headers. Its byte depends on the command and the version
+/// ([`statuses`]): version 10 inserts the safety-function statuses, which shifts the ones after
+/// them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[allow(missing_docs)]
+pub enum Status {
+    Success,
+    IncompatibleLibraryVersion,
+    MotionStarted,
+    Preempted,
+    PreemptedDueToActivatedSafetyFunctions,
+    CommandRejectedDueToActivatedSafetyFunctions,
+    CommandNotPossibleRejected,
+    StartAtSingularPoseRejected,
+    InvalidArgumentRejected,
+    ManualErrorRecoveryRequiredRejected,
+    ReflexAborted,
+    EmergencyAborted,
+    InputErrorAborted,
+    Aborted,
+    /// `LoadModelLibrary::kError`
+    Error,
+}
+
+/// The statuses of `command`'s reply in protocol `p`, at the index of their byte (the
+/// `enum class Status` of each command in `service_types.h`).
+pub fn statuses(command: Command, p: Protocol) -> &'static [Status] {
+    use Status as S;
+    match (command, p) {
+        (Command::Connect, _) => &[S::Success, S::IncompatibleLibraryVersion],
+        (Command::Move, Protocol::V5) => &[
+            S::Success,
+            S::MotionStarted,
+            S::Preempted,
+            S::CommandNotPossibleRejected,
+            S::StartAtSingularPoseRejected,
+            S::InvalidArgumentRejected,
+            S::ReflexAborted,
+            S::EmergencyAborted,
+            S::InputErrorAborted,
+            S::Aborted,
+        ],
+        (Command::Move, Protocol::V10) => &[
+            S::Success,
+            S::MotionStarted,
+            S::Preempted,
+            S::PreemptedDueToActivatedSafetyFunctions,
+            S::CommandRejectedDueToActivatedSafetyFunctions,
+            S::CommandNotPossibleRejected,
+            S::StartAtSingularPoseRejected,
+            S::InvalidArgumentRejected,
+            S::ReflexAborted,
+            S::EmergencyAborted,
+            S::InputErrorAborted,
+            S::Aborted,
+        ],
+        (Command::StopMove, Protocol::V5) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::EmergencyAborted,
+            S::ReflexAborted,
+            S::Aborted,
+        ],
+        (Command::StopMove, Protocol::V10) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::CommandRejectedDueToActivatedSafetyFunctions,
+            S::EmergencyAborted,
+            S::ReflexAborted,
+            S::Aborted,
+        ],
+        (Command::AutomaticErrorRecovery, Protocol::V5) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::ManualErrorRecoveryRequiredRejected,
+            S::ReflexAborted,
+            S::EmergencyAborted,
+            S::Aborted,
+        ],
+        (Command::AutomaticErrorRecovery, Protocol::V10) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::CommandRejectedDueToActivatedSafetyFunctions,
+            S::ManualErrorRecoveryRequiredRejected,
+            S::ReflexAborted,
+            S::EmergencyAborted,
+            S::Aborted,
+        ],
+        (Command::LoadModelLibrary, _) => &[S::Success, S::Error],
+        // `CommandBase::Status`.
+        (Command::GetRobotModel, _) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::CommandRejectedDueToActivatedSafetyFunctions,
+        ],
+        // `GetterSetterCommandBase::Status`: every Set* and GetCartesianLimit.
+        (_, Protocol::V5) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::InvalidArgumentRejected,
+        ],
+        (_, Protocol::V10) => &[
+            S::Success,
+            S::CommandNotPossibleRejected,
+            S::InvalidArgumentRejected,
+            S::CommandRejectedDueToActivatedSafetyFunctions,
+        ],
+    }
+}
+
+impl Status {
+    /// Its byte in `command`'s reply in protocol `p` (`None`: that reply has no such status).
+    pub fn code(self, command: Command, p: Protocol) -> Option<u8> {
+        statuses(command, p)
+            .iter()
+            .position(|s| *s == self)
+            .map(|i| i as u8)
+    }
+
+    /// The status of byte `b` in `command`'s reply in protocol `p`.
+    pub fn from_code(command: Command, p: Protocol, b: u8) -> Option<Status> {
+        statuses(command, p).get(usize::from(b)).copied()
+    }
+}
+
+/// `Connect::Status` (the same in every version: a client of any version must read it).
 pub mod connect_status {
     /// `kSuccess`
     pub const SUCCESS: u8 = 0;
@@ -483,7 +753,7 @@ pub mod connect_status {
     pub const INCOMPATIBLE_LIBRARY_VERSION: u8 = 1;
 }
 
-/// `Move::Status`
+/// `Move::Status` bytes of version 5 (the [`statuses`] table, spelled out for clients).
 pub mod move_status {
     /// `kSuccess`
     pub const SUCCESS: u8 = 0;
@@ -507,7 +777,7 @@ pub mod move_status {
     pub const ABORTED: u8 = 9;
 }
 
-/// `StopMove::Status`
+/// `StopMove::Status` bytes of version 5.
 pub mod stop_move_status {
     /// `kSuccess`
     pub const SUCCESS: u8 = 0;
@@ -521,7 +791,8 @@ pub mod stop_move_status {
     pub const ABORTED: u8 = 4;
 }
 
-/// `GetterSetterCommandBase::Status` (every Set* command and GetCartesianLimit)
+/// `GetterSetterCommandBase::Status` bytes (every Set* command and GetCartesianLimit; version
+/// 10 appends `kCommandRejectedDueToActivatedSafetyFunctions` = 3).
 pub mod setter_status {
     /// `kSuccess`
     pub const SUCCESS: u8 = 0;
@@ -531,7 +802,7 @@ pub mod setter_status {
     pub const INVALID_ARGUMENT_REJECTED: u8 = 2;
 }
 
-/// `AutomaticErrorRecovery::Status`
+/// `AutomaticErrorRecovery::Status` bytes of version 5.
 pub mod recovery_status {
     /// `kSuccess`
     pub const SUCCESS: u8 = 0;
@@ -547,7 +818,7 @@ pub mod recovery_status {
     pub const ABORTED: u8 = 5;
 }
 
-/// `LoadModelLibrary::Status`
+/// `LoadModelLibrary::Status` (version 5)
 pub mod load_model_status {
     /// `kSuccess`
     pub const SUCCESS: u8 = 0;
@@ -562,10 +833,10 @@ pub enum ReplyBody {
     Connect {
         /// `Connect::Status`
         status: u8,
-        /// Always [`VERSION`].
+        /// The version the robot speaks.
         version: u16,
     },
-    /// `GetCartesianLimit::Response`.
+    /// `GetCartesianLimit::Response` (version 5).
     GetCartesianLimit {
         /// `GetterSetterCommandBase::Status`
         status: u8,
@@ -575,6 +846,14 @@ pub enum ReplyBody {
         object_frame: [f64; 16],
         /// `object_activation`
         object_activation: bool,
+    },
+    /// `GetRobotModel::Response` (version 10): the status byte, then the URDF's bytes to the
+    /// end of the message (the header's `size` counts them).
+    RobotModel {
+        /// `CommandBase::Status`
+        status: u8,
+        /// The robot's URDF (empty unless the status is `kSuccess`).
+        urdf: String,
     },
     /// Every other reply: `ResponseBase`, the status byte alone.
     Status(u8),
@@ -592,18 +871,25 @@ pub struct Reply {
 }
 
 impl Reply {
-    /// A status-only reply.
-    pub fn status(command: Command, command_id: u32, status: u8) -> Reply {
+    /// A reply of `status` to `command` in protocol `p` (Connect: with `p`'s version; a status
+    /// that `command`'s reply does not have in `p` is sent as `kCommandNotPossibleRejected`'s
+    /// byte, 1 in every reply that has it).
+    pub fn status(p: Protocol, command: Command, command_id: u32, status: Status) -> Reply {
+        let status = status.code(command, p).unwrap_or(1);
         let body = match command {
             Command::Connect => ReplyBody::Connect {
                 status,
-                version: VERSION,
+                version: p.version(),
             },
             Command::GetCartesianLimit => ReplyBody::GetCartesianLimit {
                 status,
                 object_world_size: [0.0; 3],
                 object_frame: [0.0; 16],
                 object_activation: false,
+            },
+            Command::GetRobotModel => ReplyBody::RobotModel {
+                status,
+                urdf: String::new(),
             },
             _ => ReplyBody::Status(status),
         };
@@ -619,16 +905,25 @@ impl Reply {
         match self.body {
             ReplyBody::Connect { status, .. }
             | ReplyBody::GetCartesianLimit { status, .. }
+            | ReplyBody::RobotModel { status, .. }
             | ReplyBody::Status(status) => status,
         }
     }
 
-    /// Encodes header and payload.
-    pub fn encode(&self) -> Vec<u8> {
-        let size = self.command.reply_size();
+    /// The status by name, read in protocol `p`.
+    pub fn status_in(&self, p: Protocol) -> Option<Status> {
+        Status::from_code(self.command, p, self.status_byte())
+    }
+
+    /// Encodes header and payload in protocol `p`.
+    pub fn encode(&self, p: Protocol) -> Vec<u8> {
+        let size = match &self.body {
+            ReplyBody::RobotModel { urdf, .. } => self.command.reply_size() + urdf.len(),
+            _ => self.command.reply_size(),
+        };
         let mut w = Vec::with_capacity(size);
         CommandHeader {
-            command: self.command as u32,
+            command: self.command.wire(p).unwrap_or(u32::MAX),
             command_id: self.command_id,
             size: size as u32,
         }
@@ -649,16 +944,25 @@ impl Reply {
                 put_f64s(&mut w, object_frame);
                 w.push(u8::from(*object_activation));
             }
+            ReplyBody::RobotModel { status, urdf } => {
+                w.push(*status);
+                w.extend_from_slice(urdf.as_bytes());
+            }
             ReplyBody::Status(s) => w.push(*s),
         }
         w
     }
 
-    /// Decodes a whole reply message (what a client reads).
-    pub fn decode(bytes: &[u8]) -> Result<Reply, WireError> {
+    /// Decodes a whole reply message of protocol `p` (what a client reads).
+    pub fn decode(p: Protocol, bytes: &[u8]) -> Result<Reply, WireError> {
         let header = CommandHeader::decode(bytes.get(..HEADER_SIZE).unwrap_or(bytes))?;
-        let command = Command::from_u32(header.command)?;
-        let expected = command.reply_size();
+        let command = Command::from_wire(p, header.command)?;
+        let fixed = command.reply_size();
+        let expected = match command {
+            // The URDF's length is the header's size minus the fixed part.
+            Command::GetRobotModel => (header.size as usize).max(fixed),
+            _ => fixed,
+        };
         if header.size as usize != expected {
             return Err(WireError::Size {
                 what: "reply",
@@ -666,7 +970,7 @@ impl Reply {
                 expected,
             });
         }
-        let mut r = Reader::new(bytes, "reply", expected)?;
+        let mut r = Reader::new(bytes, "reply", expected, p)?;
         r.skip(HEADER_SIZE);
         let body = match command {
             Command::Connect => ReplyBody::Connect {
@@ -678,6 +982,10 @@ impl Reply {
                 object_world_size: r.f64s(),
                 object_frame: r.f64s(),
                 object_activation: r.bool(),
+            },
+            Command::GetRobotModel => ReplyBody::RobotModel {
+                status: r.u8(),
+                urdf: String::from_utf8_lossy(bytes.get(fixed..).unwrap_or_default()).into_owned(),
             },
             _ => ReplyBody::Status(r.u8()),
         };
@@ -698,6 +1006,8 @@ pub enum MotionGeneratorMode {
     JointVelocity = 2,
     CartesianPosition = 3,
     CartesianVelocity = 4,
+    /// Version 10: the external controller runs without a motion generator.
+    None = 5,
 }
 
 /// `rbk_types.h` `ControllerMode` (u8 in the robot state).
@@ -872,6 +1182,10 @@ pub struct RobotStateMsg {
     pub O_ddP_EE_c: [f64; 6],
     pub theta: [f64; 7],
     pub dtheta: [f64; 7],
+    /// Version 10: the six top accelerometers (joints 1–6), (x, y, z) each, m/s².
+    pub accelerometer_top: [f64; 18],
+    /// Version 10: the six bottom accelerometers.
+    pub accelerometer_bottom: [f64; 18],
     /// Raw `MotionGeneratorMode`.
     pub motion_generator_mode: u8,
     /// Raw `ControllerMode`.
@@ -928,6 +1242,8 @@ impl Default for RobotStateMsg {
             O_ddP_EE_c: [0.0; 6],
             theta: [0.0; 7],
             dtheta: [0.0; 7],
+            accelerometer_top: [0.0; 18],
+            accelerometer_bottom: [0.0; 18],
             motion_generator_mode: 0,
             controller_mode: 0,
             errors: [false; NUM_ERRORS],
@@ -938,73 +1254,103 @@ impl Default for RobotStateMsg {
     }
 }
 
-/// Byte offset of each `RobotState` field, in wire order (documented in the README).
-pub const ROBOT_STATE_LAYOUT: [(&str, usize, usize); 46] = {
-    // (name, offset, size)
-    const F: [(&str, usize); 46] = [
-        ("message_id", 8),
-        ("O_T_EE", 128),
-        ("O_T_EE_d", 128),
-        ("F_T_EE", 128),
-        ("EE_T_K", 128),
-        ("F_T_NE", 128),
-        ("NE_T_EE", 128),
-        ("m_ee", 8),
-        ("I_ee", 72),
-        ("F_x_Cee", 24),
-        ("m_load", 8),
-        ("I_load", 72),
-        ("F_x_Cload", 24),
-        ("elbow", 16),
-        ("elbow_d", 16),
-        ("tau_J", 56),
-        ("tau_J_d", 56),
-        ("dtau_J", 56),
-        ("q", 56),
-        ("q_d", 56),
-        ("dq", 56),
-        ("dq_d", 56),
-        ("ddq_d", 56),
-        ("joint_contact", 56),
-        ("cartesian_contact", 48),
-        ("joint_collision", 56),
-        ("cartesian_collision", 48),
-        ("tau_ext_hat_filtered", 56),
-        ("O_F_ext_hat_K", 48),
-        ("K_F_ext_hat_K", 48),
-        ("O_dP_EE_d", 48),
-        ("O_ddP_O", 24),
-        ("elbow_c", 16),
-        ("delbow_c", 16),
-        ("ddelbow_c", 16),
-        ("O_T_EE_c", 128),
-        ("O_dP_EE_c", 48),
-        ("O_ddP_EE_c", 48),
-        ("theta", 56),
-        ("dtheta", 56),
-        ("motion_generator_mode", 1),
-        ("controller_mode", 1),
-        ("errors", 41),
-        ("reflex_reason", 41),
-        ("robot_mode", 1),
-        ("control_command_success_rate", 8),
-    ];
-    let mut out = [("", 0, 0); 46];
-    let mut off = 0;
-    let mut i = 0;
-    while i < 46 {
-        out[i] = (F[i].0, off, F[i].1);
-        off += F[i].1;
-        i += 1;
-    }
-    out
+/// How a `RobotState` field is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// `uint64_t`.
+    U64,
+    /// `n` floats: `double` in version 5, `float` in version 10.
+    Float(usize),
+    /// `n` floats that only version 10 has (the accelerometers).
+    Float10(usize),
+    /// `n` bytes (modes, error flags).
+    Bytes(usize),
+}
+
+/// The `RobotState` fields in wire order (`rbk_types.h`).
+const STATE_FIELDS: [(&str, Kind); 48] = {
+    use Kind::*;
+    [
+        ("message_id", U64),
+        ("O_T_EE", Float(16)),
+        ("O_T_EE_d", Float(16)),
+        ("F_T_EE", Float(16)),
+        ("EE_T_K", Float(16)),
+        ("F_T_NE", Float(16)),
+        ("NE_T_EE", Float(16)),
+        ("m_ee", Float(1)),
+        ("I_ee", Float(9)),
+        ("F_x_Cee", Float(3)),
+        ("m_load", Float(1)),
+        ("I_load", Float(9)),
+        ("F_x_Cload", Float(3)),
+        ("elbow", Float(2)),
+        ("elbow_d", Float(2)),
+        ("tau_J", Float(7)),
+        ("tau_J_d", Float(7)),
+        ("dtau_J", Float(7)),
+        ("q", Float(7)),
+        ("q_d", Float(7)),
+        ("dq", Float(7)),
+        ("dq_d", Float(7)),
+        ("ddq_d", Float(7)),
+        ("joint_contact", Float(7)),
+        ("cartesian_contact", Float(6)),
+        ("joint_collision", Float(7)),
+        ("cartesian_collision", Float(6)),
+        ("tau_ext_hat_filtered", Float(7)),
+        ("O_F_ext_hat_K", Float(6)),
+        ("K_F_ext_hat_K", Float(6)),
+        ("O_dP_EE_d", Float(6)),
+        ("O_ddP_O", Float(3)),
+        ("elbow_c", Float(2)),
+        ("delbow_c", Float(2)),
+        ("ddelbow_c", Float(2)),
+        ("O_T_EE_c", Float(16)),
+        ("O_dP_EE_c", Float(6)),
+        ("O_ddP_EE_c", Float(6)),
+        ("theta", Float(7)),
+        ("dtheta", Float(7)),
+        ("accelerometer_top", Float10(18)),
+        ("accelerometer_bottom", Float10(18)),
+        ("motion_generator_mode", Bytes(1)),
+        ("controller_mode", Bytes(1)),
+        ("errors", Bytes(NUM_ERRORS)),
+        ("reflex_reason", Bytes(NUM_ERRORS)),
+        ("robot_mode", Bytes(1)),
+        ("control_command_success_rate", Float(1)),
+    ]
 };
 
+/// Each `RobotState` field of protocol `p` in wire order: (name, byte offset, size in bytes)
+/// (documented in the README).
+pub fn robot_state_layout(p: Protocol) -> Vec<(&'static str, usize, usize)> {
+    let f = p.state_float_size();
+    let mut off = 0;
+    let mut out = Vec::with_capacity(STATE_FIELDS.len());
+    for (name, kind) in STATE_FIELDS {
+        let size = match kind {
+            Kind::U64 => 8,
+            Kind::Float(n) => n * f,
+            Kind::Float10(n) if p == Protocol::V10 => n * f,
+            Kind::Float10(_) => continue,
+            Kind::Bytes(n) => n,
+        };
+        out.push((name, off, size));
+        off += size;
+    }
+    out
+}
+
 impl RobotStateMsg {
-    /// Encodes the 2373-byte memory image.
-    pub fn encode(&self) -> Vec<u8> {
-        let mut w = Vec::with_capacity(ROBOT_STATE_SIZE);
-        w.extend_from_slice(&self.message_id.to_le_bytes());
+    /// Encodes the memory image of protocol `p` (2373 bytes in v5, 1377 in v10, whose floats
+    /// are `float`: each value rounded to the nearest f32).
+    pub fn encode(&self, p: Protocol) -> Vec<u8> {
+        let mut w = Writer {
+            w: Vec::with_capacity(p.robot_state_size()),
+            p,
+        };
+        w.w.extend_from_slice(&self.message_id.to_le_bytes());
         for a in [
             &self.O_T_EE,
             &self.O_T_EE_d,
@@ -1013,16 +1359,16 @@ impl RobotStateMsg {
             &self.F_T_NE,
             &self.NE_T_EE,
         ] {
-            put_f64s(&mut w, a);
+            w.floats(a);
         }
-        put_f64s(&mut w, &[self.m_ee]);
-        put_f64s(&mut w, &self.I_ee);
-        put_f64s(&mut w, &self.F_x_Cee);
-        put_f64s(&mut w, &[self.m_load]);
-        put_f64s(&mut w, &self.I_load);
-        put_f64s(&mut w, &self.F_x_Cload);
-        put_f64s(&mut w, &self.elbow);
-        put_f64s(&mut w, &self.elbow_d);
+        w.floats(&[self.m_ee]);
+        w.floats(&self.I_ee);
+        w.floats(&self.F_x_Cee);
+        w.floats(&[self.m_load]);
+        w.floats(&self.I_load);
+        w.floats(&self.F_x_Cload);
+        w.floats(&self.elbow);
+        w.floats(&self.elbow_d);
         for a in [
             &self.tau_J,
             &self.tau_J_d,
@@ -1034,84 +1380,98 @@ impl RobotStateMsg {
             &self.ddq_d,
             &self.joint_contact,
         ] {
-            put_f64s(&mut w, a);
+            w.floats(a);
         }
-        put_f64s(&mut w, &self.cartesian_contact);
-        put_f64s(&mut w, &self.joint_collision);
-        put_f64s(&mut w, &self.cartesian_collision);
-        put_f64s(&mut w, &self.tau_ext_hat_filtered);
-        put_f64s(&mut w, &self.O_F_ext_hat_K);
-        put_f64s(&mut w, &self.K_F_ext_hat_K);
-        put_f64s(&mut w, &self.O_dP_EE_d);
-        put_f64s(&mut w, &self.O_ddP_O);
-        put_f64s(&mut w, &self.elbow_c);
-        put_f64s(&mut w, &self.delbow_c);
-        put_f64s(&mut w, &self.ddelbow_c);
-        put_f64s(&mut w, &self.O_T_EE_c);
-        put_f64s(&mut w, &self.O_dP_EE_c);
-        put_f64s(&mut w, &self.O_ddP_EE_c);
-        put_f64s(&mut w, &self.theta);
-        put_f64s(&mut w, &self.dtheta);
-        w.push(self.motion_generator_mode);
-        w.push(self.controller_mode);
-        w.extend(self.errors.iter().map(|&b| u8::from(b)));
-        w.extend(self.reflex_reason.iter().map(|&b| u8::from(b)));
-        w.push(self.robot_mode);
-        put_f64s(&mut w, &[self.control_command_success_rate]);
-        debug_assert_eq!(w.len(), ROBOT_STATE_SIZE);
-        w
+        w.floats(&self.cartesian_contact);
+        w.floats(&self.joint_collision);
+        w.floats(&self.cartesian_collision);
+        w.floats(&self.tau_ext_hat_filtered);
+        w.floats(&self.O_F_ext_hat_K);
+        w.floats(&self.K_F_ext_hat_K);
+        w.floats(&self.O_dP_EE_d);
+        w.floats(&self.O_ddP_O);
+        w.floats(&self.elbow_c);
+        w.floats(&self.delbow_c);
+        w.floats(&self.ddelbow_c);
+        w.floats(&self.O_T_EE_c);
+        w.floats(&self.O_dP_EE_c);
+        w.floats(&self.O_ddP_EE_c);
+        w.floats(&self.theta);
+        w.floats(&self.dtheta);
+        if p == Protocol::V10 {
+            w.floats(&self.accelerometer_top);
+            w.floats(&self.accelerometer_bottom);
+        }
+        w.w.push(self.motion_generator_mode);
+        w.w.push(self.controller_mode);
+        w.w.extend(self.errors.iter().map(|&b| u8::from(b)));
+        w.w.extend(self.reflex_reason.iter().map(|&b| u8::from(b)));
+        w.w.push(self.robot_mode);
+        w.floats(&[self.control_command_success_rate]);
+        debug_assert_eq!(w.w.len(), p.robot_state_size());
+        w.w
     }
 
-    /// Decodes a 2373-byte memory image.
-    pub fn decode(b: &[u8]) -> Result<RobotStateMsg, WireError> {
-        let mut r = Reader::new(b, "RobotState", ROBOT_STATE_SIZE)?;
+    /// Decodes a memory image of protocol `p` (v10's floats widened to f64).
+    pub fn decode(p: Protocol, b: &[u8]) -> Result<RobotStateMsg, WireError> {
+        let mut r = Reader::new(b, "RobotState", p.robot_state_size(), p)?;
         Ok(RobotStateMsg {
             message_id: r.u64(),
-            O_T_EE: r.f64s(),
-            O_T_EE_d: r.f64s(),
-            F_T_EE: r.f64s(),
-            EE_T_K: r.f64s(),
-            F_T_NE: r.f64s(),
-            NE_T_EE: r.f64s(),
-            m_ee: r.f64(),
-            I_ee: r.f64s(),
-            F_x_Cee: r.f64s(),
-            m_load: r.f64(),
-            I_load: r.f64s(),
-            F_x_Cload: r.f64s(),
-            elbow: r.f64s(),
-            elbow_d: r.f64s(),
-            tau_J: r.f64s(),
-            tau_J_d: r.f64s(),
-            dtau_J: r.f64s(),
-            q: r.f64s(),
-            q_d: r.f64s(),
-            dq: r.f64s(),
-            dq_d: r.f64s(),
-            ddq_d: r.f64s(),
-            joint_contact: r.f64s(),
-            cartesian_contact: r.f64s(),
-            joint_collision: r.f64s(),
-            cartesian_collision: r.f64s(),
-            tau_ext_hat_filtered: r.f64s(),
-            O_F_ext_hat_K: r.f64s(),
-            K_F_ext_hat_K: r.f64s(),
-            O_dP_EE_d: r.f64s(),
-            O_ddP_O: r.f64s(),
-            elbow_c: r.f64s(),
-            delbow_c: r.f64s(),
-            ddelbow_c: r.f64s(),
-            O_T_EE_c: r.f64s(),
-            O_dP_EE_c: r.f64s(),
-            O_ddP_EE_c: r.f64s(),
-            theta: r.f64s(),
-            dtheta: r.f64s(),
+            O_T_EE: r.floats(),
+            O_T_EE_d: r.floats(),
+            F_T_EE: r.floats(),
+            EE_T_K: r.floats(),
+            F_T_NE: r.floats(),
+            NE_T_EE: r.floats(),
+            m_ee: r.float(),
+            I_ee: r.floats(),
+            F_x_Cee: r.floats(),
+            m_load: r.float(),
+            I_load: r.floats(),
+            F_x_Cload: r.floats(),
+            elbow: r.floats(),
+            elbow_d: r.floats(),
+            tau_J: r.floats(),
+            tau_J_d: r.floats(),
+            dtau_J: r.floats(),
+            q: r.floats(),
+            q_d: r.floats(),
+            dq: r.floats(),
+            dq_d: r.floats(),
+            ddq_d: r.floats(),
+            joint_contact: r.floats(),
+            cartesian_contact: r.floats(),
+            joint_collision: r.floats(),
+            cartesian_collision: r.floats(),
+            tau_ext_hat_filtered: r.floats(),
+            O_F_ext_hat_K: r.floats(),
+            K_F_ext_hat_K: r.floats(),
+            O_dP_EE_d: r.floats(),
+            O_ddP_O: r.floats(),
+            elbow_c: r.floats(),
+            delbow_c: r.floats(),
+            ddelbow_c: r.floats(),
+            O_T_EE_c: r.floats(),
+            O_dP_EE_c: r.floats(),
+            O_ddP_EE_c: r.floats(),
+            theta: r.floats(),
+            dtheta: r.floats(),
+            accelerometer_top: if p == Protocol::V10 {
+                r.floats()
+            } else {
+                [0.0; 18]
+            },
+            accelerometer_bottom: if p == Protocol::V10 {
+                r.floats()
+            } else {
+                [0.0; 18]
+            },
             motion_generator_mode: r.u8(),
             controller_mode: r.u8(),
             errors: r.bools(),
             reflex_reason: r.bools(),
             robot_mode: r.u8(),
-            control_command_success_rate: r.f64(),
+            control_command_success_rate: r.float(),
         })
     }
 
@@ -1150,6 +1510,9 @@ pub struct RobotCommandMsg {
     pub motion_generation_finished: bool,
     /// `ControllerCommand::tau_J_d` (Nm, without gravity).
     pub tau_J_d: [f64; 7],
+    /// `ControllerCommand::torque_command_finished` (version 10): ends a motion without a
+    /// motion generator.
+    pub torque_command_finished: bool,
 }
 
 impl Default for RobotCommandMsg {
@@ -1164,14 +1527,15 @@ impl Default for RobotCommandMsg {
             valid_elbow: false,
             motion_generation_finished: false,
             tau_J_d: [0.0; 7],
+            torque_command_finished: false,
         }
     }
 }
 
 impl RobotCommandMsg {
-    /// Encodes the 370-byte memory image.
-    pub fn encode(&self) -> Vec<u8> {
-        let mut w = Vec::with_capacity(ROBOT_COMMAND_SIZE);
+    /// Encodes the memory image of protocol `p` (370 bytes in v5, 371 in v10).
+    pub fn encode(&self, p: Protocol) -> Vec<u8> {
+        let mut w = Vec::with_capacity(p.robot_command_size());
         w.extend_from_slice(&self.message_id.to_le_bytes());
         put_f64s(&mut w, &self.q_c);
         put_f64s(&mut w, &self.dq_c);
@@ -1181,13 +1545,16 @@ impl RobotCommandMsg {
         w.push(u8::from(self.valid_elbow));
         w.push(u8::from(self.motion_generation_finished));
         put_f64s(&mut w, &self.tau_J_d);
-        debug_assert_eq!(w.len(), ROBOT_COMMAND_SIZE);
+        if p == Protocol::V10 {
+            w.push(u8::from(self.torque_command_finished));
+        }
+        debug_assert_eq!(w.len(), p.robot_command_size());
         w
     }
 
-    /// Decodes a 370-byte memory image.
-    pub fn decode(b: &[u8]) -> Result<RobotCommandMsg, WireError> {
-        let mut r = Reader::new(b, "RobotCommand", ROBOT_COMMAND_SIZE)?;
+    /// Decodes a memory image of protocol `p`.
+    pub fn decode(p: Protocol, b: &[u8]) -> Result<RobotCommandMsg, WireError> {
+        let mut r = Reader::new(b, "RobotCommand", p.robot_command_size(), p)?;
         Ok(RobotCommandMsg {
             message_id: r.u64(),
             q_c: r.f64s(),
@@ -1198,6 +1565,7 @@ impl RobotCommandMsg {
             valid_elbow: r.bool(),
             motion_generation_finished: r.bool(),
             tau_J_d: r.f64s(),
+            torque_command_finished: p == Protocol::V10 && r.bool(),
         })
     }
 }
@@ -1208,15 +1576,41 @@ fn put_f64s(w: &mut Vec<u8>, a: &[f64]) {
     }
 }
 
+/// Writes the robot state's floats at the width of its protocol.
+struct Writer {
+    w: Vec<u8>,
+    p: Protocol,
+}
+
+impl Writer {
+    fn floats(&mut self, a: &[f64]) {
+        match self.p {
+            Protocol::V5 => put_f64s(&mut self.w, a),
+            Protocol::V10 => {
+                for x in a {
+                    self.w.extend_from_slice(&(*x as f32).to_le_bytes());
+                }
+            }
+        }
+    }
+}
+
 /// A reader over a slice whose length was checked once up front, so the getters cannot run
-/// past its end.
+/// past its end. `float`/`floats` read the robot state's floats at its protocol's width; the
+/// `f64` getters read `double`s (requests and commands).
 struct Reader<'a> {
     b: &'a [u8],
     pos: usize,
+    p: Protocol,
 }
 
 impl<'a> Reader<'a> {
-    fn new(b: &'a [u8], what: &'static str, expected: usize) -> Result<Self, WireError> {
+    fn new(
+        b: &'a [u8],
+        what: &'static str,
+        expected: usize,
+        p: Protocol,
+    ) -> Result<Self, WireError> {
         if b.len() != expected {
             return Err(WireError::Size {
                 what,
@@ -1224,7 +1618,7 @@ impl<'a> Reader<'a> {
                 expected,
             });
         }
-        Ok(Reader { b, pos: 0 })
+        Ok(Reader { b, pos: 0, p })
     }
 
     fn skip(&mut self, n: usize) {
@@ -1272,6 +1666,21 @@ impl<'a> Reader<'a> {
         out
     }
 
+    fn float(&mut self) -> f64 {
+        match self.p {
+            Protocol::V5 => self.f64(),
+            Protocol::V10 => f64::from(f32::from_le_bytes(self.take())),
+        }
+    }
+
+    fn floats<const N: usize>(&mut self) -> [f64; N] {
+        let mut out = [0.0; N];
+        for x in &mut out {
+            *x = self.float();
+        }
+        out
+    }
+
     fn bools<const N: usize>(&mut self) -> [bool; N] {
         let mut out = [false; N];
         for x in &mut out {
@@ -1294,10 +1703,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn layout_sums_to_the_state_size() {
-        let (_, off, size) = ROBOT_STATE_LAYOUT[45];
-        assert_eq!(off + size, ROBOT_STATE_SIZE);
-        assert_eq!(ROBOT_STATE_LAYOUT[40], ("motion_generator_mode", 2280, 1));
+    fn layouts_sum_to_the_state_sizes() {
+        for (p, size, mode_at) in [(Protocol::V5, 2373, 2280), (Protocol::V10, 1377, 1288)] {
+            let l = robot_state_layout(p);
+            let (_, off, last) = l[l.len() - 1];
+            assert_eq!(off + last, size, "{p}");
+            assert_eq!(p.robot_state_size(), size);
+            let mg = l.iter().find(|f| f.0 == "motion_generator_mode").unwrap();
+            assert_eq!(mg.1, mode_at, "{p}");
+        }
     }
 
     #[test]
@@ -1307,15 +1721,68 @@ mod tests {
             robot_mode: RobotMode::Reflex as u8,
             control_command_success_rate: 0.5,
             q: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0],
+            accelerometer_bottom: [9.5; 18],
             ..RobotStateMsg::default()
         };
-        let b = s.encode();
-        let at = |name: &str| ROBOT_STATE_LAYOUT.iter().find(|f| f.0 == name).unwrap().1;
-        assert_eq!(&b[0..8], &0x0102030405060708u64.to_le_bytes());
-        assert_eq!(b[at("robot_mode")], 4);
-        let q = at("q");
-        assert_eq!(&b[q + 8..q + 16], &2.0f64.to_le_bytes());
-        let r = at("control_command_success_rate");
-        assert_eq!(&b[r..r + 8], &0.5f64.to_le_bytes());
+        for p in Protocol::ALL {
+            let b = s.encode(p);
+            let l = robot_state_layout(p);
+            let at = |name: &str| l.iter().find(|f| f.0 == name).unwrap().1;
+            assert_eq!(&b[0..8], &0x0102030405060708u64.to_le_bytes());
+            assert_eq!(b[at("robot_mode")], 4);
+            let (q, r) = (at("q"), at("control_command_success_rate"));
+            match p {
+                Protocol::V5 => {
+                    assert_eq!(&b[q + 8..q + 16], &2.0f64.to_le_bytes());
+                    assert_eq!(&b[r..r + 8], &0.5f64.to_le_bytes());
+                }
+                Protocol::V10 => {
+                    assert_eq!(&b[q + 4..q + 8], &2.0f32.to_le_bytes());
+                    assert_eq!(&b[r..r + 4], &0.5f32.to_le_bytes());
+                    let a = at("accelerometer_bottom");
+                    assert_eq!(&b[a + 68..a + 72], &9.5f32.to_le_bytes());
+                }
+            }
+            // Version 5 has no accelerometers: they decode as zeros.
+            let sent = match p {
+                Protocol::V5 => RobotStateMsg {
+                    accelerometer_bottom: [0.0; 18],
+                    ..s
+                },
+                Protocol::V10 => s,
+            };
+            assert_eq!(RobotStateMsg::decode(p, &b).unwrap(), sent);
+        }
+    }
+
+    #[test]
+    fn status_tables_agree_with_the_v5_constants() {
+        let v5 = Protocol::V5;
+        assert_eq!(
+            Status::ReflexAborted.code(Command::Move, v5),
+            Some(move_status::REFLEX_ABORTED)
+        );
+        assert_eq!(
+            Status::Aborted.code(Command::StopMove, v5),
+            Some(stop_move_status::ABORTED)
+        );
+        assert_eq!(
+            Status::Aborted.code(Command::AutomaticErrorRecovery, v5),
+            Some(recovery_status::ABORTED)
+        );
+        assert_eq!(
+            Status::InvalidArgumentRejected.code(Command::SetLoad, v5),
+            Some(setter_status::INVALID_ARGUMENT_REJECTED)
+        );
+        // Version 10 inserts the safety statuses: kReflexAborted moves from 6 to 8.
+        assert_eq!(
+            Status::ReflexAborted.code(Command::Move, Protocol::V10),
+            Some(8)
+        );
+        assert_eq!(
+            Status::Aborted.code(Command::AutomaticErrorRecovery, Protocol::V10),
+            Some(6)
+        );
+        assert_eq!(Status::MotionStarted.code(Command::StopMove, v5), None);
     }
 }

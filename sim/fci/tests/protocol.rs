@@ -5,7 +5,8 @@ mod common;
 use common::{start, RawClient};
 use unstuck_fci::wire::{
     move_status, recovery_status, setter_status, stop_move_status, CollisionBehavior, Command,
-    Error, MotionGeneratorMode, ReplyBody, Request, RobotCommandMsg, RobotMode, RobotStateMsg,
+    Error, MotionGeneratorMode, Protocol, ReplyBody, Request, RobotCommandMsg, RobotMode,
+    RobotStateMsg, Status,
 };
 use unstuck_fci::Clock;
 
@@ -451,7 +452,7 @@ fn malformed_input_closes_that_connection_only() {
         version: 5,
         udp_port: 1,
     }
-    .encode(1);
+    .encode(Protocol::V5, 1);
     (&c.tcp).write_all(&b[..7]).unwrap();
     drop(c);
     // A port probe.
@@ -469,4 +470,113 @@ fn malformed_input_closes_that_connection_only() {
     );
     let s = c.state();
     assert_eq!(s.robot_mode, RobotMode::Idle as u8);
+}
+
+#[test]
+fn an_fr3_speaks_version_10_and_refuses_version_5() {
+    use std::io::Write;
+    let _server = common::start_with(15, Clock::Lockstep, |c| {
+        c.arm = unstuck_model::Arm::Fr3;
+        // No unmodelled load: a zero torque leaves the arm where it is.
+        c.sim.model_load_error = 0.0;
+    });
+    // A version-5 client learns the robot's version.
+    let mut c = RawClient::open(15);
+    let r = c.request(&Request::Connect {
+        version: 5,
+        udp_port: c.udp.local_addr().unwrap().port(),
+    });
+    assert_eq!(
+        r.body,
+        ReplyBody::Connect {
+            status: 1,
+            version: 10
+        }
+    );
+    drop(c);
+    let mut c = RawClient::connect_as(15, Protocol::V10);
+    let s = c.state();
+    assert_eq!(mode(&s), RobotMode::Idle as u8);
+    // The FR3 has no hand: flange = nominal end effector, no end-effector mass.
+    assert_eq!(s.m_ee, 0.0);
+    assert_eq!(s.F_T_NE[14], 0.0);
+    // GetRobotModel: the FR3's URDF with libfranka's position-based velocity limits.
+    let r = c.request(&Request::GetRobotModel);
+    let ReplyBody::RobotModel { status: 0, urdf } = &r.body else {
+        panic!("{r:?}");
+    };
+    assert!(urdf.contains("fr3_joint7") && urdf.contains("position_based_velocity_limits"));
+    // Version 5's SetFilters number (11) is GetRobotModel here; 12 is nothing.
+    c.tcp
+        .write_all(&[12, 0, 0, 0, 9, 0, 0, 0, 12, 0, 0, 0])
+        .unwrap();
+    assert!(c.closed_by_server());
+
+    // Torque control without a motion generator (v10's kNone).
+    let mut c = RawClient::connect_as(15, Protocol::V10);
+    let id = c.send(&RawClient::move_request(EXTERNAL, 4));
+    let r = c.reply();
+    assert_eq!(
+        (r.command_id, r.status_in(c.p)),
+        (id, Some(Status::MotionStarted))
+    );
+    let s = c.state_until(|s| s.controller_mode == 2);
+    assert_eq!(s.motion_generator_mode, MotionGeneratorMode::None as u8);
+    let q0 = s.q;
+    for _ in 0..50 {
+        c.command(RobotCommandMsg::default());
+        c.state();
+    }
+    c.command(RobotCommandMsg {
+        torque_command_finished: true,
+        ..RobotCommandMsg::default()
+    });
+    let r = c.reply();
+    assert_eq!(
+        (r.command_id, r.status_in(c.p)),
+        (id, Some(Status::Success))
+    );
+    let s = c.state_until(|s| s.robot_mode == RobotMode::Idle as u8);
+    // 50 ms of zero torque with the model's own gravity compensated: the arm floats.
+    for (a, b) in s.q.iter().zip(q0) {
+        assert!((a - b).abs() < 1e-3, "{:?} vs {q0:?}", s.q);
+    }
+    // A torque jump of 5 Nm in one cycle (5000 Nm/s): the robot's reflex, v10's status byte 8.
+    let id = c.send(&RawClient::move_request(EXTERNAL, 4));
+    assert_eq!(c.reply().status_in(c.p), Some(Status::MotionStarted));
+    c.state_until(|s| s.controller_mode == 2);
+    c.command(RobotCommandMsg::default());
+    c.state();
+    let r = c.command_refused(
+        id,
+        RobotCommandMsg {
+            tau_J_d: [0.0, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+            ..RobotCommandMsg::default()
+        },
+    );
+    assert_eq!(r.error_names(), ["controller_torque_discontinuity"]);
+    let id = c.send(&Request::AutomaticErrorRecovery);
+    let r = c.reply();
+    assert_eq!(
+        (r.command_id, r.status_in(c.p)),
+        (id, Some(Status::Success))
+    );
+}
+
+#[test]
+fn a_panda_refuses_version_10() {
+    let _server = start(16, Clock::Lockstep);
+    let mut c = RawClient::open(16);
+    c.p = Protocol::V10;
+    let r = c.request(&Request::Connect {
+        version: 10,
+        udp_port: c.udp.local_addr().unwrap().port(),
+    });
+    assert_eq!(
+        r.body,
+        ReplyBody::Connect {
+            status: 1,
+            version: 5
+        }
+    );
 }

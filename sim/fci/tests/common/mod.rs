@@ -5,7 +5,6 @@ use std::time::Duration;
 
 use franka::robot::robot_state::RobotState;
 use franka::{FrankaResult, JointVelocities, MotionFinished, Robot};
-use unstuck_fci::wire::move_status;
 use unstuck_fci::{Clock, FciConfig, Server};
 
 /// Starts an emulator on 127.0.1.`n` (each test its own `n` in 1..=99).
@@ -89,9 +88,7 @@ pub fn bump_motion(
 use std::io::{Read, Write};
 use std::net::{TcpStream, UdpSocket};
 
-use unstuck_fci::wire::{
-    Command, Reply, Request, RobotCommandMsg, RobotStateMsg, ROBOT_STATE_SIZE, VERSION,
-};
+use unstuck_fci::wire::{Command, Protocol, Reply, Request, RobotCommandMsg, RobotStateMsg};
 
 /// A client written from the headers alone: TCP requests, UDP states and commands.
 pub struct RawClient {
@@ -99,6 +96,8 @@ pub struct RawClient {
     pub udp: UdpSocket,
     pub next_id: u32,
     pub last_state: Option<RobotStateMsg>,
+    /// The version it speaks.
+    pub p: Protocol,
 }
 
 impl RawClient {
@@ -114,14 +113,21 @@ impl RawClient {
             udp,
             next_id: 1,
             last_state: None,
+            p: Protocol::V5,
         }
     }
 
     /// Opened and connected (protocol version 5); waits for the first state.
     pub fn connect(n: u8) -> RawClient {
+        RawClient::connect_as(n, Protocol::V5)
+    }
+
+    /// Opened and connected with protocol `p`; waits for the first state.
+    pub fn connect_as(n: u8, p: Protocol) -> RawClient {
         let mut c = RawClient::open(n);
+        c.p = p;
         let r = c.request(&Request::Connect {
-            version: VERSION,
+            version: p.version(),
             udp_port: c.udp.local_addr().unwrap().port(),
         });
         assert_eq!(r.status_byte(), 0, "{r:?}");
@@ -132,7 +138,7 @@ impl RawClient {
     pub fn send(&mut self, req: &Request) -> u32 {
         let id = self.next_id;
         self.next_id += 1;
-        self.tcp.write_all(&req.encode(id)).unwrap();
+        self.tcp.write_all(&req.encode(self.p, id)).unwrap();
         id
     }
 
@@ -145,7 +151,7 @@ impl RawClient {
         self.tcp.read_exact(&mut rest).expect("reply payload");
         let mut all = header.to_vec();
         all.extend(rest);
-        Reply::decode(&all).expect("a valid reply")
+        Reply::decode(self.p, &all).expect("a valid reply")
     }
 
     /// Sends a request and reads its reply, checking command and id.
@@ -178,8 +184,8 @@ impl RawClient {
     }
 
     fn decode(&self, b: &[u8]) -> RobotStateMsg {
-        assert_eq!(b.len(), ROBOT_STATE_SIZE);
-        RobotStateMsg::decode(b).unwrap()
+        assert_eq!(b.len(), self.p.robot_state_size());
+        RobotStateMsg::decode(self.p, b).unwrap()
     }
 
     /// States until `f` holds (at most 5000).
@@ -196,7 +202,7 @@ impl RawClient {
     /// Sends a command answering the last state.
     pub fn command(&mut self, mut c: RobotCommandMsg) {
         c.message_id = self.last_state.map(|s| s.message_id).unwrap_or(0);
-        self.udp.send(&c.encode()).unwrap();
+        self.udp.send(&c.encode(self.p)).unwrap();
     }
 
     /// Sends a command the robot refuses: checks that the motion `id` ends in a reflex, and
@@ -205,8 +211,8 @@ impl RawClient {
         self.command(c);
         let r = self.reply();
         assert_eq!(
-            (r.command_id, r.status_byte()),
-            (id, move_status::REFLEX_ABORTED)
+            (r.command_id, r.status_in(self.p)),
+            (id, Some(unstuck_fci::wire::Status::ReflexAborted))
         );
         self.state_until(|s| s.robot_mode == unstuck_fci::wire::RobotMode::Reflex as u8)
     }
@@ -219,12 +225,9 @@ impl RawClient {
             rotation: 3.12,
             elbow: 2.0 * std::f64::consts::PI,
         };
-        Request::Move(unstuck_fci::wire::MoveRequest {
-            controller_mode: controller,
-            motion_generator_mode: generator,
-            maximum_path_deviation: d,
-            maximum_goal_pose_deviation: d,
-        })
+        Request::Move(unstuck_fci::wire::MoveRequest::new(
+            controller, generator, d,
+        ))
     }
 
     /// Whether the server closed the connection (within 2 s).
