@@ -2,7 +2,7 @@
 //! command, the last one, or the safe stop), the state message, events and the run report.
 //! [`crate::service`] moves messages between this and shared memory and owns the waiting.
 
-use unstuck_model::{JointVec, LimitKind, Limits, Panda, NJ};
+use unstuck_model::{ArmModel, JointVec, LimitKind, Limits, NJ};
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, ClockMode, CommandKind, CommandMsg, MsgError, PlannerStatus,
     RobotModeCode, RunReport, StateMsg, Text, NO_TICK, TICK,
@@ -125,7 +125,7 @@ pub struct Policy {
     applied_tick: u64,
     stats: RunStats,
     /// The robot's model, for what a torque command does to every joint ([`torque_guard`]).
-    panda: Option<Panda>,
+    panda: Option<ArmModel>,
     counts: [u64; 7],
     events: [Option<BridgeEvent>; EVENT_QUEUE],
     /// This bridge's session ([`StateMsg::session`]); 0 until [`Policy::start_session`].
@@ -154,7 +154,7 @@ fn torque_guard(
     robot: &BackendState,
     tau: &JointVec,
     limits: &Limits,
-    panda: Option<&Panda>,
+    panda: Option<&ArmModel>,
 ) -> Result<(), MsgError> {
     let m_inv = panda.and_then(|p| p.mass_matrix(&robot.q).try_inverse());
     let (accel, change) = match m_inv {
@@ -265,7 +265,7 @@ impl Policy {
             robot_clock: false,
             command_limits: limits,
             stats: RunStats::new(limits, config.exposure_window),
-            panda: Panda::from_embedded().ok(),
+            panda: ArmModel::new(limits.arm).ok(),
             counts: [0; 7],
             events: [None; EVENT_QUEUE],
             session: 0,
@@ -278,7 +278,7 @@ impl Policy {
             // stopped): reported, and recovered like one that happens in this run.
             b.reflex_at = Some(0);
             let what = s0.error.unwrap_or_default();
-            b.recover_left_over = what.as_str().contains("CommunicationConstraintsViolation");
+            b.recover_left_over = what.as_str().contains("communication_constraints_violation");
             b.push_event(
                 BridgeEventKind::Reflex,
                 &if b.recover_left_over {
@@ -534,7 +534,12 @@ impl Policy {
                 )
             }
         };
-        self.limits.check(kind, &checked, 0.0).map_err(|e| {
+        // A velocity within the bounds at the robot's position (narrower near an FR3's ends).
+        let within = match kind {
+            LimitKind::Velocity => self.limits.check_dq_at(&self.robot.q, &checked, 0.0),
+            _ => self.limits.check(kind, &checked, 0.0),
+        };
+        within.map_err(|e| {
             let j = e.joint;
             MsgError::OutOfRange {
                 msg: "command",
@@ -909,13 +914,12 @@ impl Policy {
 mod tests {
     use super::*;
     use crate::backend::SimBackend;
-    use unstuck_model::Panda;
+    use unstuck_model::ArmModel;
     use unstuck_msgs::PlannerState;
     use unstuck_sim::{Sim, SimConfig};
 
     fn bridge(clock: ClockMode, config: BridgeConfig) -> Bridge<SimBackend> {
-        let sim =
-            Sim::new(Panda::from_embedded().expect("model"), config.sim.clone()).expect("sim");
+        let sim = Sim::new(ArmModel::panda().expect("model"), config.sim.clone()).expect("sim");
         Bridge::new(SimBackend::new(sim), &config, clock)
     }
 
@@ -928,7 +932,7 @@ mod tests {
         let b = bridge(ClockMode::Lockstep, BridgeConfig::default());
         let l = b.limits();
         let mut robot = *b.robot();
-        let panda = Panda::from_embedded().expect("model");
+        let panda = ArmModel::panda().expect("model");
         let model = Some(&panda);
         let push = |j: usize, t: f64| JointVec::from_fn(|i, _| if i == j { t } else { 0.0 });
         assert!(
@@ -1300,8 +1304,7 @@ mod tests {
     /// applies the bridge's command one cycle late. Returns the robot's reflexes.
     fn stop_with_gaps(robot_clock: bool) -> u64 {
         let config = BridgeConfig::default();
-        let sim =
-            Sim::new(Panda::from_embedded().expect("model"), config.sim.clone()).expect("sim");
+        let sim = Sim::new(ArmModel::panda().expect("model"), config.sim.clone()).expect("sim");
         let mut robot = SimBackend::new(sim);
         let mut p = Policy::new(*robot.limits(), robot.state(), &config, ClockMode::Realtime);
         if robot_clock {

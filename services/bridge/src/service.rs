@@ -60,7 +60,7 @@ const CLOCK_WAIT: Duration = Duration::from_millis(300);
 pub fn run(ipc: &Ipc, stack: &StackSection, config: &BridgeConfig) -> Result<Outcome> {
     match config.backend {
         BackendKind::Sim => {
-            let panda = ArmModel::panda().context("robot model")?;
+            let panda = ArmModel::new(stack.arm).context("robot model")?;
             let sim = Sim::new(panda, config.sim.clone()).context("[bridge.sim]")?;
             run_with(ipc, stack, config, SimBackend::new(sim))
         }

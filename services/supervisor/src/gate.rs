@@ -1,5 +1,5 @@
 //! The safety gate: the last thing a command passes before it leaves for the robot. Whatever it
-//! is given (NaN, huge steps, sign flips), what comes out stays inside the Panda's limits scaled
+//! is given (NaN, huge steps, sign flips), what comes out stays inside the arm's limits scaled
 //! by (1 − margin), judged the way the robot judges it (relative to what the robot last applied).
 //!
 //! **Velocity commands.** Per joint, an interval for the command v is built from, in increasing
@@ -8,10 +8,12 @@
 //! 1. *position braking*: v ≤ √(2·a_b·d_up), v ≥ −√(2·a_b·d_low), d the distance to the limit
 //!    less `position_margin` (measured q and the robot's q_d, whichever is closer to the limit),
 //!    a_b = ½ q̈_max(1 − m) (half, so that the jerk limit leaves room to build the deceleration);
-//! 2. *velocity*: |v| ≤ q̇_max(1 − m), and, while the robot continues a motion, the acceleration
-//!    towards the limit is capped so that the jerk limit can bring it to 0 before the velocity
-//!    limit: v₀ + a·dt + a²dt/(2J) ≤ V, J = jerk_max(1 − m)·dt (this keeps the interval below
-//!    non-empty at every tick, by induction);
+//! 2. *velocity*: v within the robot's velocity bounds at its position, scaled by (1 − m):
+//!    ±q̇_max(1 − m) on a Panda, narrower towards the ends of an FR3's joints
+//!    ([`Limits::dq_bounds_over`] the measured q and q_d), and, while the robot continues a
+//!    motion, the acceleration towards the limit is capped so that the jerk limit can bring it
+//!    to 0 before the velocity limit: v₀ + a·dt + a²dt/(2J) ≤ V, J = jerk_max(1 − m)·dt (this
+//!    keeps the interval below non-empty at every tick, by induction);
 //! 3. *rate*: |v − v₀|/dt ≤ q̈_max(1 − m) and |(v − v₀)/dt − a₀|/dt ≤ jerk_max(1 − m).
 //!
 //! v₀, a₀ are the robot's: v₀ = `state.dq_d` (the velocity it last applied) and a₀ =
@@ -209,19 +211,22 @@ impl Gate {
             let want = if hold { 0.0 } else { request[i] };
             let a_max = l.ddq_max[i] * k;
             let j_tick = l.jerk_max[i] * k * TICK;
-            let v_max = l.dq_max[i] * k;
             // 1. Position braking (soft).
             let q_hi = state.q[i].max(state.q_d[i]);
             let q_lo = state.q[i].min(state.q_d[i]);
+            // The velocity bounds at the robot's position, the tighter of measured q and q_d
+            // (±q̇_max on a Panda; narrower towards the ends of an FR3's joints).
+            let (b_lo, b_hi) = l.dq_bounds_over(i, q_lo, q_hi);
+            let (v_up, v_down) = (b_hi * k, -b_lo * k);
             let d_up = (l.q_max[i] - self.s.position_margin - q_hi).max(0.0);
             let d_low = (q_lo - l.q_min[i] - self.s.position_margin).max(0.0);
             let a_b = 0.5 * a_max;
             let mut v = clamp_if(want, -(2.0 * a_b * d_low).sqrt(), (2.0 * a_b * d_up).sqrt());
             // 2. Velocity, with the jerk-aware approach while continuing.
-            let (mut lo, mut hi) = (-v_max, v_max);
+            let (mut lo, mut hi) = (-v_down, v_up);
             if jerk_rows {
-                hi = hi.min(v0[i] + TICK * approach_accel(v_max - v0[i], j_tick));
-                lo = lo.max(v0[i] - TICK * approach_accel(v_max + v0[i], j_tick));
+                hi = hi.min(v0[i] + TICK * approach_accel(v_up - v0[i], j_tick));
+                lo = lo.max(v0[i] - TICK * approach_accel(v_down + v0[i], j_tick));
             }
             v = clamp_if(v, lo, hi);
             // 3. Rate: acceleration and jerk relative to the robot's last command.
@@ -411,8 +416,12 @@ mod tests {
     const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
     fn gate() -> Gate {
+        gate_for(Limits::panda())
+    }
+
+    fn gate_for(limits: Limits) -> Gate {
         Gate::new(
-            Limits::panda(),
+            limits,
             GateSettings {
                 margin: 0.01,
                 position_margin: 0.02,
@@ -503,8 +512,12 @@ mod tests {
 
     impl Robot {
         fn new(seed: u64) -> Self {
+            Self::with_limits(seed, Limits::panda())
+        }
+
+        fn with_limits(seed: u64, limits: Limits) -> Self {
             Robot {
-                limits: Limits::panda(),
+                limits,
                 tick: 0,
                 q: Q0,
                 dq_d: [0.0; NJ],
@@ -567,12 +580,16 @@ mod tests {
                             measured_dq[i]
                         };
                         let a = (v - base) / TICK;
-                        self.worst[0] = self.worst[0].max(v.abs() / l.dq_max[i]);
+                        // The velocity bounds at the robot's position (±q̇_max on a Panda).
+                        let (lo, hi) = l.dq_bounds_joint(i, self.q[i]);
+                        self.worst[0] =
+                            self.worst[0].max(v / hi.max(1e-12)).max(v / lo.min(-1e-12));
                         self.worst[1] = self.worst[1].max(a.abs() / l.ddq_max[i]);
                         assert!(
-                            v.abs() <= l.dq_max[i] + eps,
-                            "tick {} joint {i} dq {v}",
-                            self.tick
+                            v >= lo - eps && v <= hi + eps,
+                            "tick {} joint {i} dq {v} outside [{lo}, {hi}] at q {}",
+                            self.tick,
+                            self.q[i]
                         );
                         assert!(
                             a.abs() <= l.ddq_max[i] * (1.0 + eps),
@@ -680,6 +697,43 @@ mod tests {
                 "seed {seed}: worst fraction of dq, ddq, jerk limits {:?}",
                 &robot.worst[..3]
             );
+        }
+    }
+
+    /// On an FR3, pushed hard towards the ends of its joints, where its velocity bounds narrow
+    /// with the position: every command inside the bounds at the robot's position.
+    #[test]
+    fn fr3_velocity_commands_keep_its_position_dependent_bounds() {
+        let fr3 = Limits::for_arm(unstuck_model::Arm::Fr3);
+        for seed in 1..=3 {
+            let mut robot = Robot::with_limits(seed, fr3);
+            let mut g = gate_for(fr3);
+            let mut req = [0.0; NJ];
+            let mut closest = [f64::INFINITY; NJ];
+            for k in 0..5000 {
+                let s = robot.state();
+                g.observe(&s);
+                req = adversarial(&mut robot, k, &req);
+                if (500..2500).contains(&k) {
+                    req = [3.0, 3.0, 3.0, 3.0, 6.0, 5.0, 6.0];
+                } else if (2500..4500).contains(&k) {
+                    req = [-3.0, -3.0, -3.0, -3.0, -6.0, -5.0, -6.0];
+                }
+                let (cmd, _) = g.velocity(&s, &req);
+                robot.apply(CommandKind::Velocity, &cmd, &s.dq);
+                for (i, c) in closest.iter_mut().enumerate() {
+                    let d = (robot.q[i] - fr3.q_min[i]).min(fr3.q_max[i] - robot.q[i]);
+                    *c = c.min(d);
+                }
+            }
+            // The pushes reached the ends, where the bounds are far below q̇_max.
+            for (i, c) in closest.iter().enumerate() {
+                assert!(
+                    *c < 0.1,
+                    "seed {seed}: joint {} stayed {c} rad from its ends",
+                    i + 1
+                );
+            }
         }
     }
 
