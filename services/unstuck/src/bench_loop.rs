@@ -453,14 +453,14 @@ mod tests {
 
     #[test]
     fn the_scenario_is_bench_60s_with_the_duration() {
-        let panda = unstuck_model::Panda::from_embedded().expect("model");
+        let panda = unstuck_model::ArmModel::panda().expect("model");
         let dir = std::env::temp_dir().join(format!("bench-loop-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
         let f = dir.join("s.toml");
         std::fs::write(&f, scenario_text(7.5).expect("text")).expect("write");
-        let s = crate::scenario::Scenario::load(f.to_str().expect("utf-8"), panda.limits())
+        let s = crate::scenario::Scenario::load(f.to_str().expect("utf-8"), &panda)
             .expect("a valid scenario");
-        let b = crate::scenario::Scenario::load(SCENARIO, panda.limits()).expect("bench-60s");
+        let b = crate::scenario::Scenario::load(SCENARIO, &panda).expect("bench-60s");
         assert_eq!(s.tf, 7.5);
         assert_eq!(s.name, "bench-loop");
         assert_eq!((s.q0, s.goal, s.seed), (b.q0, b.goal, b.seed));

@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use nalgebra::Rotation3;
 use serde::Serialize;
-use unstuck_model::{JointVec, NullSpace, Panda, NJ};
+use unstuck_model::{ArmModel, JointVec, NullSpace, NJ};
 use unstuck_planner::GoalUpdate;
 use unstuck_shaper::NullspaceProfile;
 
@@ -227,7 +227,7 @@ fn run_case(base: &Scenario, c: &Case, dir: &Path, namespace: &str) -> Result<Pa
 }
 
 fn measure(
-    panda: &Panda,
+    panda: &ArmModel,
     c: &Case,
     run_dir: &Path,
     tf: f64,
@@ -352,7 +352,7 @@ fn print_human(r: &Report) {
 
 /// Runs the bench.
 pub fn run(args: &NullspaceBenchArgs) -> Result<()> {
-    let panda = Panda::from_embedded()?;
+    let panda = ArmModel::panda()?;
     let names: Vec<String> = if args.scenarios.is_empty() {
         DEFAULT_SCENARIOS.iter().map(|s| s.to_string()).collect()
     } else {
@@ -360,7 +360,7 @@ pub fn run(args: &NullspaceBenchArgs) -> Result<()> {
     };
     let scenarios = names
         .iter()
-        .map(|n| Scenario::load(n, panda.limits()).with_context(|| format!("--scenario {n}")))
+        .map(|n| Scenario::load(n, &panda).with_context(|| format!("--scenario {n}")))
         .collect::<Result<Vec<_>>>()?;
     let out = crate::launch::out_dir(args.out.as_deref(), "bench-nullspace");
     let mut report = Report { scenarios: vec![] };

@@ -6,26 +6,32 @@
 //! `--pose` is a Cartesian goal (eq. 1): the flange pose in the base frame (m) and ZYX Euler
 //! angles (rad, as `unstuck model` prints them), solved by the IK from the latest measured q
 //! ([`crate::pose`]) and sent as the joint goal `--qf` would send.
+//!
+//! Both are for the running stack's arm, which its planner's status names (`arm`): `--qf` is
+//! checked against that arm's joint limits, `--pose` solved with its kinematics.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use unstuck_model::{JointVec, LimitKind, Limits, Panda};
-use unstuck_msgs::{GoalRequest, GoalStatus, StateMsg};
+use unstuck_model::{Arm, ArmModel, JointVec, LimitKind, Limits, NJ};
+use unstuck_msgs::{GoalRequest, GoalStatus, PlannerStatus, StateMsg};
 use unstuck_runtime::Ipc;
 
-use crate::args::parse_joints;
+use crate::args::parse_vec;
 use crate::pose::GoalPose;
 
 /// How long to wait for the planner's answer.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long `--tf` and `--pose` wait for a state sample.
 const STATE_TIMEOUT: Duration = Duration::from_secs(1);
+/// How long to wait for the planner's status (the arm): an idle planner sends it every 2 s.
+const ARM_TIMEOUT: Duration = Duration::from_millis(2500);
 
 /// Arguments of `unstuck goal`.
 #[derive(Debug, clap::Args)]
 pub struct GoalArgs {
-    /// Goal joint positions: 7 comma-separated numbers (rad), inside the URDF limits.
+    /// Goal joint positions: 7 comma-separated numbers (rad), inside the running arm's joint
+    /// limits.
     #[arg(long, allow_hyphen_values = true, value_name = "Q")]
     qf: Option<String>,
     /// Goal end-effector pose instead of --qf: flange position x,y,z (m, base frame) and ZYX
@@ -101,6 +107,20 @@ pub fn run(args: &GoalArgs) -> ExitCode {
         Ok(i) => i,
         Err(e) => return fail(1, e),
     };
+    let arm = match running_arm(&ipc) {
+        Ok(Some(a)) => a,
+        Ok(None) => {
+            return fail(
+                1,
+                format!("no planner is running in namespace {}", args.namespace),
+            )
+        }
+        Err(e) => return fail(1, format!("{e:#}")),
+    };
+    let model = match ArmModel::new(arm) {
+        Ok(m) => m,
+        Err(e) => return fail(1, e),
+    };
     let state = if matches!(deadline, Deadline::In(_)) || matches!(target, Target::Pose(_)) {
         match latest_state(&ipc) {
             Ok(s) => s,
@@ -110,7 +130,10 @@ pub fn run(args: &GoalArgs) -> ExitCode {
         None
     };
     let q_f = match target {
-        Target::Joints(q) => q,
+        Target::Joints(q) => match check_joints(&q, &model) {
+            Ok(q) => q,
+            Err(e) => return fail(2, format!("{e:#}")),
+        },
         Target::Pose(pose) => {
             let Some(s) = &state else {
                 return fail(
@@ -122,7 +145,7 @@ pub fn run(args: &GoalArgs) -> ExitCode {
                     ),
                 );
             };
-            match solve(&pose, &JointVec::from(s.q)) {
+            match solve(&pose, &model, &JointVec::from(s.q)) {
                 Ok(q) => q,
                 Err(e) => return fail(2, format!("{e:#}")),
             }
@@ -175,7 +198,7 @@ pub fn run(args: &GoalArgs) -> ExitCode {
     }
 }
 
-/// What the command line asked for.
+/// What the command line asked for (checked against the arm's limits once the arm is known).
 #[derive(Debug, PartialEq)]
 enum Target {
     Joints(JointVec),
@@ -186,12 +209,21 @@ impl Target {
     /// `--qf` or `--pose`, exactly one.
     fn parse(qf: Option<&str>, pose: Option<&str>) -> anyhow::Result<Self> {
         match (qf, pose) {
-            (Some(t), None) => Ok(Target::Joints(parse_joints(
-                "--qf",
-                t,
-                &Limits::panda(),
-                LimitKind::Position,
-            )?)),
+            (Some(t), None) => {
+                let q = JointVec::from(parse_vec::<NJ>("--qf", t, LimitKind::Position.unit())?);
+                // Outside the joint limits of every arm: wrong whichever stack runs.
+                let refused: Vec<_> = Arm::ALL
+                    .into_iter()
+                    .filter_map(|a| Limits::for_arm(a).check(LimitKind::Position, &q, 0.0).err())
+                    .collect();
+                if refused.len() == Arm::ALL.len() {
+                    anyhow::bail!(
+                        "--qf: {} (outside the joint limits of every arm)",
+                        refused[0]
+                    );
+                }
+                Ok(Target::Joints(q))
+            }
             (None, Some(t)) => Ok(Target::Pose(GoalPose::parse_cli("--pose", t)?)),
             (Some(_), Some(_)) => anyhow::bail!(
                 "--qf and --pose are both given; give exactly one: --qf Q (rad) or --pose \
@@ -204,18 +236,57 @@ impl Target {
     }
 }
 
-/// The joint goal at `pose` from the measured `q`, printed with its IK residual.
-fn solve(pose: &GoalPose, q: &JointVec) -> anyhow::Result<JointVec> {
-    let panda = Panda::from_embedded()?;
-    let s = pose.solve(&panda, q, "--pose")?;
+/// `--qf` inside the joint limits of the running arm (`model`'s).
+fn check_joints(q: &JointVec, model: &ArmModel) -> anyhow::Result<JointVec> {
+    model
+        .limits()
+        .check(LimitKind::Position, q, 0.0)
+        .map_err(|e| anyhow::anyhow!("--qf: {e} (the running stack's arm, {})", model.arm()))?;
+    Ok(*q)
+}
+
+/// The joint goal at `pose` from the measured `q` by `model`'s IK, printed with its residual.
+fn solve(pose: &GoalPose, model: &ArmModel, q: &JointVec) -> anyhow::Result<JointVec> {
+    let s = pose.solve(model, q, "--pose")?;
     let q_f: Vec<String> = s.q.iter().map(|x| format!("{x:.4}")).collect();
     out!(
-        "--pose {pose}: q_f = [{}] rad (IK from the measured q, residual {:.1e} mm, {:.1e} deg)",
+        "--pose {pose}: q_f = [{}] rad ({} IK from the measured q, residual {:.1e} mm, {:.1e} \
+         deg)",
         q_f.join(", "),
+        model.arm(),
         s.position_error * 1e3,
         s.orientation_error.to_degrees()
     );
     Ok(s.q)
+}
+
+/// The arm a planner status names.
+pub fn status_arm(s: &PlannerStatus) -> anyhow::Result<Arm> {
+    let code = s.arm_code()?;
+    u16::try_from(code)
+        .ok()
+        .and_then(Arm::from_fci_version)
+        .ok_or_else(|| anyhow::anyhow!("planner_status.arm: {code} names no arm this CLI knows"))
+}
+
+/// The running stack's arm, from its planner's status (waiting up to [`ARM_TIMEOUT`]); none
+/// when no planner publishes.
+fn running_arm(ipc: &Ipc) -> anyhow::Result<Option<Arm>> {
+    let sub = ipc.subscriber::<PlannerStatus>()?;
+    let deadline = Instant::now() + ARM_TIMEOUT;
+    loop {
+        let mut latest = None;
+        while let Some(s) = sub.receive()? {
+            latest = Some(s);
+        }
+        if let Some(s) = latest {
+            return status_arm(&s).map(Some);
+        }
+        if Instant::now() >= deadline {
+            return Ok(None);
+        }
+        sub.wait(Duration::from_millis(20))?;
+    }
 }
 
 /// The latest valid state, waiting up to [`STATE_TIMEOUT`].
@@ -255,6 +326,52 @@ mod tests {
     }
 
     #[test]
+    fn qf_is_checked_against_the_running_arms_limits() {
+        let (p, f) = (
+            ArmModel::panda().expect("model"),
+            ArmModel::fr3().expect("model"),
+        );
+        // Joint 6 at 4.0 rad: an FR3 reaches it, a Panda does not.
+        let Ok(Target::Joints(q)) = Target::parse(Some("0,-0.79,0,-2.36,0,4.0,0"), None) else {
+            panic!("within some arm's limits")
+        };
+        assert_eq!(check_joints(&q, &f).expect("an FR3's"), q);
+        let e = check_joints(&q, &p).unwrap_err().to_string();
+        assert!(
+            e.starts_with("--qf: joint 6 q = 4 rad is outside [-0.0175")
+                && e.ends_with("(the running stack's arm, panda)"),
+            "{e}"
+        );
+        // Outside every arm's limits: refused before any stack is asked.
+        let e = Target::parse(Some("0,0,0,1,0,1,0"), None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("--qf: joint 4 q = 1 rad is outside")
+                && e.ends_with("(outside the joint limits of every arm)"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_arm_is_the_planner_status_s() {
+        let status = |arm| unstuck_testkit::build::planner_status(0).arm(arm).build();
+        assert_eq!(
+            status_arm(&status(unstuck_msgs::ARM_PANDA)).unwrap(),
+            Arm::Panda
+        );
+        assert_eq!(
+            status_arm(&status(unstuck_msgs::ARM_FR3)).unwrap(),
+            Arm::Fr3
+        );
+        let e = status_arm(&status(0)).unwrap_err().to_string();
+        assert!(
+            e.contains("arm") && e.contains("0 is neither 5 (Panda) nor 10 (FR3)"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn exactly_one_of_qf_and_pose() {
         let err = |qf, pose| Target::parse(qf, pose).unwrap_err().to_string();
         let q = "0,-0.79,0,-2.36,0,1.57,0";
@@ -270,7 +387,7 @@ mod tests {
             panic!("a pose")
         };
         // What the IK makes of it from the eq. (22) start, as `unstuck goal --pose` sends it.
-        let panda = Panda::from_embedded().expect("model");
+        let panda = ArmModel::panda().expect("model");
         let s = p
             .solve(&panda, &JointVec::from(crate::scenario::EQ22_Q0), "--pose")
             .expect("reachable");

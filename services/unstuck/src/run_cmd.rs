@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
+use unstuck_model::Arm;
 
 use crate::launch::{self, Backend, Clock, Realtime, Restart, RunOptions, RunStatus};
 use crate::scenario::DEFAULT_SCENARIO;
@@ -45,15 +46,20 @@ pub struct RunArgs {
     /// Print the default config of every process (one file, a section each) and exit.
     #[arg(long)]
     print_default_config: bool,
-    /// Which robot the bridge drives: the simulator, a Panda (realtime only), or unstuck-fci
-    /// (a Panda on loopback moving the simulator) through the Panda backend.
+    /// Which robot the bridge drives: the simulator, a Franka robot (a Panda or an FR3, the arm
+    /// it reports at connect; realtime only; `panda` is its old name), or unstuck-fci (a robot
+    /// on loopback moving the simulator) through the robot backend.
     #[arg(long, value_enum, default_value = "sim")]
     backend: Backend,
-    /// The robot's address: required with --backend panda; with --backend emulator the
+    /// The robot's address: required with --backend robot; with --backend emulator the
     /// loopback address unstuck-fci binds (default 127.0.0.1; port 1337).
     #[arg(long, value_name = "IP")]
     robot_ip: Option<String>,
-    /// libfranka's realtime config (default: enforce for panda, ignore for emulator).
+    /// The arm, panda or fr3 (default: the config's [stack] arm, else panda). With --backend
+    /// robot the arm the robot reports at connect, and --arm naming another is refused.
+    #[arg(long, value_name = "panda|fr3", value_parser = parse_arm)]
+    arm: Option<Arm>,
+    /// libfranka's realtime config (default: enforce for robot, ignore for emulator).
     #[arg(long, value_enum)]
     realtime_config: Option<Realtime>,
     /// Realtime runs: do not ask for SCHED_FIFO and locked memory for the bridge, shaper and
@@ -61,6 +67,11 @@ pub struct RunArgs {
     /// grants it).
     #[arg(long)]
     no_realtime_priority: bool,
+}
+
+/// `--arm`'s value: `panda` or `fr3`.
+fn parse_arm(text: &str) -> Result<Arm, String> {
+    text.trim().parse::<Arm>().map_err(|e| e.to_string())
 }
 
 /// Runs `unstuck run`.
@@ -81,6 +92,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         connect: args.connect.clone(),
         backend: args.backend,
         robot_ip: args.robot_ip.clone(),
+        arm: args.arm,
         realtime_config: args.realtime_config,
         no_realtime_priority: args.no_realtime_priority,
     })?;

@@ -7,16 +7,22 @@
 //! `goal_pose = [x, y, z, rz, ry, rx]` or `goal_pose = { position = [x, y, z], euler_zyx = [rz,
 //! ry, rx] }`, the flange position in the base frame (m) and its ZYX Euler angles (rad), R =
 //! Rz(rz)·Ry(ry)·Rx(rx), the same angles `unstuck model` prints. A `goal_pose` becomes `goal`
-//! by the model's IK (eq. 1) started from `q0`: of the redundant configurations at that pose, the
-//! one the iteration reaches from `q0`, close to the start, pulled away from the joint limits
+//! by the run's arm's IK (eq. 1) started from `q0`: of the redundant configurations at that pose,
+//! the one the iteration reaches from `q0`, close to the start, pulled away from the joint limits
 //! ([`crate::pose`]). Exactly one of the two is given; a pose the IK does not reach within the
 //! joint limits is refused with the residual.
+//!
+//! Scenarios are read for one arm ([`ArmModel`]): `q0` and `goal` are checked against its joint
+//! limits, `goal_pose` is solved with its kinematics. `q0` is optional: the simulator starts
+//! from eq. (22)'s configuration without it, a robot from where the arm is; on a robot a given
+//! `q0` must be where the arm is ([`check_start`]) and the goal pose is solved again from the
+//! measured configuration ([`Scenario::start_from`]).
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
-use unstuck_model::{JointVec, LimitKind, Limits, NJ};
+use unstuck_model::{ArmModel, JointVec, LimitKind, NJ};
 use unstuck_planner::GoalUpdate;
 use unstuck_runtime::config::toml_error;
 use unstuck_runtime::ClockSetting;
@@ -99,6 +105,46 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ),
 ];
 
+/// A scenario's text, found by name or path but not yet read for an arm: a run finds it before
+/// it knows the arm (a robot's is probed), and reads it once it does.
+#[derive(Debug, Clone)]
+pub struct ScenarioText {
+    text: String,
+    /// Where it is from, for messages: `embedded scenario NAME` or `scenario PATH`.
+    origin: String,
+}
+
+impl ScenarioText {
+    /// A shipped scenario by name, or a file.
+    pub fn find(name_or_path: &str) -> Result<Self> {
+        if let Some((_, text)) = EMBEDDED.iter().find(|(n, _)| *n == name_or_path) {
+            return Ok(ScenarioText {
+                text: (*text).to_string(),
+                origin: format!("embedded scenario {name_or_path}"),
+            });
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            let names: Vec<&str> = EMBEDDED.iter().map(|(n, _)| *n).collect();
+            bail!(
+                "--scenario: '{name_or_path}' is neither a shipped scenario ({}) nor a file",
+                names.join(", ")
+            );
+        }
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--scenario {}", path.display()))?;
+        Ok(ScenarioText {
+            text,
+            origin: format!("scenario {}", path.display()),
+        })
+    }
+
+    /// The scenario, read for the arm of `model` ([`Scenario::parse`]).
+    pub fn parse(&self, model: &ArmModel) -> Result<Scenario> {
+        Scenario::parse(&self.text, model).with_context(|| self.origin.clone())
+    }
+}
+
 /// The scenario `unstuck run` runs with no arguments.
 pub const DEFAULT_SCENARIO: &str = "exp3-joint3-still";
 
@@ -119,9 +165,10 @@ pub struct Scenario {
     /// Name shown in summaries.
     #[serde(default = "default_name")]
     pub name: String,
-    /// Start configuration (rad).
-    #[serde(default = "default_q0")]
-    pub q0: [f64; NJ],
+    /// Start configuration (rad); none: eq. (22)'s in the simulator ([`EQ22_Q0`]), where the
+    /// arm is on a robot. Use [`Scenario::start`] for the configuration a run starts from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q0: Option<[f64; NJ]>,
     /// Goal configuration (rad): as given, or solved from `goal_pose` ([`Scenario::parse`]
     /// requires exactly one of the two).
     #[serde(default)]
@@ -203,9 +250,6 @@ fn default_tolerance_deg() -> f64 {
 fn default_name() -> String {
     "unnamed".into()
 }
-fn default_q0() -> [f64; NJ] {
-    EQ22_Q0
-}
 fn default_loop() -> LoopMode {
     LoopMode::Closed
 }
@@ -231,11 +275,39 @@ pub const MAX_ALPHA: f64 = 5.0;
 /// Longest accepted T_F (s).
 pub const MAX_TF: f64 = 600.0;
 
+/// How far (rad) a robot's measured joint position may be from a scenario's `q0` for the run to
+/// start ([`check_start`]).
+pub const START_TOLERANCE: f64 = 0.05;
+
+/// Checks a scenario's `q0` against the configuration the robot measured before the run: every
+/// joint within [`START_TOLERANCE`]; else one line naming each joint beyond it with both values.
+pub fn check_start(q0: &[f64; NJ], measured: &[f64; NJ]) -> Result<()> {
+    let off: Vec<String> = (0..NJ)
+        .filter(|&i| !((q0[i] - measured[i]).abs() <= START_TOLERANCE))
+        .map(|i| {
+            format!(
+                "joint {} q0 = {:.4} rad, measured {:.4} rad",
+                i + 1,
+                q0[i],
+                measured[i]
+            )
+        })
+        .collect();
+    if !off.is_empty() {
+        bail!(
+            "q0: the arm is not where the scenario starts (beyond {START_TOLERANCE} rad): {}; \
+             move the arm to q0, or leave q0 out of the scenario to start from where the arm is",
+            off.join("; ")
+        );
+    }
+    Ok(())
+}
+
 impl Scenario {
-    /// Parses scenario TOML and checks every field. An error says where: the line of a TOML
-    /// syntax error, the field a value does not fit, the field out of its range. A `goal_pose`
-    /// is solved for `goal` here, with the embedded Panda model, from `q0`.
-    pub fn parse(text: &str, limits: &Limits) -> Result<Self> {
+    /// Parses scenario TOML for the arm of `model` and checks every field. An error says where:
+    /// the line of a TOML syntax error, the field a value does not fit, the field out of its
+    /// range. A `goal_pose` is solved for `goal` here, with `model`, from [`Scenario::start`].
+    pub fn parse(text: &str, model: &ArmModel) -> Result<Self> {
         let mut table: toml::Table =
             toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", toml_error(&e, Some(text))))?;
         let pose = match (table.contains_key("goal"), table.remove("goal_pose")) {
@@ -253,45 +325,65 @@ impl Scenario {
         let mut s = Scenario::deserialize(toml::Value::Table(table))
             .map_err(|e| anyhow::anyhow!("{}", toml_error(&e, None)))?;
         if let Some(pose) = pose {
-            let q0 = JointVec::from(s.q0);
-            limits
-                .check(LimitKind::Position, &q0, 0.0)
-                .map_err(|e| anyhow::anyhow!("q0: {e}"))?;
-            let panda = unstuck_model::Panda::from_embedded()?;
-            s.goal = pose.solve(&panda, &q0, "goal_pose")?.q.into();
             s.goal_pose = Some(pose);
+            s.solve_goal_pose(model)?;
         }
-        s.validate(limits)?;
+        s.validate(model)?;
         Ok(s)
     }
 
-    /// Finds a scenario by embedded name, or reads it from a file.
-    pub fn load(name_or_path: &str, limits: &Limits) -> Result<Self> {
-        if let Some((_, text)) = EMBEDDED.iter().find(|(n, _)| *n == name_or_path) {
-            return Self::parse(text, limits)
-                .with_context(|| format!("embedded scenario {name_or_path}"));
-        }
-        let path = Path::new(name_or_path);
-        if !path.exists() {
-            let names: Vec<&str> = EMBEDDED.iter().map(|(n, _)| *n).collect();
-            bail!(
-                "--scenario: '{name_or_path}' is neither a shipped scenario ({}) nor a file",
-                names.join(", ")
-            );
-        }
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("--scenario {}", path.display()))?;
-        Self::parse(&text, limits).with_context(|| format!("scenario {}", path.display()))
+    /// The configuration the run starts from: `q0`, else eq. (22)'s.
+    pub fn start(&self) -> [f64; NJ] {
+        self.q0.unwrap_or(EQ22_Q0)
     }
 
-    /// Checks every value against its accepted range.
-    pub fn validate(&self, limits: &Limits) -> Result<()> {
+    /// The run starts where a robot measured the arm (`measured`, rad): a given `q0` must be
+    /// there ([`check_start`]); `q0` becomes the measured configuration, and a `goal_pose` is
+    /// solved again from it (the configuration at the pose nearest where the arm is).
+    pub fn start_from(&mut self, measured: &[f64; NJ], model: &ArmModel) -> Result<()> {
+        if let Some(q0) = &self.q0 {
+            check_start(q0, measured)?;
+        }
+        model
+            .limits()
+            .check(LimitKind::Position, &JointVec::from(*measured), 0.0)
+            .map_err(|e| anyhow::anyhow!("the measured configuration: {e}"))?;
+        self.q0 = Some(*measured);
+        self.solve_goal_pose(model)?;
+        self.validate(model)
+    }
+
+    /// `goal` from `goal_pose` (if given) by `model`'s IK from [`Scenario::start`].
+    fn solve_goal_pose(&mut self, model: &ArmModel) -> Result<()> {
+        let Some(pose) = self.goal_pose else {
+            return Ok(());
+        };
+        let q0 = JointVec::from(self.start());
+        model
+            .limits()
+            .check(LimitKind::Position, &q0, 0.0)
+            .map_err(|e| anyhow::anyhow!("q0: {e}"))?;
+        self.goal = pose.solve(model, &q0, "goal_pose")?.q.into();
+        Ok(())
+    }
+
+    /// Finds a scenario by embedded name, or reads it from a file, for the arm of `model`.
+    pub fn load(name_or_path: &str, model: &ArmModel) -> Result<Self> {
+        ScenarioText::find(name_or_path)?.parse(model)
+    }
+
+    /// Checks every value against its accepted range (`q0` and `goal` against `model`'s joint
+    /// limits).
+    pub fn validate(&self, model: &ArmModel) -> Result<()> {
+        let limits = model.limits();
         let q = |field: &str, v: &[f64; NJ]| -> Result<()> {
             limits
                 .check(LimitKind::Position, &JointVec::from(*v), 0.0)
                 .map_err(|e| anyhow::anyhow!("{field}: {e}"))
         };
-        q("q0", &self.q0)?;
+        if let Some(q0) = &self.q0 {
+            q("q0", q0)?;
+        }
         q("goal", &self.goal)?;
         if !(self.tf > 0.0 && self.tf <= MAX_TF) {
             bail!("tf = {} s is outside (0, {MAX_TF}] s", self.tf);
@@ -398,9 +490,13 @@ impl Scenario {
 mod tests {
     use super::*;
 
+    fn panda() -> ArmModel {
+        ArmModel::panda().expect("model")
+    }
+
     #[test]
     fn every_shipped_scenario_parses() {
-        let l = Limits::panda();
+        let l = panda();
         let files = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios"))
             .expect("scenarios dir")
             .count();
@@ -419,17 +515,17 @@ mod tests {
     fn minimal_scenario_gets_defaults() {
         let s = Scenario::parse(
             "goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\ntf = 5.0",
-            &Limits::panda(),
+            &panda(),
         )
         .expect("valid");
-        assert_eq!(s.q0, EQ22_Q0);
+        assert_eq!((s.q0, s.start()), (None, EQ22_Q0));
         assert_eq!(s.loop_mode, LoopMode::Closed);
         assert!(s.nullspace);
     }
 
     #[test]
     fn bad_fields_are_named() {
-        let l = Limits::panda();
+        let l = panda();
         let base = "goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\n";
         let err = |extra: &str| {
             format!(
@@ -474,8 +570,8 @@ mod tests {
 
     #[test]
     fn goal_pose_is_solved_from_q0_and_reaches_the_pose() {
-        let l = Limits::panda();
-        let panda = unstuck_model::Panda::from_embedded().expect("model");
+        let panda = panda();
+        let l = panda.clone();
         // The pose `unstuck model` reports at the default scenario's goal, as both forms.
         let q_goal = JointVec::from([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]);
         let ee = panda.ee_pose(&q_goal);
@@ -509,8 +605,118 @@ mod tests {
     }
 
     #[test]
+    fn q0_and_goal_are_checked_against_the_runs_arm() {
+        let (p, f) = (panda(), ArmModel::fr3().expect("model"));
+        let err = |t: &str, m: &ArmModel| format!("{:#}", Scenario::parse(t, m).unwrap_err());
+        // Joint 6 at 0.2 rad: inside the Panda's range, below the FR3's.
+        let low6 = "q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 0.2, 0.0]\n\
+                    goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\ntf = 5.0";
+        assert!(Scenario::parse(low6, &p).is_ok());
+        let e = err(low6, &f);
+        assert!(
+            e.starts_with("q0: joint 6 q = 0.2 rad is outside [0.5445"),
+            "{e}"
+        );
+        // Joint 6 at 4.0 rad: inside the FR3's range, above the Panda's.
+        let high6 = "goal = [0.5, -0.4, 0.0, -2.0, 0.3, 4.0, 0.6]\ntf = 5.0";
+        assert!(Scenario::parse(high6, &f).is_ok());
+        let e = err(high6, &p);
+        assert!(
+            e.starts_with("goal: joint 6 q = 4 rad is outside [-0.0175"),
+            "{e}"
+        );
+        // A pose goal is solved with the arm's own kinematics: FK of the FR3's answer is the pose.
+        let q = JointVec::from([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]);
+        let ee = f.ee_pose(&q);
+        let (t, r) = (
+            ee.translation.vector,
+            unstuck_model::euler_zyx(&ee.rotation),
+        );
+        let text = format!(
+            "goal_pose = [{}, {}, {}, {}, {}, {}]\ntf = 5.0",
+            t.x, t.y, t.z, r[0], r[1], r[2]
+        );
+        let s = Scenario::parse(&text, &f).expect("reachable");
+        let e = unstuck_model::pose_error(&ee, &f.ee_pose(&JointVec::from(s.goal)));
+        assert!(e.norm() < 2e-6, "{e}");
+    }
+
+    #[test]
+    fn a_given_q0_must_be_where_the_robot_measured_the_arm() {
+        let m = panda();
+        let mut measured = EQ22_Q0;
+        measured[1] += 0.04;
+        check_start(&EQ22_Q0, &measured).expect("within 0.05 rad");
+        measured[1] = -0.70;
+        measured[3] = -2.2;
+        measured[6] = f64::NAN;
+        let e = check_start(&EQ22_Q0, &measured).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "q0: the arm is not where the scenario starts (beyond 0.05 rad): joint 2 q0 = \
+             -0.7900 rad, measured -0.7000 rad; joint 4 q0 = -2.3600 rad, measured -2.2000 rad; \
+             joint 7 q0 = 0.0000 rad, measured NaN rad; move the arm to q0, or leave q0 out of \
+             the scenario to start from where the arm is"
+        );
+        // A scenario with q0 refuses a robot elsewhere and changes nothing; one without starts
+        // where the arm is.
+        let text = "q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]\n\
+                    goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\ntf = 5.0";
+        let mut s = Scenario::parse(text, &m).expect("valid");
+        let there = [0.1, -0.5, 0.0, -2.0, 0.0, 1.6, 0.0];
+        assert!(s.start_from(&there, &m).is_err());
+        assert_eq!(s.q0, Some(EQ22_Q0));
+        let mut s = Scenario::parse("goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\ntf = 5.0", &m)
+            .expect("valid");
+        s.start_from(&there, &m).expect("from where the arm is");
+        assert_eq!(s.start(), there);
+        // A measured configuration outside the arm's limits is named as such.
+        s.q0 = None;
+        let e = s
+            .start_from(&[0.0, 0.0, 0.0, 0.5, 0.0, 1.6, 0.0], &m)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("the measured configuration: joint 4"), "{e}");
+    }
+
+    #[test]
+    fn a_goal_pose_is_solved_again_from_where_the_arm_is() {
+        let m = panda();
+        let ee = m.ee_pose(&JointVec::from([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]));
+        let (p, r) = (
+            ee.translation.vector,
+            unstuck_model::euler_zyx(&ee.rotation),
+        );
+        let text = format!(
+            "goal_pose = [{}, {}, {}, {}, {}, {}]\ntf = 5.0",
+            p.x, p.y, p.z, r[0], r[1], r[2]
+        );
+        let mut s = Scenario::parse(&text, &m).expect("reachable");
+        let from_eq22 = s.goal;
+        let there = [0.3, -0.6, 0.4, -2.1, 0.2, 1.7, 0.9];
+        s.start_from(&there, &m).expect("reachable from there too");
+        let expected = s
+            .goal_pose
+            .expect("kept")
+            .solve(&m, &JointVec::from(there), "goal_pose")
+            .expect("reachable")
+            .q;
+        assert_eq!(
+            JointVec::from(s.goal),
+            expected,
+            "the IK from the measured q"
+        );
+        let e = unstuck_model::pose_error(&ee, &m.ee_pose(&JointVec::from(s.goal)));
+        assert!(e.norm() < 2e-6, "{e}");
+        assert_ne!(
+            s.goal, from_eq22,
+            "another seed, another of the redundant solutions"
+        );
+    }
+
+    #[test]
     fn goal_and_goal_pose_exactly_one() {
-        let l = Limits::panda();
+        let l = panda();
         let err = |t: &str| format!("{:#}", Scenario::parse(t, &l).unwrap_err());
         let both = err("goal = [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]\n\
                         goal_pose = [0.5, 0.0, 0.4, 0.0, 0.0, 3.1]\ntf = 5.0");
@@ -551,7 +757,7 @@ mod tests {
         // Random bytes, damaged and valid-ish scenario files (a push and both kinds of fault):
         // never a panic, a refusal names the field or the line, and what is accepted reads
         // back the same from its rendering.
-        let l = Limits::panda();
+        let l = panda();
         let (_, shipped) = EMBEDDED
             .iter()
             .find(|(n, _)| *n == "push-during-motion")

@@ -1,5 +1,6 @@
-//! `unstuck status [--namespace N] [--json]`: the latest state, planner status, mode and run
-//! report of a running stack (ARCHITECTURE §11.2). Exit 1 when nothing answers.
+//! `unstuck status [--namespace N] [--json]`: the latest state, planner status (with the arm the
+//! stack runs, which the planner's status names), mode and run report of a running stack
+//! (ARCHITECTURE §11.2). Exit 1 when nothing answers.
 //!
 //! iceoryx2 hands a late subscriber the history sample when the publisher next sends: the
 //! bridge's state and the planner's status arrive at once while a run goes on (the idle planner
@@ -10,6 +11,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
+use unstuck_model::Arm;
 use unstuck_msgs::{
     Mode, ModeEvent, PlannerState, PlannerStatus, RobotModeCode, RunReport, StateMsg, NO_TICK,
 };
@@ -104,6 +106,7 @@ fn collect(ns: &str) -> anyhow::Result<[Value; 4]> {
     let planner = p.map_or(Value::Null, |p| {
         json!({
             "tick": tick(p.tick),
+            "arm": crate::goal_cmd::status_arm(&p).map_or("unknown", Arm::name),
             "state": p.planner_state().map_or("unknown", PlannerState::name),
             "goal_id": p.goal_id, "goal_q": p.goal_q, "t_f": p.t_f,
             "replans": p.replans, "failures": p.failures,
@@ -171,8 +174,9 @@ fn print_text(ns: &str, state: &Value, planner: &Value, mode: &Value, report: &V
         Value::Null => out!("planner:    none"),
         p => {
             out!(
-                "planner:    {} goal {} q_f = {} rad T_F = {} s, replans {}, failures {}, next slot {}",
+                "planner:    {} ({}) goal {} q_f = {} rad T_F = {} s, replans {}, failures {}, next slot {}",
                 txt(&p["state"]),
+                txt(&p["arm"]),
                 p["goal_id"],
                 nums(&p["goal_q"], 4),
                 num(&p["t_f"], 3),

@@ -3,7 +3,7 @@
 //! for people and written as JSON with the contract's field names.
 
 use serde::Serialize;
-use unstuck_model::{JointVec, Panda, NJ};
+use unstuck_model::{ArmModel, JointVec, NJ};
 use unstuck_msgs::{Mode, ModeEvent, RunReport, StateMsg, TrajectoryMsg, NO_TICK, TICK};
 use unstuck_sim::Push;
 
@@ -165,7 +165,7 @@ impl Observed {
     /// null-space motion). Null when no tick could be measured.
     pub fn drift(
         &self,
-        panda: &Panda,
+        panda: &ArmModel,
         t_f: f64,
         pushes: &[Push],
         delay_ticks: u64,
@@ -245,9 +245,11 @@ impl Observed {
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub scenario: String,
-    /// Which robot ran it: `sim`, `panda` or `emulator` (the same fields mean the same).
+    /// Which robot ran it: `sim`, `robot` or `emulator` (the same fields mean the same).
     pub backend: String,
-    /// The Panda's (or the emulator's) address; null for the simulator.
+    /// Which arm: `panda` or `fr3` (on a robot, the one it reported at connect).
+    pub arm: String,
+    /// The robot's (or the emulator's) address; null for the simulator.
     pub robot_ip: Option<String>,
     pub clock: String,
     pub namespace: String,
@@ -332,7 +334,7 @@ impl SoakReport {
     /// Judges every goal (the scenario's first, then the soak's: `(id, q_f, t_f)`) at its T_F
     /// from the observed states, or by the planner's refusal.
     pub fn new(
-        panda: &Panda,
+        panda: &ArmModel,
         observed: &Observed,
         goals: &[(u64, [f64; NJ], f64)],
         refused: &[(u64, String)],
@@ -480,7 +482,7 @@ pub struct GoalCheck {
 }
 
 /// Distance (mm) and rotation (deg) of the end effector at `q` from its pose at `goal`.
-fn pose_error(panda: &Panda, q: &[f64; NJ], goal: &[f64; NJ]) -> (f64, f64) {
+fn pose_error(panda: &ArmModel, q: &[f64; NJ], goal: &[f64; NJ]) -> (f64, f64) {
     let reached = panda.ee_pose(&JointVec::from(*q));
     let target = panda.ee_pose(&JointVec::from(*goal));
     (
@@ -495,9 +497,11 @@ fn pose_error(panda: &Panda, q: &[f64; NJ], goal: &[f64; NJ]) -> (f64, f64) {
 #[derive(Debug, Clone, Default)]
 pub struct RunContext {
     pub scenario: String,
-    /// `sim`, `panda` or `emulator`.
+    /// `sim`, `robot` or `emulator`.
     pub backend: String,
-    /// The Panda's (or the emulator's) address; none for the simulator.
+    /// `panda` or `fr3`.
+    pub arm: String,
+    /// The robot's (or the emulator's) address; none for the simulator.
     pub robot_ip: Option<String>,
     pub clock: String,
     pub namespace: String,
@@ -533,7 +537,7 @@ pub struct RunContext {
 
 impl Summary {
     /// Combines the bridge's last run report with the run's context.
-    pub fn new(panda: &Panda, report: &RunReport, ctx: RunContext) -> Self {
+    pub fn new(panda: &ArmModel, report: &RunReport, ctx: RunContext) -> Self {
         let (final_mm, final_deg) = pose_error(panda, &report.final_q, &ctx.goal);
         let (tick, q) = ctx.state_at_tf.unwrap_or((report.tick, report.final_q));
         let (mm, deg) = pose_error(panda, &q, &ctx.goal);
@@ -569,6 +573,7 @@ impl Summary {
         Summary {
             scenario: ctx.scenario,
             backend: ctx.backend,
+            arm: ctx.arm,
             robot_ip: ctx.robot_ip,
             clock: ctx.clock,
             namespace: ctx.namespace,
@@ -624,8 +629,8 @@ impl Summary {
                 .join(" ")
         };
         let robot = match &self.robot_ip {
-            Some(ip) => format!("{} backend at {ip}", self.backend),
-            None => format!("{} backend", self.backend),
+            Some(ip) => format!("{} backend at {ip}, {}", self.backend, self.arm),
+            None => format!("{} backend, {}", self.backend, self.arm),
         };
         out!(
             "scenario        {}  ({} clock, namespace {}, {robot})",
@@ -809,7 +814,7 @@ mod tests {
 
     #[test]
     fn drift_is_the_ee_distance_from_the_plan_and_pushes_are_timed_from_their_end() {
-        let p = Panda::from_embedded().expect("urdf");
+        let p = ArmModel::panda().expect("urdf");
         let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
         let mut moved = q0;
         moved[1] += 0.001; // about 0.5 mm at the flange
@@ -873,7 +878,7 @@ mod tests {
 
     #[test]
     fn a_soak_goal_held_by_the_operator_until_the_planner_gave_up_is_interrupted() {
-        let p = Panda::from_embedded().expect("urdf");
+        let p = ArmModel::panda().expect("urdf");
         let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
         let mut away = q0;
         away[0] += 0.3;
@@ -929,7 +934,7 @@ mod tests {
 
     #[test]
     fn exposure_and_errors_from_the_report() {
-        let p = Panda::from_embedded().expect("urdf");
+        let p = ArmModel::panda().expect("urdf");
         let r = report();
         let ctx = RunContext {
             goal: r.final_q,
@@ -957,7 +962,7 @@ mod tests {
 
     #[test]
     fn completed_only_when_the_goal_is_reached_at_tf_else_what_happened() {
-        let p = Panda::from_embedded().expect("urdf");
+        let p = ArmModel::panda().expect("urdf");
         let r = report();
         let mut off = r.final_q;
         off[1] += 0.01; // ~1 cm from the goal

@@ -79,5 +79,56 @@ fn goal_and_status_with_a_planner() {
     assert_eq!(status.status.code(), Some(0));
     let v: serde_json::Value = serde_json::from_slice(&status.stdout).expect("json");
     assert_eq!(v["planner"]["state"], "pending");
+    assert_eq!(v["planner"]["arm"], "panda");
     assert!(v["state"].is_null());
+}
+
+#[test]
+fn goals_are_checked_for_the_running_planners_arm() {
+    let bin = planner_bin();
+    if !bin.exists() {
+        eprintln!("skipped: {} not built", bin.display());
+        return;
+    }
+    // An FR3 planner: joint 6 at 4.0 rad is inside the FR3's range, above the Panda's.
+    let ns = unstuck_testkit::namespace("fr3");
+    let config = std::env::temp_dir().join(format!("unstuck-goal-{ns}.toml"));
+    std::fs::write(&config, "[stack]\narm = \"fr3\"\n").expect("config");
+    let mut planner = Command::new(&bin)
+        .args(["--namespace", &ns, "--config"])
+        .arg(&config)
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("planner starts");
+    let high6 = "0,-0.79,0,-2.36,0,4.0,0";
+    let fr3 = goal(high6, "3", &ns);
+    // Joint 6 at 0.2 rad: a Panda's, below the FR3's range; refused here, nothing sent.
+    let low6 = goal("0,-0.79,0,-2.36,0,0.2,0", "3", &ns);
+    let status = Command::new(CLI)
+        .args(["status", "--namespace", &ns])
+        .output()
+        .expect("runs");
+    let _ = Command::new("kill")
+        .args(["-TERM", &planner.id().to_string()])
+        .status();
+    let _ = planner.wait();
+    let _ = std::fs::remove_file(&config);
+
+    assert_eq!(
+        fr3.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&fr3.stderr)
+    );
+    assert!(String::from_utf8_lossy(&fr3.stdout).contains("accepted"));
+    assert_eq!(low6.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&low6.stderr);
+    assert!(
+        err.trim()
+            .starts_with("error: --qf: joint 6 q = 0.2 rad is outside [0.5445")
+            && err.trim().ends_with("(the running stack's arm, fr3)"),
+        "{err}"
+    );
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(text.contains("planner:    pending (fr3)"), "{text}");
 }

@@ -44,7 +44,7 @@ fn drift(t: &unstuck_dashboards::Table) -> Drift {
 }
 
 pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
-    let base = Scenario::load("exp1-nullspace-only", ctx.panda.limits())?;
+    let base = Scenario::load("exp1-nullspace-only", &ctx.panda)?;
     let cases = PERIODS_MS
         .iter()
         .map(|&p| {

@@ -62,7 +62,7 @@ pub const PAPER: [(&str, f64, f64); 4] = [
 ];
 
 pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
-    let base = Scenario::load("exp2-open-loop", ctx.panda.limits())?;
+    let base = Scenario::load("exp2-open-loop", &ctx.panda)?;
     let trajectories: &[Trajectory] = if ctx.quick {
         &TRAJECTORIES[..1]
     } else {
@@ -75,7 +75,7 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
             for r in 1..=ctx.repeats {
                 let mut s = base.clone();
                 s.name = format!("exp2-{}-t{}-r{r}", case.to_lowercase(), k + 1);
-                s.q0 = tr.q0;
+                s.q0 = Some(tr.q0);
                 s.goal = tr.goal;
                 s.goal_pose = None;
                 s.tf = tr.tf;

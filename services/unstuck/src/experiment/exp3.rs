@@ -36,9 +36,8 @@ fn max_distance(a: &Table, b: &Table) -> (f64, f64) {
 }
 
 pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
-    let limits = ctx.panda.limits();
-    let with = Scenario::load("exp3-joint3-still", limits)?;
-    let without = Scenario::load("exp3-no-nullspace", limits)?;
+    let with = Scenario::load("exp3-joint3-still", &ctx.panda)?;
+    let without = Scenario::load("exp3-no-nullspace", &ctx.panda)?;
     let mut paper = with.clone();
     paper.name = "exp3-paper-sine".into();
     paper.nullspace_profile = NullspaceProfile::Paper;

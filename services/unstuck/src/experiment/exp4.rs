@@ -17,7 +17,7 @@ use unstuck_dashboards::{Panel, Source, Style, Table};
 use super::{figure, fmt, per_joint, Case, Claim, Ctx, Outcome, COLORS};
 use crate::scenario::{Scenario, EMBEDDED};
 use unstuck_friction::FrictionConfig;
-use unstuck_model::Limits;
+use unstuck_model::ArmModel;
 use unstuck_sim::Push;
 
 /// The joint of Fig. 8 (1-based).
@@ -59,15 +59,15 @@ pub const STROKES: [(f64, [f64; 3]); 6] = [
 /// The lead-through scenario: the shipped guiding one, or the pushes; and which.
 fn base(ctx: &Ctx) -> Result<(Scenario, &'static str)> {
     if EMBEDDED.iter().any(|(n, _)| *n == LEADTHROUGH) {
-        Ok((Scenario::load(LEADTHROUGH, ctx.panda.limits())?, "guides"))
+        Ok((Scenario::load(LEADTHROUGH, &ctx.panda)?, "guides"))
     } else {
-        Ok((pushes_scenario(ctx.panda.limits())?, "pushes"))
+        Ok((pushes_scenario(&ctx.panda)?, "pushes"))
     }
 }
 
 /// [`PUSHES`] with the [`STROKES`].
-fn pushes_scenario(limits: &Limits) -> Result<Scenario> {
-    let mut s = Scenario::parse(PUSHES, limits)?;
+fn pushes_scenario(model: &ArmModel) -> Result<Scenario> {
+    let mut s = Scenario::parse(PUSHES, model)?;
     s.pushes = STROKES
         .iter()
         .map(|&(start, force)| Push {
@@ -78,7 +78,7 @@ fn pushes_scenario(limits: &Limits) -> Result<Scenario> {
             moment: [0.0; 3],
         })
         .collect();
-    s.validate(limits)?;
+    s.validate(model)?;
     Ok(s)
 }
 
@@ -147,7 +147,6 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
         let tf = lead.tf;
         lead.pushes.retain(|p| p.start + p.duration <= tf);
     }
-    let limits = ctx.panda.limits();
     let runs = [
         (
             "lead-through",
@@ -158,13 +157,13 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
         (
             "joint 3 kept moving by null-space motion (exp3)",
             "exp3-with-nullspace",
-            Scenario::load("exp3-joint3-still", limits)?,
+            Scenario::load("exp3-joint3-still", &ctx.panda)?,
             None,
         ),
         (
             "joint 3 still, no null-space motion (exp3)",
             "exp3-without-nullspace",
-            Scenario::load("exp3-no-nullspace", limits)?,
+            Scenario::load("exp3-no-nullspace", &ctx.panda)?,
             None,
         ),
     ];
@@ -363,7 +362,7 @@ mod tests {
 
     #[test]
     fn the_pushes_lead_through_is_a_valid_scenario() {
-        let s = pushes_scenario(&Limits::panda()).expect("valid");
+        let s = pushes_scenario(&ArmModel::panda().expect("model")).expect("valid");
         assert_eq!(s.pushes.len(), 6);
         let first = s.pushes[0].start;
         let last = s.pushes[5].start + s.pushes[5].duration;

@@ -14,7 +14,7 @@ use serde::Serialize;
 use unstuck_bridge::{BackendKind, BridgeConfig, RealtimeSetting};
 use unstuck_fci::FciConfig;
 use unstuck_friction::FrictionConfig;
-use unstuck_model::{Limits, NJ};
+use unstuck_model::{Arm, Limits, NJ};
 use unstuck_planner::{InitialStateMode, PlannerConfig};
 use unstuck_runtime::config::ConfigFile;
 use unstuck_runtime::realtime::RuntimeSection;
@@ -24,8 +24,8 @@ use unstuck_supervisor::SupervisorConfig;
 
 use crate::scenario::{LoopMode, Scenario};
 
-/// `[planner] ddq_scale` of a realtime run on a Panda (or the emulator): jerk_max · 1 ms is
-/// half of q̈_max on every Panda joint; a little below it.
+/// `[planner] ddq_scale` of a realtime run on a robot (or the emulator): jerk_max · 1 ms is
+/// half of q̈_max on every joint of the Panda and of the FR3; a little below it.
 pub const GAP_TOLERANT_DDQ_SCALE: f64 = 0.49;
 
 /// Clock mode on the command line.
@@ -68,10 +68,12 @@ impl Clock {
 pub enum Backend {
     /// The simulator inside the bridge.
     Sim,
-    /// A Franka Emika Panda at `--robot-ip`, through libfranka-rs (realtime only).
-    Panda,
-    /// `unstuck-fci`, a Panda on loopback that moves the simulator, through the Panda backend
-    /// and the real FCI protocol.
+    /// A Franka robot at `--robot-ip`, a Panda or an FR3 (the arm it reports at connect),
+    /// through the robot backend (realtime only); `panda` is its old name.
+    #[value(alias = "panda")]
+    Robot,
+    /// `unstuck-fci`, a Franka robot on loopback that moves the simulator (the `--arm`), through
+    /// the robot backend and the real FCI protocol.
     Emulator,
 }
 
@@ -80,7 +82,7 @@ impl Backend {
     pub fn name(self) -> &'static str {
         match self {
             Backend::Sim => "sim",
-            Backend::Panda => "panda",
+            Backend::Robot => "robot",
             Backend::Emulator => "emulator",
         }
     }
@@ -105,7 +107,7 @@ pub struct Robot {
 }
 
 impl Robot {
-    /// From `--backend`, `--robot-ip`, `--realtime-config`: a Panda needs its address; the
+    /// From `--backend`, `--robot-ip`, `--realtime-config`: a robot needs its address; the
     /// emulator binds 127.0.0.1 unless told otherwise (loopback only).
     pub fn resolve(
         backend: Backend,
@@ -113,13 +115,13 @@ impl Robot {
         realtime: Option<Realtime>,
     ) -> Result<Robot> {
         let ip = match (backend, ip) {
-            (Backend::Panda, None) => {
+            (Backend::Robot, None) => {
                 anyhow::bail!(
-                    "--backend panda needs --robot-ip IP (the robot's address, e.g. 172.16.0.2)"
+                    "--backend robot needs --robot-ip IP (the robot's address, e.g. 172.16.0.2)"
                 )
             }
             (Backend::Sim, Some(_)) => {
-                anyhow::bail!("--robot-ip is for --backend panda or emulator, not sim")
+                anyhow::bail!("--robot-ip is for --backend robot or emulator, not sim")
             }
             (Backend::Emulator, Some(ip)) => {
                 let a: std::net::Ipv4Addr = ip.parse().map_err(|_| {
@@ -136,10 +138,10 @@ impl Robot {
             (_, ip) => ip.unwrap_or_default().to_string(),
         };
         if backend == Backend::Sim && realtime.is_some() {
-            anyhow::bail!("--realtime-config is for --backend panda or emulator, not sim");
+            anyhow::bail!("--realtime-config is for --backend robot or emulator, not sim");
         }
         let realtime = realtime.unwrap_or(match backend {
-            Backend::Panda => Realtime::Enforce,
+            Backend::Robot => Realtime::Enforce,
             _ => Realtime::Ignore,
         });
         Ok(Robot {
@@ -149,10 +151,46 @@ impl Robot {
         })
     }
 
-    /// Whether the robot is a process of its own (a Panda, unstuck-fci) that outlives its
+    /// Whether the robot is a process of its own (a robot, unstuck-fci) that outlives its
     /// bridge; the simulator runs inside the bridge and ends with it.
     pub fn outlives_bridge(&self) -> bool {
         self.backend != Backend::Sim
+    }
+}
+
+/// How a message names an arm: "a Panda (FCI protocol version 5)", "an FR3 (… 10)".
+fn described(arm: Arm) -> String {
+    let name = match arm {
+        Arm::Panda => "a Panda",
+        Arm::Fr3 => "an FR3",
+    };
+    format!("{name} (FCI protocol version {})", arm.fci_version())
+}
+
+/// The run's arm: `--arm` (`flag`), else the `--config`'s `[stack] arm` (`config`, when the
+/// file sets it), else the Panda. On a robot it is the arm the robot reported at connect
+/// (`robot`: the arm and the robot's address), and `--arm` or, without it, `[stack] arm` naming
+/// another is refused in one line naming both.
+pub fn resolve_arm(
+    flag: Option<Arm>,
+    config: Option<Arm>,
+    robot: Option<(Arm, &str)>,
+) -> Result<Arm> {
+    let Some((found, ip)) = robot else {
+        return Ok(flag.or(config).unwrap_or_default());
+    };
+    match (flag, config) {
+        (Some(a), _) if a != found => anyhow::bail!(
+            "--arm {a}: the robot at {ip} is {}; give --arm {found}, or leave --arm out to run \
+             the arm the robot reports",
+            described(found)
+        ),
+        (None, Some(a)) if a != found => anyhow::bail!(
+            "--config: [stack] arm = \"{a}\", but the robot at {ip} is {}; set arm = \"{found}\" \
+             or give --arm {found}",
+            described(found)
+        ),
+        _ => Ok(found),
     }
 }
 
@@ -199,7 +237,7 @@ impl UserConfig {
         self.table.contains_key(name)
     }
 
-    /// Whether the file sets the field at `path` (`["bridge", "panda", "gap_tolerant"]`).
+    /// Whether the file sets the field at `path` (`["bridge", "robot", "gap_tolerant"]`).
     pub fn sets(&self, path: &[&str]) -> bool {
         let Some((last, parents)) = path.split_last() else {
             return false;
@@ -239,6 +277,8 @@ pub struct Setup {
     pub namespace: String,
     pub clock: Clock,
     pub robot: Robot,
+    /// The run's arm ([`resolve_arm`]): `[stack] arm` of every process.
+    pub arm: Arm,
 }
 
 impl RunConfig {
@@ -272,9 +312,11 @@ impl RunConfig {
             namespace,
             clock,
             robot,
+            arm,
         } = setup;
         c.stack.namespace = namespace.clone();
         c.stack.clock = clock.setting();
+        c.stack.arm = *arm;
 
         let b = &mut c.bridge;
         b.max_ticks = (scenario.duration() / 1e-3).round() as u64;
@@ -283,28 +325,32 @@ impl RunConfig {
         b.wait_for_planner = true;
         b.exposure_window = [0.1 * scenario.tf, 0.9 * scenario.tf];
         b.sim.seed = scenario.seed;
-        b.sim.q0 = scenario.q0;
+        b.sim.q0 = scenario.start();
         b.sim.pushes = scenario.pushes.clone();
         b.sim.guides = scenario.guides.clone();
         b.backend = match robot.backend {
             Backend::Sim => BackendKind::Sim,
-            Backend::Panda | Backend::Emulator => BackendKind::Panda,
+            Backend::Robot | Backend::Emulator => BackendKind::Robot,
         };
         if robot.backend != Backend::Sim {
             // A robot on its own clock fills a cycle whose command is late by repeating the
             // last one (its acceleration drops to zero): plan and command within 0.49 · q̈_max
-            // = jerk_max · 1 ms on every Panda joint, so that no late command trips its jerk
+            // = jerk_max · 1 ms on every joint (of either arm), so that no late command trips its jerk
             // check. In lockstep the emulator waits for every command: nothing is late, full
             // limits (and the same states as the simulator backend).
             let realtime = *clock == Clock::Realtime;
             if realtime && !user.sets(&["planner", "ddq_scale"]) {
                 c.planner.ddq_scale = GAP_TOLERANT_DDQ_SCALE;
             }
-            if !user.sets(&["bridge", "panda", "gap_tolerant"]) {
-                b.panda.gap_tolerant = realtime;
+            // `[bridge.robot]`, or `[bridge.panda]`, its old name.
+            let gap_set = ["robot", "panda"]
+                .iter()
+                .any(|section| user.sets(&["bridge", section, "gap_tolerant"]));
+            if !gap_set {
+                b.robot.gap_tolerant = realtime;
             }
-            b.panda.robot_ip = robot.ip.clone();
-            b.panda.realtime_config = match robot.realtime {
+            b.robot.robot_ip = robot.ip.clone();
+            b.robot.realtime_config = match robot.realtime {
                 Realtime::Enforce => RealtimeSetting::Enforce,
                 Realtime::Ignore => RealtimeSetting::Ignore,
             };
@@ -314,13 +360,14 @@ impl RunConfig {
             // `[bridge.sim]` (the user's, with the scenario's values on top) as `[fci.sim]`.
             let fci = c.fci.get_or_insert_with(FciConfig::default);
             fci.sim = b.sim.clone();
+            fci.arm = *arm;
             fci.address = robot.ip.clone();
             fci.clock = match clock {
                 Clock::Lockstep => unstuck_fci::Clock::Lockstep,
                 Clock::Realtime => unstuck_fci::Clock::Realtime,
             };
             // In lockstep the emulator waits for every command: the bridge may too.
-            b.panda.lockstep_robot = *clock == Clock::Lockstep;
+            b.robot.lockstep_robot = *clock == Clock::Lockstep;
         }
 
         c.planner.initial_state = match scenario.loop_mode {
@@ -387,7 +434,7 @@ const _: () = assert!(NJ == unstuck_msgs::NJ);
 #[cfg(test)]
 mod tests {
     use serde::de::DeserializeOwned;
-    use unstuck_model::Panda;
+    use unstuck_model::ArmModel;
 
     use super::*;
     use crate::scenario::DEFAULT_SCENARIO;
@@ -397,6 +444,7 @@ mod tests {
             namespace: "ns".into(),
             clock,
             robot: robot.clone(),
+            arm: Arm::Panda,
         }
     }
 
@@ -406,8 +454,8 @@ mod tests {
     }
 
     fn default_scenario() -> Scenario {
-        let panda = Panda::from_embedded().expect("model");
-        Scenario::load(DEFAULT_SCENARIO, panda.limits()).expect("scenario")
+        let panda = ArmModel::panda().expect("model");
+        Scenario::load(DEFAULT_SCENARIO, &panda).expect("scenario")
     }
 
     fn sim() -> Robot {
@@ -426,8 +474,8 @@ mod tests {
     fn the_robot_arguments_are_checked_before_anything_starts() {
         let r = |b, ip, rt| Robot::resolve(b, ip, rt).map_err(|e| e.to_string());
         assert_eq!(
-            r(Backend::Panda, None, None).unwrap_err(),
-            "--backend panda needs --robot-ip IP (the robot's address, e.g. 172.16.0.2)"
+            r(Backend::Robot, None, None).unwrap_err(),
+            "--backend robot needs --robot-ip IP (the robot's address, e.g. 172.16.0.2)"
         );
         assert!(r(Backend::Sim, Some("127.0.0.1"), None)
             .unwrap_err()
@@ -441,15 +489,45 @@ mod tests {
         assert!(r(Backend::Emulator, Some("localhost"), None)
             .unwrap_err()
             .contains("IPv4 loopback"));
-        let p = r(Backend::Panda, Some("172.16.0.2"), None).expect("panda");
+        let p = r(Backend::Robot, Some("172.16.0.2"), None).expect("robot");
         assert_eq!(
             p.realtime,
             Realtime::Enforce,
-            "a real Panda enforces by default"
+            "a real robot enforces by default"
         );
         let e = r(Backend::Emulator, None, None).expect("emulator");
         assert_eq!((e.ip.as_str(), e.realtime), ("127.0.0.1", Realtime::Ignore));
         assert!(e.outlives_bridge() && !sim().outlives_bridge());
+    }
+
+    #[test]
+    fn the_arm_is_the_flags_the_configs_or_the_robots() {
+        use Arm::{Fr3, Panda};
+        assert_eq!(resolve_arm(None, None, None).unwrap(), Panda);
+        assert_eq!(resolve_arm(None, Some(Fr3), None).unwrap(), Fr3);
+        assert_eq!(resolve_arm(Some(Panda), Some(Fr3), None).unwrap(), Panda);
+        // A robot: the arm it reports; --arm overrides the config's, neither may name another.
+        assert_eq!(resolve_arm(None, None, Some((Fr3, "ip"))).unwrap(), Fr3);
+        assert_eq!(
+            resolve_arm(Some(Fr3), Some(Panda), Some((Fr3, "ip"))).unwrap(),
+            Fr3
+        );
+        let e = resolve_arm(Some(Panda), None, Some((Fr3, "127.0.3.20")))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "--arm panda: the robot at 127.0.3.20 is an FR3 (FCI protocol version 10); give \
+             --arm fr3, or leave --arm out to run the arm the robot reports"
+        );
+        let e = resolve_arm(None, Some(Fr3), Some((Panda, "172.16.0.2")))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "--config: [stack] arm = \"fr3\", but the robot at 172.16.0.2 is a Panda (FCI \
+             protocol version 5); set arm = \"panda\" or give --arm panda"
+        );
     }
 
     #[test]
@@ -469,7 +547,8 @@ mod tests {
         assert_eq!(c.bridge.max_ticks, 5500);
         assert!(c.bridge.wait_for_planner);
         assert_eq!(c.bridge.exposure_window, [0.1 * s.tf, 0.9 * s.tf]);
-        assert_eq!((c.bridge.sim.seed, c.bridge.sim.q0), (s.seed, s.q0));
+        assert_eq!((c.bridge.sim.seed, c.bridge.sim.q0), (s.seed, s.start()));
+        assert_eq!(c.stack.arm, Arm::Panda);
         assert_eq!(c.planner.initial_state, InitialStateMode::Closed);
         assert_eq!(c.planner.goal_update, s.goal_update);
         assert_eq!(
@@ -511,7 +590,14 @@ mod tests {
         let s = default_scenario();
         let emu = Robot::resolve(Backend::Emulator, None, None).expect("emu");
         let user = "[friction]\nnear_zero = 0.05\n[recorder]\narm_period = 0.05\n";
-        let mut c = build(user, &s, Clock::Lockstep, &emu);
+        let user = UserConfig::parse(user, None).expect("user config");
+        let setup = Setup {
+            arm: Arm::Fr3,
+            ..setup(Clock::Lockstep, &emu)
+        };
+        let mut c = RunConfig::build(&user, &s, &Limits::panda(), &setup).expect("config");
+        assert_eq!(c.stack.arm, Arm::Fr3, "the run's arm, for every process");
+        assert_eq!(c.fci.as_ref().map(|f| f.arm), Some(Arm::Fr3), "and the emulator");
         c.record(Some(Path::new("/r/recording.rrd")), None);
         let text = c.to_toml().expect("renders");
         assert_eq!(read_back::<StackSection>(&text, "stack"), c.stack);
@@ -565,23 +651,24 @@ mod tests {
         // as [fci.sim], the Panda backend pointed at it; lockstep on both sides, full limits.
         let emu = Robot::resolve(Backend::Emulator, Some("127.0.3.50"), None).expect("emu");
         let c = build("[bridge.sim]\nsubsteps = 8\n", &s, Clock::Lockstep, &emu);
-        assert_eq!(c.bridge.backend, BackendKind::Panda);
+        assert_eq!(c.bridge.backend, BackendKind::Robot);
         let fci = c.fci.as_ref().expect("[fci]");
         assert_eq!(fci.sim, c.bridge.sim);
         assert_eq!(fci.sim.substeps, 8);
         assert_eq!(fci.address, "127.0.3.50");
+        assert_eq!(fci.arm, Arm::Panda, "the run's arm");
         assert_eq!(fci.clock, unstuck_fci::Clock::Lockstep);
-        assert!(c.bridge.panda.lockstep_robot);
-        assert!(!c.bridge.panda.gap_tolerant);
+        assert!(c.bridge.robot.lockstep_robot);
+        assert!(!c.bridge.robot.gap_tolerant);
         assert_eq!(c.planner.ddq_scale, 1.0);
 
-        // Realtime on a Panda: plan and command within jerk_max · 1 ms, unless the user says.
-        let real = Robot::resolve(Backend::Panda, Some("172.16.0.2"), None).expect("panda");
+        // Realtime on a robot: plan and command within jerk_max · 1 ms, unless the user says.
+        let real = Robot::resolve(Backend::Robot, Some("172.16.0.2"), None).expect("robot");
         let c = build("", &s, Clock::Realtime, &real);
         assert_eq!(c.planner.ddq_scale, GAP_TOLERANT_DDQ_SCALE);
-        assert!(c.bridge.panda.gap_tolerant);
-        assert_eq!(c.bridge.panda.realtime_config, RealtimeSetting::Enforce);
-        assert_eq!(c.bridge.panda.robot_ip, "172.16.0.2");
+        assert!(c.bridge.robot.gap_tolerant);
+        assert_eq!(c.bridge.robot.realtime_config, RealtimeSetting::Enforce);
+        assert_eq!(c.bridge.robot.robot_ip, "172.16.0.2");
         assert!(c.fci.is_none());
         let c = build(
             "[planner]\nddq_scale = 0.8\n[bridge.panda]\ngap_tolerant = false\n",
@@ -590,7 +677,7 @@ mod tests {
             &real,
         );
         assert_eq!(c.planner.ddq_scale, 0.8);
-        assert!(!c.bridge.panda.gap_tolerant);
+        assert!(!c.bridge.robot.gap_tolerant);
     }
 
     #[test]

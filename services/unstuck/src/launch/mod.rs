@@ -15,6 +15,7 @@
 
 pub mod config;
 pub mod faults;
+pub mod measure;
 pub mod monitor;
 pub mod proc;
 pub mod report;
@@ -24,15 +25,15 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use unstuck_model::Panda;
+use unstuck_model::{Arm, ArmModel};
 use unstuck_msgs::{GoalRequest, GoalStatus, StateMsg};
 use unstuck_runtime::{GoalClient, Ipc, StackSection};
 
-pub use config::{Backend, Clock, Realtime, Robot, RunConfig, Setup, UserConfig};
+pub use config::{resolve_arm, Backend, Clock, Realtime, Robot, RunConfig, Setup, UserConfig};
 pub use proc::{bin_dir, Proc, Role, Stack};
 pub use report::{priority_in_log, Lost, RunStatus};
 
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, ScenarioText};
 use crate::soak::{Sampler, SoakGoal};
 use crate::summary::{RunContext, SoakReport, Summary};
 use faults::{Action, Schedule, Target};
@@ -42,6 +43,9 @@ use report::BridgeEnd;
 /// How long the launcher waits for every process to connect to `state` before it starts the
 /// bridge (the recorder loads the arm's meshes first).
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// How long the probe of a robot's arm may take (one FCI `Connect` exchange).
+const PROBE_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// What unstuck-fci logs once it listens.
 const EMULATOR_READY: &str = "unstuck-fci ready";
@@ -80,6 +84,8 @@ pub struct RunOptions {
     pub connect: Option<String>,
     pub backend: Backend,
     pub robot_ip: Option<String>,
+    /// The arm (`--arm`): on a robot, the one it must report.
+    pub arm: Option<Arm>,
     pub realtime_config: Option<Realtime>,
     pub no_realtime_priority: bool,
 }
@@ -381,8 +387,7 @@ impl Drive<'_> {
 /// complete is a summary too; an error is a run that could not start or be watched.
 pub fn run(o: &RunOptions) -> Result<Summary> {
     let dir = bin_dir()?;
-    let panda = Panda::from_embedded()?;
-    let mut scenario = Scenario::load(&o.scenario, panda.limits())?;
+    let text = ScenarioText::find(&o.scenario)?;
     let user = UserConfig::read(o.config.as_deref())?;
     let stack_section: StackSection = user.section("stack")?;
     let namespace = o
@@ -390,13 +395,28 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
         .clone()
         .unwrap_or(stack_section.namespace.clone());
     let robot = Robot::resolve(o.backend, o.robot_ip.as_deref(), o.realtime_config)?;
-    // A real Panda does not wait for commands: realtime whatever the scenario says, and an
-    // explicit lockstep is an error.
-    let clock = match (robot.backend, o.clock) {
-        (Backend::Panda, Some(Clock::Lockstep)) => bail!(
-            "--clock lockstep: a real Panda does not wait for commands; use --clock realtime (or --backend emulator)"
-        ),
-        (Backend::Panda, _) => Clock::Realtime,
+    // A real robot does not wait for commands: an explicit lockstep is an error.
+    if (robot.backend, o.clock) == (Backend::Robot, Some(Clock::Lockstep)) {
+        bail!(
+            "--clock lockstep: a real robot does not wait for commands; use --clock realtime (or --backend emulator)"
+        );
+    }
+    // The arm: a robot says which it is before anything starts.
+    let probed = match robot.backend {
+        Backend::Robot => Some((
+            unstuck_bridge::probe_arm(&robot.ip, PROBE_TIMEOUT)
+                .map_err(|e| anyhow::anyhow!("--robot-ip {}: {e}", robot.ip))?,
+            robot.ip.as_str(),
+        )),
+        _ => None,
+    };
+    let config_arm = user.sets(&["stack", "arm"]).then_some(stack_section.arm);
+    let arm = resolve_arm(o.arm, config_arm, probed)?;
+    let model = ArmModel::new(arm)?;
+    let mut scenario = text.parse(&model)?;
+    // On a robot realtime whatever the scenario says.
+    let clock = match robot.backend {
+        Backend::Robot => Clock::Realtime,
         _ => o
             .clock
             .or(scenario.clock.map(Clock::of))
@@ -408,7 +428,7 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
             let plan = crate::soak::schedule(
                 soak,
                 scenario.tf,
-                panda.limits(),
+                model.limits(),
                 scenario.seed,
                 clock == Clock::Lockstep,
             );
@@ -429,8 +449,9 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
         namespace: namespace.clone(),
         clock,
         robot: robot.clone(),
+        arm,
     };
-    let mut config = RunConfig::build(&user, &scenario, panda.limits(), &setup)?;
+    let mut config = RunConfig::build(&user, &scenario, model.limits(), &setup)?;
     if o.no_realtime_priority {
         config.no_realtime_priority();
     }
@@ -489,17 +510,31 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
             peers.join(", ")
         );
     }
+    if robot.backend == Backend::Robot {
+        // On a robot the run starts where the arm is: the bridge reads it, and the scenario's
+        // q0 (if any) must be there, before anything else starts.
+        let bridge = binaries[roles.iter().position(|r| *r == Role::Bridge).unwrap_or(0)].clone();
+        let started = measure::measured_configuration(&ipc, &bridge, &config, &run_dir)
+            .and_then(|q| scenario.start_from(&q, &model));
+        if let Err(e) = started {
+            if new_dir {
+                let _ = std::fs::remove_dir_all(&run_dir);
+            }
+            return Err(e);
+        }
+    }
     let obs = Observers::new(&ipc)?;
     let goals = ipc.goal_client()?;
 
     let mut stack = Stack::new(&roles, binaries, &config_path, &run_dir);
     let wall = Instant::now();
     out!(
-        "unstuck run: {} ({:?} clock, namespace {}, {} backend), files in {}",
+        "unstuck run: {} ({:?} clock, namespace {}, {} backend, {}), files in {}",
         scenario.name,
         clock,
         namespace,
         robot.backend.name(),
+        arm,
         run_dir.display()
     );
     let mut emulator = match emulator_bin {
@@ -572,7 +607,7 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
         run_wall_s: outcome.run_wall_s,
         nullspace_drift: m
             .observed
-            .drift(&panda, scenario.tf, &scenario.pushes, delay_ticks),
+            .drift(&model, scenario.tf, &scenario.pushes, delay_ticks),
         pushes: m.observed.push_recoveries(&scenario.pushes, delay_ticks),
         wall_s: wall.elapsed().as_secs_f64(),
         events: m.events.clone(),
@@ -582,6 +617,7 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
             .map(Proc::report)
             .collect(),
         backend: robot.backend.name().to_string(),
+        arm: arm.name().to_string(),
         robot_ip: robot.outlives_bridge().then(|| robot.ip.clone()),
         run_dir: run_dir.display().to_string(),
         recording: record.as_ref().map(|f| f.display().to_string()),
@@ -607,12 +643,12 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
             ),
         }
     };
-    let mut summary = Summary::new(&panda, &report, ctx);
+    let mut summary = Summary::new(&model, &report, ctx);
     if scenario.soak.is_some() {
         let mut goals = vec![(1, scenario.goal, scenario.tf)];
         goals.extend(soak_goals.iter().map(|g| (g.id, g.q_f, g.t_f)));
         let soak = SoakReport::new(
-            &panda,
+            &model,
             &m.observed,
             &goals,
             &outcome.soak_refused,
