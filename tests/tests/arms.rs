@@ -248,7 +248,6 @@ fn a_robot_run_without_q0_plans_from_where_the_arm_is_and_reaches_the_goal() {
     let (dir, _) = unstuck_e2e::place("a", "fromfci");
     let start = [0.1, -0.6, 0.0, -2.2, 0.0, 1.6, 0.0];
     let q0 = start.map(|x| x.to_string()).join(",");
-    let (_fci, _) = emulator(&dir, "127.0.4.6", &["--q0", &q0]);
     let scenario = dir.join("from-here.toml");
     std::fs::write(
         &scenario,
@@ -256,22 +255,31 @@ fn a_robot_run_without_q0_plans_from_where_the_arm_is_and_reaches_the_goal() {
          settle = 0.3\n",
     )
     .expect("scenario");
-    let (out, json, rdir) = robot_run(
-        "from",
-        "127.0.4.6",
-        &["--scenario", scenario.to_str().expect("utf-8")],
-    );
-    assert!(out.status.success(), "{}", explain(&out, &rdir));
-    let s = json.expect("summary");
-    assert_eq!(s["status"], "completed", "{}", explain(&out, &rdir));
-    assert_eq!(
-        (s["backend"].as_str(), s["arm"].as_str()),
-        (Some("robot"), Some("panda"))
-    );
-    assert_eq!(s["robot_ip"], "127.0.4.6");
-    assert!(
-        s["final_position_error_mm"].as_f64().expect("error") < 1.0,
-        "{}",
-        s["final_position_error_mm"]
-    );
+    for (arm, address) in [(Arm::Panda, "127.0.4.6"), (Arm::Fr3, "127.0.4.7")] {
+        // A robot the launcher did not start, standing away from eq. (22)'s configuration;
+        // no --arm: the run is the arm the robot reports.
+        let (_fci, _) = emulator(&dir, address, &["--arm", arm.name(), "--q0", &q0]);
+        let tag = format!("from{arm}");
+        let (out, json, rdir) = robot_run(
+            &tag,
+            address,
+            &["--scenario", scenario.to_str().expect("utf-8")],
+        );
+        assert!(out.status.success(), "{arm}: {}", explain(&out, &rdir));
+        let s = json.expect("summary");
+        assert_eq!(s["status"], "completed", "{arm}: {}", explain(&out, &rdir));
+        assert_eq!(
+            (s["backend"].as_str(), s["arm"].as_str()),
+            (Some("robot"), Some(arm.name()))
+        );
+        assert_eq!(s["robot_ip"], address);
+        // Judged at T_F (a realtime run on a loaded machine may see a late cycle's reflex
+        // after it, which moves the final pose a little).
+        let g = &s["goal_check"];
+        assert_eq!(g["reached"], true, "{arm}: {g}");
+        assert!(
+            g["position_error_mm"].as_f64().expect("error") < 1.0,
+            "{arm}: {g}"
+        );
+    }
 }
