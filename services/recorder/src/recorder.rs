@@ -9,7 +9,7 @@ use rerun::{
     Asset3D, BarChart, LineStrips2D, LineStrips3D, MediaType, RecordingStream, Scalars, TextLog,
     Transform3D, ViewCoordinates,
 };
-use unstuck_model::{euler_zyx, JointVec, Panda};
+use unstuck_model::{euler_zyx, ArmModel, JointVec};
 use unstuck_msgs::{
     check_finite, BridgeEvent, BridgeEventKind, CommandMsg, FrictionMsg, FrictionStatsMsg, Mode,
     ModeEvent, ModeReason, MsgError, PlanMsg, PlanStatus, PlannerStatus, RunReport, SessionChange,
@@ -19,8 +19,9 @@ use unstuck_msgs::{
 use crate::series::Columns;
 use crate::{RecorderConfig, TIMELINE};
 
-/// The vendored collision meshes (binary STL), by entity under `arm/`.
-pub const MESHES: [(&str, &[u8]); 9] = [
+/// The Panda's vendored collision meshes (binary STL), by entity under `arm/`: the base, links
+/// 1–7 and the hand.
+pub const PANDA_MESHES: [(&str, &[u8]); 9] = [
     (
         "link0",
         include_bytes!("../../../shared/model/robot/panda_description/meshes/collision/link0.stl"),
@@ -58,6 +59,52 @@ pub const MESHES: [(&str, &[u8]); 9] = [
         include_bytes!("../../../shared/model/robot/panda_description/meshes/collision/hand.stl"),
     ),
 ];
+
+/// The FR3's vendored collision meshes (binary STL), by entity under `arm/`: the base and links
+/// 1–7 (its description has no hand).
+pub const FR3_MESHES: [(&str, &[u8]); 8] = [
+    (
+        "link0",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link0.stl"),
+    ),
+    (
+        "link1",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link1.stl"),
+    ),
+    (
+        "link2",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link2.stl"),
+    ),
+    (
+        "link3",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link3.stl"),
+    ),
+    (
+        "link4",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link4.stl"),
+    ),
+    (
+        "link5",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link5.stl"),
+    ),
+    (
+        "link6",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link6.stl"),
+    ),
+    (
+        "link7",
+        include_bytes!("../../../shared/model/robot/fr3_description/meshes/collision/link7.stl"),
+    ),
+];
+
+/// The meshes drawn for `arm`: entry 0 is the base (fixed), entries 1–7 follow links 1–7, an
+/// entry 8 (the Panda's hand) follows the flange.
+pub fn meshes(arm: unstuck_model::Arm) -> &'static [(&'static str, &'static [u8])] {
+    match arm {
+        unstuck_model::Arm::Panda => &PANDA_MESHES,
+        unstuck_model::Arm::Fr3 => &FR3_MESHES,
+    }
+}
 
 /// The per-tick topics whose lost ticks are counted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,7 +180,7 @@ const Q_SERIES: usize = 3 * NJ + 6;
 #[derive(Debug)]
 pub struct Recorder {
     rec: RecordingStream,
-    panda: Panda,
+    panda: ArmModel,
     config: RecorderConfig,
     state: Columns,
     trajectory: Columns,
@@ -173,7 +220,11 @@ fn joint_paths(what: &str) -> Vec<String> {
 
 impl Recorder {
     /// Logs the static parts (view coordinates, meshes, blueprint) and prepares the buffers.
-    pub fn new(rec: RecordingStream, panda: Panda, config: RecorderConfig) -> anyhow::Result<Self> {
+    pub fn new(
+        rec: RecordingStream,
+        panda: ArmModel,
+        config: RecorderConfig,
+    ) -> anyhow::Result<Self> {
         let batch = config.batch_ticks();
         let state_paths: Vec<String> = [
             joint_paths("q/measured"),
@@ -214,7 +265,7 @@ impl Recorder {
             .collect();
 
         rec.log_static("arm", &ViewCoordinates::RIGHT_HAND_Z_UP())?;
-        for (name, bytes) in MESHES {
+        for (name, bytes) in meshes(panda.arm()) {
             rec.log_static(
                 format!("arm/{name}"),
                 &Asset3D::from_file_contents(bytes.to_vec(), Some(MediaType::stl())),
@@ -438,7 +489,7 @@ impl Recorder {
             * nalgebra::Isometry3::rotation(
                 nalgebra::Vector3::z() * (-std::f64::consts::FRAC_PI_4),
             );
-        for (k, (name, _)) in MESHES.iter().enumerate().skip(1) {
+        for (k, (name, _)) in meshes(self.panda.arm()).iter().enumerate().skip(1) {
             let pose = if k <= NJ { &poses[k - 1] } else { &hand };
             self.rec.log(format!("arm/{name}"), &transform(pose))?;
         }
@@ -893,7 +944,7 @@ pub fn summary(c: &Counters) -> String {
 /// End-effector position (m) and ZYX Euler angles [yaw about z, pitch about y, roll about x]
 /// (rad) from the link poses of the measured q (the flange, times the tool if set).
 pub fn ee_position_zyx(
-    panda: &Panda,
+    panda: &ArmModel,
     poses: &[nalgebra::Isometry3<f64>; NJ + 1],
 ) -> ([f64; 3], [f64; 3]) {
     let ee = match panda.tool() {
@@ -965,6 +1016,10 @@ mod tests {
     use super::*;
 
     fn recorder() -> (Recorder, rerun::sink::MemorySinkStorage) {
+        recorder_of(unstuck_model::Arm::Panda)
+    }
+
+    fn recorder_of(arm: unstuck_model::Arm) -> (Recorder, rerun::sink::MemorySinkStorage) {
         let (rec, storage) = RecordingStreamBuilder::new("unstuck-test")
             .memory()
             .expect("memory stream");
@@ -972,8 +1027,44 @@ mod tests {
             batch_period: 0.05,
             ..Default::default()
         };
-        let r = Recorder::new(rec, Panda::from_embedded().unwrap(), config).unwrap();
+        let r = Recorder::new(rec, ArmModel::new(arm).unwrap(), config).unwrap();
         (r, storage)
+    }
+
+    /// Each arm is drawn with its own meshes: the FR3's eight (no hand), posed every 20 ticks,
+    /// the Panda's nine; the mesh bytes are the vendored STL files of that arm.
+    #[test]
+    fn each_arm_is_drawn_with_its_meshes() {
+        for (arm, n) in [(unstuck_model::Arm::Panda, 9), (unstuck_model::Arm::Fr3, 8)] {
+            let (mut r, storage) = recorder_of(arm);
+            for k in 0..40 {
+                r.on_state(&state(k)).unwrap();
+            }
+            r.finish(Duration::from_secs(5)).unwrap();
+            let all = chunks(&storage);
+            let statics: std::collections::BTreeSet<&str> = all
+                .iter()
+                .filter(|(e, c)| c.is_static() && (e.starts_with("arm/link") || e == "arm/hand"))
+                .map(|(e, _)| e.as_str())
+                .collect();
+            assert_eq!(statics.len(), n, "{arm}: {statics:?}");
+            assert_eq!(
+                statics.contains("arm/hand"),
+                arm == unstuck_model::Arm::Panda
+            );
+            let posed = all
+                .iter()
+                .filter(|(e, c)| e == "arm/link7" && !c.is_static())
+                .map(|(_, c)| c.num_rows())
+                .sum::<usize>();
+            assert_eq!(posed, 2, "{arm}: ticks 0 and 20");
+            let file = format!(
+                "{}/../../shared/model/robot/{}_description/meshes/collision/link7.stl",
+                env!("CARGO_MANIFEST_DIR"),
+                arm
+            );
+            assert_eq!(meshes(arm)[7].1, std::fs::read(file).unwrap().as_slice());
+        }
     }
 
     /// The recording's chunks sent to the memory sink so far, with their entity paths (no
@@ -1011,7 +1102,7 @@ mod tests {
 
     #[test]
     fn ee_angles_rebuild_the_rotation_and_the_position_is_the_models() {
-        let panda = Panda::from_embedded().unwrap();
+        let panda = ArmModel::panda().unwrap();
         for q in [
             [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],
             [0.5, 0.3, -0.4, -1.5, 0.7, 2.0, -1.0],
@@ -1111,7 +1202,7 @@ mod tests {
     fn the_recorder_logs_continuous_ee_angles_through_pi() {
         // The hand pointing down (roll ≈ π) and joint 6 swinging the hand through it: the
         // roll from euler_zyx flips between +π and −π, the logged one must not.
-        let panda = Panda::from_embedded().unwrap();
+        let panda = ArmModel::panda().unwrap();
         let (mut r, storage) = recorder();
         let q_at = |k: u64| {
             let mut q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
