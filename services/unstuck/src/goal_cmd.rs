@@ -354,6 +354,22 @@ mod tests {
     }
 
     #[test]
+    fn a_pose_is_solved_with_the_running_arms_kinematics() {
+        // The FR3's flange pose at a configuration, solved back from eq. (22)'s start with
+        // the FR3's IK: forward kinematics of the answer is the pose, within the FR3's limits.
+        let f = ArmModel::fr3().expect("model");
+        let q = JointVec::from([0.4, -0.3, 0.2, -2.1, 0.1, 2.2, 0.5]);
+        let ee = f.ee_pose(&q);
+        let r = unstuck_model::euler_zyx(&ee.rotation);
+        let t = ee.translation.vector;
+        let pose = GoalPose::new("--pose", [t.x, t.y, t.z, r[0], r[1], r[2]]).expect("in range");
+        let q_f = solve(&pose, &f, &JointVec::from(crate::scenario::EQ22_Q0)).expect("reachable");
+        let e = unstuck_model::pose_error(&pose.isometry(), &f.ee_pose(&q_f));
+        assert!(e.norm() < 2e-6, "{e}");
+        assert!(check_joints(&q_f, &f).is_ok());
+    }
+
+    #[test]
     fn the_arm_is_the_planner_status_s() {
         let status = |arm| unstuck_testkit::build::planner_status(0).arm(arm).build();
         assert_eq!(
