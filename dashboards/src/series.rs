@@ -94,11 +94,18 @@ pub struct Series {
 impl Series {
     /// An empty series with the vendored Panda model; room for `capacity` ticks before growing.
     pub fn new(capacity: usize) -> Result<Self, SeriesError> {
-        let panda = ArmModel::panda().map_err(|e| SeriesError::Model(e.to_string()))?;
-        Ok(Self::with_panda(panda, capacity))
+        Self::for_arm(unstuck_model::Arm::Panda, capacity)
     }
 
-    /// An empty series computing the end-effector pose with `panda` (e.g. with a tool set).
+    /// An empty series with `arm`'s vendored model (the run's `[stack] arm`); room for
+    /// `capacity` ticks before growing.
+    pub fn for_arm(arm: unstuck_model::Arm, capacity: usize) -> Result<Self, SeriesError> {
+        let model = ArmModel::new(arm).map_err(|e| SeriesError::Model(e.to_string()))?;
+        Ok(Self::with_panda(model, capacity))
+    }
+
+    /// An empty series computing the end-effector pose with `panda` (any arm's model, e.g.
+    /// with a tool set).
     pub fn with_panda(panda: ArmModel, capacity: usize) -> Self {
         Series {
             panda,
