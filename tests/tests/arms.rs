@@ -283,3 +283,89 @@ fn a_robot_run_without_q0_plans_from_where_the_arm_is_and_reaches_the_goal() {
         );
     }
 }
+
+/// `unstuck status --json` until the stack in `ns` has run 0.5 s.
+fn wait_for_state(ns: &str) -> Value {
+    for _ in 0..200 {
+        let out = unstuck_e2e::bin("unstuck")
+            .args(["status", "--json", "--namespace", ns])
+            .output()
+            .expect("status");
+        if out.status.success() {
+            let v: Value = serde_json::from_slice(&out.stdout).expect("status JSON");
+            if v["state"]["time"].as_f64().unwrap_or(0.0) > 0.5 {
+                return v;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("the stack in namespace {ns} never published state");
+}
+
+#[test]
+fn goals_to_a_running_fr3_stack_are_the_fr3s() {
+    let _turn = turn();
+    let (dir, ns) = unstuck_e2e::place("a", "goalfr3");
+    // A realtime FR3 stack holding its start for 6 s.
+    let scenario = dir.join("hold.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"hold\"\ngoal = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]\ntf = 6.0\n\
+         nullspace = false\n",
+    )
+    .expect("scenario");
+    let mut stack = Killed(
+        unstuck_e2e::bin("unstuck")
+            .args(["run", "--arm", "fr3", "--clock", "realtime", "--no-record"])
+            .arg("--scenario")
+            .arg(&scenario)
+            .args(["--namespace", &ns, "--out"])
+            .arg(dir.join("run"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("unstuck run starts"),
+    );
+    let here = wait_for_state(&ns);
+    assert_eq!(here["planner"]["arm"], "fr3", "{here}");
+    let goal = |flag: &str, v: &str| {
+        unstuck_e2e::bin("unstuck")
+            .args(["goal", "--namespace", &ns, flag, v, "--tf", "2.0"])
+            .output()
+            .expect("goal")
+    };
+    // Joint 6 at 0.2 rad is a Panda's, below the FR3's range: refused, nothing sent.
+    let out = goal("--qf", "0,-0.79,0,-2.36,0,0.2,0");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.trim()
+            .starts_with("error: --qf: joint 6 q = 0.2 rad is outside [0.5445")
+            && err.trim().ends_with("(the running stack's arm, fr3)"),
+        "{err}"
+    );
+    // The FR3's flange pose where the arm is, as a Cartesian goal: the FR3's IK from the
+    // measured q keeps q.
+    let fr3 = unstuck_model::ArmModel::fr3().expect("model");
+    let q = unstuck_model::JointVec::from_column_slice(&f64s(&here["state"]["q"]));
+    let ee = fr3.ee_pose(&q);
+    let (p, r) = (
+        ee.translation.vector,
+        unstuck_model::euler_zyx(&ee.rotation),
+    );
+    let pose = format!("{},{},{},{},{},{}", p.x, p.y, p.z, r[0], r[1], r[2]);
+    let out = goal("--pose", &pose);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("(fr3 IK from the measured q, residual"),
+        "{text}"
+    );
+    assert!(text.contains(" accepted: q_f = "), "{text}");
+    let status = stack.0.wait().expect("unstuck run ends");
+    assert!(status.success(), "{status:?}");
+}
