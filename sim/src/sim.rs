@@ -255,8 +255,14 @@ impl Sim {
         let tol = self.config.reflex.tolerance;
         for i in 0..NJ {
             let (lo, hi) = self.limits().range(kind, i);
-            let x = v[i];
             let margin = tol * hi.abs().max(lo.abs());
+            // Velocities against the bounds at the commanded position: the constant ones on a
+            // Panda, narrower towards the ends of an FR3's joints (`Limits::dq_bounds`).
+            let (lo, hi) = match kind {
+                LimitKind::Velocity => self.limits().dq_bounds_joint(i, self.internal.q_d[i]),
+                _ => (lo, hi),
+            };
+            let x = v[i];
             if !(x >= lo - margin && x <= hi + margin) {
                 let viol = LimitViolation {
                     joint: i + 1,
