@@ -1,5 +1,5 @@
-//! The Panda backend end to end: the real `unstuck-bridge` (backend `panda`, libfranka-rs 0.9)
-//! against the real `unstuck-fci` (a Panda on loopback moving the simulator) over the FCI
+//! The robot backend end to end: the real `unstuck-bridge` (backend `robot`, franka-rs 0.4)
+//! against the real `unstuck-fci` (a Franka arm on loopback moving the simulator) over the FCI
 //! protocol, driven by a small fake supervisor in the test over iceoryx2, and the whole stack
 //! through `unstuck run --backend emulator`.
 //!
@@ -73,12 +73,12 @@ fn velocity(tick: u64, values: [f64; NJ]) -> CommandMsg {
     CommandMsg::velocity(tick, values)
 }
 
-/// The config body of a Panda-backend bridge on `address` (without realtime priority):
-/// `bridge` and `panda` are extra lines of `[bridge]` and `[bridge.panda]`.
-fn panda_body(clock: &str, address: &str, bridge: &str, panda: &str) -> String {
+/// The config body of a robot-backend bridge on `address` (without realtime priority):
+/// `bridge` and `robot` are extra lines of `[bridge]` and `[bridge.robot]`.
+fn robot_body(clock: &str, address: &str, bridge: &str, robot: &str) -> String {
     format!(
-        "clock = \"{clock}\"\n[bridge]\nbackend = \"panda\"\n{bridge}\
-         [bridge.panda]\nrobot_ip = \"{address}\"\nrealtime_config = \"ignore\"\n{panda}"
+        "clock = \"{clock}\"\n[bridge]\nbackend = \"robot\"\n{bridge}\
+         [bridge.robot]\nrobot_ip = \"{address}\"\nrealtime_config = \"ignore\"\n{robot}"
     )
 }
 
@@ -114,7 +114,7 @@ fn spawn_bridge(config: &Path) -> Child {
 
 /// One test's emulator and bridge, set up in this order: the test's turn, its directory and
 /// namespace (`tag`), `unstuck-fci` on `address` with `clock`, the bridge's config (`clock`, and
-/// `bridge` and `panda` as in [`panda_body`]), the fake supervisor, the bridge started.
+/// `bridge` and `robot` as in [`robot_body`]), the fake supervisor, the bridge started.
 struct Stack {
     dir: PathBuf,
     ns: String,
@@ -125,7 +125,7 @@ struct Stack {
     turn: std::sync::MutexGuard<'static, ()>,
 }
 
-fn emulator_and_bridge(tag: &str, address: &str, clock: &str, bridge: &str, panda: &str) -> Stack {
+fn emulator_and_bridge(tag: &str, address: &str, clock: &str, bridge: &str, robot: &str) -> Stack {
     let turn = turn();
     let (dir, ns) = place(tag);
     let fci = emulator(&dir, address, clock);
@@ -133,7 +133,7 @@ fn emulator_and_bridge(tag: &str, address: &str, clock: &str, bridge: &str, pand
         &dir,
         &ns,
         "bridge",
-        &panda_body(clock, address, bridge, panda),
+        &robot_body(clock, address, bridge, robot),
     );
     let fake = Fake::new(&ns);
     let bridge = spawn_bridge(&config);
@@ -284,7 +284,7 @@ fn a_killed_bridge_leaves_the_robot_stopped_and_a_restarted_one_finishes_the_mot
         &dir,
         &ns,
         "bridge2",
-        &panda_body("realtime", address, &bridge_lines(4000), ""),
+        &robot_body("realtime", address, &bridge_lines(4000), ""),
     );
     let mut second = spawn_bridge(&config2);
     let mut seen2 = Seen::default();
@@ -338,8 +338,8 @@ fn signal(pid: u32, signal: &str) {
 /// The bridge stopped (SIGSTOP) and continued (SIGCONT) four times in the middle of a motion,
 /// for 50 ms each, the robot's own clock going on: every stall leaves the robot in its
 /// communication reflex; the bridge goes on by itself every time, in a new session, wherever the
-/// stop caught it (in libfranka-rs's wait: its `EINTR`; in its own callback: the reflex after it
-/// was away), recovers the reflex and finishes the motion. The stack's clock never goes back
+/// stop caught it (in franka-rs's wait for a state, which retries the interrupted call, or in
+/// its own cycle), recovers the reflex and finishes the motion. The stack's clock never goes back
 /// across sessions, and the run report covers the whole run, every session's reflex in it.
 #[test]
 fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_motion() {
@@ -421,9 +421,8 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
         .filter(|e| e.2.contains("automatic error recovery after the reflex"))
         .count();
     assert_eq!(recovered, robot_reflexes, "{events:#?}");
-    // Each stall: a new session where the stop caught the bridge inside libfranka-rs (its wait
-    // or the callback), or, where it caught it between two calls, the robot's reflex refusing
-    // the next command in the same session (seen once in a loaded full test run).
+    // Each stall: a new session (the robot stopped itself while the bridge was away), or the
+    // robot's reflex refusing the next command in the same session.
     let interrupted = events
         .iter()
         .filter(|e| e.2.contains("link to the robot was interrupted"))
@@ -434,11 +433,9 @@ fn a_bridge_stopped_and_continued_goes_on_by_itself_every_time_and_finishes_the_
         .filter(|e| e.0 == BridgeEventKind::Reflex && e.2.contains("the robot refused a command"))
         .count();
     eprintln!(
-        "4 stalls: {} caught in libfranka-rs's wait, {away} in the callback, {in_session} in the \
-         session; {} reflexes",
-        interrupted - away,
-        robot_reflexes
+        "4 stalls: {away} new sessions, {in_session} in the session; {robot_reflexes} reflexes"
     );
+    assert_eq!(away, interrupted, "{events:#?}");
     assert!(interrupted + in_session >= 4, "{events:#?}");
     let mut sessions: Vec<u64> = seen.raw.iter().map(|r| r.0).collect();
     sessions.dedup();
@@ -480,7 +477,7 @@ fn a_robot_that_is_not_there_and_a_lockstep_config_get_one_clear_line() {
         &dir,
         &ns,
         "refused",
-        &panda_body("realtime", "127.0.3.2", "", ""),
+        &robot_body("realtime", "127.0.3.2", "", ""),
     );
     assert_eq!(code, Some(1), "{err}");
     let line = err.lines().last().unwrap_or_default();
@@ -493,11 +490,11 @@ fn a_robot_that_is_not_there_and_a_lockstep_config_get_one_clear_line() {
         &dir,
         &ns,
         "lockstep",
-        "clock = \"lockstep\"\n[bridge]\nbackend = \"panda\"\n[bridge.panda]\nrobot_ip = \"127.0.3.2\"\n",
+        "clock = \"lockstep\"\n[bridge]\nbackend = \"robot\"\n[bridge.robot]\nrobot_ip = \"127.0.3.2\"\n",
     );
     assert_eq!(code, Some(1), "{err}");
-    assert!(err.contains("the panda backend is realtime only"), "{err}");
-    // A malformed section: exit 2, the field named.
+    assert!(err.contains("the robot backend is realtime only"), "{err}");
+    // A malformed section (by its old name, `[bridge.panda]`): exit 2, the field named.
     let (code, err) = bridge_once(
         &dir,
         &ns,
@@ -506,7 +503,7 @@ fn a_robot_that_is_not_there_and_a_lockstep_config_get_one_clear_line() {
     );
     assert_eq!(code, Some(2), "{err}");
     assert!(
-        err.contains("panda.cutoff_frequency = -3 Hz is outside (0, 1000] Hz"),
+        err.contains("robot.cutoff_frequency = -3 Hz is outside (0, 1000] Hz"),
         "{err}"
     );
     let (code, err) = bridge_once(&dir, &ns, "unknown", "[bridge]\nbackend = \"kuka\"\n");
@@ -570,7 +567,7 @@ fn fake_robot(address: &str, reply: Option<(u8, u16)>) -> std::thread::JoinHandl
                     command_id: header.command_id,
                     body: unstuck_fci::wire::ReplyBody::Connect { status, version },
                 };
-                let _ = stream.write_all(&r.encode());
+                let _ = stream.write_all(&r.encode(unstuck_fci::wire::Protocol::V5));
                 std::thread::sleep(Duration::from_secs(2));
             }
             // Holds the connection without a word until the client goes.
@@ -587,7 +584,7 @@ fn a_robot_that_does_not_answer_or_speaks_another_version_is_one_clear_line() {
     let _turn = turn();
     let (dir, ns) = place("old");
     let run_bridge = |name: &str, address: &str| {
-        let body = panda_body("realtime", address, "", "connect_timeout = 1.0\n");
+        let body = robot_body("realtime", address, "", "connect_timeout = 1.0\n");
         bridge_once(&dir, &ns, name, &body)
     };
     let old = fake_robot(
@@ -600,7 +597,7 @@ fn a_robot_that_does_not_answer_or_speaks_another_version_is_one_clear_line() {
     let (code, err) = run_bridge("old", "127.0.3.5");
     assert_eq!(code, Some(1), "{err}");
     assert!(
-        err.contains("the robot speaks FCI protocol version 4, this bridge (libfranka-rs 0.9) needs version 5"),
+        err.contains("the robot speaks FCI protocol version 4; this bridge (franka-rs 0.4) speaks 5 (Panda) and 10 (FR3)"),
         "{err}"
     );
     // One error line; the log's INFO lines (e.g. the realtime priority granted) aside.
@@ -611,7 +608,7 @@ fn a_robot_that_does_not_answer_or_speaks_another_version_is_one_clear_line() {
     let (code, err) = run_bridge("silent", "127.0.3.6");
     assert_eq!(code, Some(1), "{err}");
     assert!(
-        err.contains("robot at 127.0.3.6:1337 did not answer within 1 s (panda.connect_timeout)"),
+        err.contains("robot at 127.0.3.6:1337 did not answer within 1 s (robot.connect_timeout)"),
         "{err}"
     );
 }
@@ -753,10 +750,14 @@ fn unstuck_run_with_a_panda_nobody_runs_says_so_in_one_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{}", explain(&out, &dir));
     assert!(json.is_none(), "no summary of a run that never started");
-    let line = err.trim().lines().last().unwrap_or_default();
+    // One line, naming the address: from the launcher's probe of the arm, before any process
+    // starts.
+    let lines: Vec<_> = err.trim().lines().collect();
+    assert_eq!(lines.len(), 1, "{err}");
     assert!(
-        line.contains("the bridge stopped before the run started: cannot connect to the robot")
-            && line.contains("127.0.3.10:1337"),
+        lines[0].starts_with("error: ")
+            && lines[0].contains("cannot connect")
+            && lines[0].contains("127.0.3.10:1337"),
         "{err}"
     );
 }

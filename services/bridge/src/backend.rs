@@ -6,10 +6,11 @@
 //! - **One `step` per 1 ms tick, command in, measured state out**, for a robot that steps on
 //!   demand: the simulator. The bridge's [`crate::Bridge`] drives it, in lockstep or paced by
 //!   its own [`unstuck_runtime::TickClock`] in realtime.
-//! - **A robot that drives its own 1 kHz clock** (the Panda: libfranka calls the bridge's
-//!   callback with every `RobotState`) does not implement this trait: the bridge runs its
-//!   per-tick [`crate::Policy`] inside that callback instead (`crate::panda`, the service's
-//!   Panda loop). The policy is the same code for both.
+//! - **A robot that runs its own 1 kHz clock** (a Franka arm: it sends a state every
+//!   millisecond and needs the command for its next cycle within it) does not implement this
+//!   trait: the bridge runs its per-tick [`crate::Policy`] around each state it reads from the
+//!   robot instead (`crate::robot`, the service's robot loop). The policy is the same code for
+//!   both.
 //! - **Capabilities are queried, not assumed** ([`Capabilities`]): whether the robot can run in
 //!   lockstep, has ground truth, needs an explicit error recovery after a reflex.
 //! - **A reflex is a state, not an error.** The robot refusing a command (libfranka's
@@ -136,16 +137,11 @@ pub enum BackendError {
     /// The robot refused to recover from an error.
     #[error("error recovery failed: {0}")]
     Recovery(String),
-    /// A wait for the robot was interrupted (`EINTR`: Linux ends a blocking `epoll_wait` when
-    /// the process is stopped and continued, handler or not) and libfranka-rs gave up on the
-    /// connection. The robot is still there: connecting again takes it up.
-    #[error("the link to the robot was interrupted: {0}")]
-    Interrupted(String),
 }
 
 /// A robot the bridge can drive.
 pub trait Backend {
-    /// Short name for logs (`sim`, `panda`).
+    /// Short name for logs (`sim`, `robot`).
     fn name(&self) -> &'static str;
     /// What it can do.
     fn capabilities(&self) -> Capabilities;

@@ -1,5 +1,6 @@
 //! `[bridge]`: the bridge's config section, with a section per backend: the simulator's config
-//! nested as `[bridge.sim]`, the Panda's as `[bridge.panda]`. Only the chosen backend's section
+//! nested as `[bridge.sim]`, the robot's as `[bridge.robot]` (`[bridge.panda]`, its old name, is
+//! read the same). Only the chosen backend's section
 //! is validated (the other one must still parse: unknown fields are an error everywhere).
 
 use serde::{Deserialize, Serialize};
@@ -12,9 +13,11 @@ use unstuck_sim::SimConfig;
 pub enum BackendKind {
     /// The simulator (`unstuck-sim`), configured by `[bridge.sim]`.
     Sim,
-    /// A Franka Emika Panda over the FCI (libfranka-rs 0.9, protocol version 5), configured by
-    /// `[bridge.panda]`: a real robot or `unstuck-fci`.
-    Panda,
+    /// A Franka arm over the FCI through franka-rs (an FR3, protocol version 10, or a Panda,
+    /// version 5, whichever answers), configured by `[bridge.robot]`: a real robot or
+    /// `unstuck-fci`. `"panda"`, its old name, means the same.
+    #[serde(alias = "panda")]
+    Robot,
 }
 
 impl BackendKind {
@@ -22,7 +25,7 @@ impl BackendKind {
     pub fn name(self) -> &'static str {
         match self {
             BackendKind::Sim => "sim",
-            BackendKind::Panda => "panda",
+            BackendKind::Robot => "robot",
         }
     }
 }
@@ -39,11 +42,11 @@ pub enum RealtimeSetting {
     Ignore,
 }
 
-/// `[bridge.panda]`: a Panda behind the FCI.
+/// `[bridge.robot]`: a Franka arm (FR3 or Panda) behind the FCI.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct PandaConfig {
-    /// The robot's (Control's) address; required with `backend = "panda"`. The FCI command
+pub struct RobotConfig {
+    /// The robot's (Control's) address; required with `backend = "robot"`. The FCI command
     /// port is 1337.
     pub robot_ip: String,
     /// libfranka's `RealtimeConfig`.
@@ -85,9 +88,9 @@ pub struct PandaConfig {
     pub gap_tolerant: bool,
 }
 
-impl Default for PandaConfig {
+impl Default for RobotConfig {
     fn default() -> Self {
-        PandaConfig {
+        RobotConfig {
             robot_ip: String::new(),
             realtime_config: RealtimeSetting::Enforce,
             libfranka_limit_rate: false,
@@ -105,12 +108,12 @@ impl Default for PandaConfig {
     }
 }
 
-impl PandaConfig {
-    /// Checks every field; the message names the field (`panda.…`) and its accepted range.
+impl RobotConfig {
+    /// Checks every field; the message names the field (`robot.…`) and its accepted range.
     pub fn validate(&self) -> Result<(), String> {
         if self.robot_ip.trim().is_empty() {
             return Err(
-                "panda.robot_ip is required with backend = \"panda\" (the robot's address, e.g. \"172.16.0.2\")"
+                "robot.robot_ip is required with backend = \"robot\" (the robot's address, e.g. \"172.16.0.2\")"
                     .to_string(),
             );
         }
@@ -121,25 +124,25 @@ impl PandaConfig {
                 .all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '-')
         {
             return Err(format!(
-                "panda.robot_ip = {:?} is neither an IP address nor a host name",
+                "robot.robot_ip = {:?} is neither an IP address nor a host name",
                 self.robot_ip
             ));
         }
         if !(self.cutoff_frequency > 0.0 && self.cutoff_frequency <= 1000.0) {
             return Err(format!(
-                "panda.cutoff_frequency = {} Hz is outside (0, 1000] Hz",
+                "robot.cutoff_frequency = {} Hz is outside (0, 1000] Hz",
                 self.cutoff_frequency
             ));
         }
         if !(self.connect_timeout >= 0.1 && self.connect_timeout <= 60.0) {
             return Err(format!(
-                "panda.connect_timeout = {} s is outside [0.1, 60] s",
+                "robot.connect_timeout = {} s is outside [0.1, 60] s",
                 self.connect_timeout
             ));
         }
         if self.command_wait_us > 900 {
             return Err(format!(
-                "panda.command_wait_us = {} is outside [0, 900] µs",
+                "robot.command_wait_us = {} is outside [0, 900] µs",
                 self.command_wait_us
             ));
         }
@@ -147,7 +150,7 @@ impl PandaConfig {
             for (i, x) in v.iter().enumerate() {
                 if !(*x > 0.0 && *x <= max) {
                     return Err(format!(
-                        "panda.{name}[{}] = {x} is outside (0, {max}]",
+                        "robot.{name}[{}] = {x} is outside (0, {max}]",
                         i + 1
                     ));
                 }
@@ -178,7 +181,7 @@ impl PandaConfig {
         for i in 0..NJ {
             if self.lower_torque_thresholds[i] > self.upper_torque_thresholds[i] {
                 return Err(format!(
-                    "panda.lower_torque_thresholds[{j}] = {} is above upper_torque_thresholds[{j}] = {}",
+                    "robot.lower_torque_thresholds[{j}] = {} is above upper_torque_thresholds[{j}] = {}",
                     self.lower_torque_thresholds[i],
                     self.upper_torque_thresholds[i],
                     j = i + 1
@@ -188,7 +191,7 @@ impl PandaConfig {
         for i in 0..6 {
             if self.lower_force_thresholds[i] > self.upper_force_thresholds[i] {
                 return Err(format!(
-                    "panda.lower_force_thresholds[{j}] = {} is above upper_force_thresholds[{j}] = {}",
+                    "robot.lower_force_thresholds[{j}] = {} is above upper_force_thresholds[{j}] = {}",
                     self.lower_force_thresholds[i],
                     self.upper_force_thresholds[i],
                     j = i + 1
@@ -238,8 +241,9 @@ pub struct BridgeConfig {
     pub wait_for_planner: bool,
     /// The simulator (`backend = "sim"`).
     pub sim: SimConfig,
-    /// The Panda (`backend = "panda"`).
-    pub panda: PandaConfig,
+    /// The robot (`backend = "robot"`); `[bridge.panda]`, its old name, is read the same.
+    #[serde(alias = "panda")]
+    pub robot: RobotConfig,
 }
 
 impl Default for BridgeConfig {
@@ -256,7 +260,7 @@ impl Default for BridgeConfig {
             recover_delay: 0.5,
             wait_for_planner: false,
             sim: SimConfig::default(),
-            panda: PandaConfig::default(),
+            robot: RobotConfig::default(),
         }
     }
 }
@@ -301,11 +305,11 @@ impl BridgeConfig {
                     .check_q(&JointVec::from(self.sim.q0))
                     .map_err(|v| format!("sim.q0: {v}"))?;
             }
-            BackendKind::Panda => {
-                if !cfg!(feature = "panda") {
-                    return Err("backend = \"panda\": this bridge was built without the `panda` feature (libfranka-rs)".to_string());
+            BackendKind::Robot => {
+                if !cfg!(feature = "robot") {
+                    return Err("backend = \"robot\": this bridge was built without the `robot` feature (franka-rs)".to_string());
                 }
-                self.panda.validate()?;
+                self.robot.validate()?;
             }
         }
         Ok(())
@@ -351,45 +355,54 @@ mod tests {
         let f = unstuck_runtime::ConfigFile::parse("[bridge]\nmax_tick = 3\n", None).expect("ok");
         let e = f.section::<BridgeConfig>("bridge").unwrap_err().to_string();
         assert!(e.contains("unknown field `max_tick`"), "{e}");
-        let f = unstuck_runtime::ConfigFile::parse("[bridge]\nbackend = \"robot\"\n", None)
-            .expect("ok");
+        let f =
+            unstuck_runtime::ConfigFile::parse("[bridge]\nbackend = \"kuka\"\n", None).expect("ok");
         let e = f.section::<BridgeConfig>("bridge").unwrap_err().to_string();
-        assert!(e.contains("unknown variant `robot`"), "{e}");
-        // The Panda's section is checked only when it is the backend.
-        let f = unstuck_runtime::ConfigFile::parse("[bridge]\nbackend = \"panda\"\n", None)
+        assert!(e.contains("unknown variant `kuka`"), "{e}");
+        // The robot backend by its old name, and its section by its old name: the same.
+        let f = unstuck_runtime::ConfigFile::parse(
+            "[bridge]\nbackend = \"panda\"\n[bridge.panda]\nrobot_ip = \"127.0.2.1\"\n",
+            None,
+        )
+        .expect("ok");
+        let c: BridgeConfig = f.section("bridge").expect("parses");
+        assert_eq!(c.backend, BackendKind::Robot);
+        assert_eq!(c.robot.robot_ip, "127.0.2.1");
+        // The robot's section is checked only when it is the backend.
+        let f = unstuck_runtime::ConfigFile::parse("[bridge]\nbackend = \"robot\"\n", None)
             .expect("ok");
         let c: BridgeConfig = f.section("bridge").expect("parses");
         assert!(
             c.validate()
                 .unwrap_err()
-                .contains("panda.robot_ip is required"),
+                .contains("robot.robot_ip is required"),
             "{:?}",
             c.validate()
         );
         let mut c = BridgeConfig {
-            backend: BackendKind::Panda,
+            backend: BackendKind::Robot,
             ..BridgeConfig::default()
         };
-        c.panda.robot_ip = "127.0.2.1".into();
+        c.robot.robot_ip = "127.0.2.1".into();
         c.sim.substeps = 0; // not the backend: not checked
         assert_eq!(c.validate(), Ok(()));
-        c.panda.cutoff_frequency = 0.0;
+        c.robot.cutoff_frequency = 0.0;
         assert_eq!(
             c.validate().unwrap_err(),
-            "panda.cutoff_frequency = 0 Hz is outside (0, 1000] Hz"
+            "robot.cutoff_frequency = 0 Hz is outside (0, 1000] Hz"
         );
-        c.panda.cutoff_frequency = 1000.0;
-        c.panda.upper_torque_thresholds[2] = 10.0;
+        c.robot.cutoff_frequency = 1000.0;
+        c.robot.upper_torque_thresholds[2] = 10.0;
         assert!(
             c.validate()
                 .unwrap_err()
-                .starts_with("panda.lower_torque_thresholds[3] = 20 is above"),
+                .starts_with("robot.lower_torque_thresholds[3] = 20 is above"),
             "{:?}",
             c.validate()
         );
-        c.panda.upper_torque_thresholds[2] = 40.0;
-        c.panda.robot_ip = "not an address!".into();
-        assert!(c.validate().unwrap_err().contains("panda.robot_ip"));
+        c.robot.upper_torque_thresholds[2] = 40.0;
+        c.robot.robot_ip = "not an address!".into();
+        assert!(c.validate().unwrap_err().contains("robot.robot_ip"));
 
         let c = BridgeConfig {
             safe_stop_after: 0,

@@ -1,11 +1,18 @@
-//! The Panda backend: a Franka Emika Panda (or `unstuck-fci`) over the FCI, through
-//! libfranka-rs 0.9 (protocol version 5, Panda system ≥ 4.2.1).
+//! The robot backend: a Franka arm — an FR3 (FCI protocol version 10) or a Panda (version 5) —
+//! or `unstuck-fci`, over the FCI through franka-rs 0.4.
 //!
-//! The robot drives the loop: libfranka's `control_joint_velocities` calls the bridge's callback
-//! with every `RobotState` and sends what it returns. This module connects (with a timeout:
-//! libfranka-rs waits forever for a robot that does not answer), configures the robot, maps its
-//! state onto [`BackendState`] and runs one motion at a time; [`crate::service`] runs the
-//! bridge's [`crate::Policy`] inside the callback.
+//! The bridge drives the robot's 1 kHz loop itself: franka-rs's `ActiveMotionGenerator`
+//! gives the robot's state (`read_once`, which blocks until the robot sends it) and takes the
+//! command for the next cycle (`write_once`); nothing calls the bridge back. This module
+//! connects (with a timeout), negotiates the protocol version (franka-rs asks for 10 and falls
+//! back to 5 when the robot answers that it speaks 5: the version is the arm), configures the
+//! robot, maps its state onto [`BackendState`] and runs one joint-velocity motion at a time;
+//! `crate::robot_loop` runs the bridge's [`crate::Policy`] around it.
+//!
+//! franka-rs reports every failure as a typed `FrankaError`; they map onto [`BackendError`]
+//! (the link) and [`MotionEnd::Aborted`] (the robot ended the motion: a reflex, a refused
+//! start). Its socket reads retry a wait a signal interrupted (`EINTR`), so neither SIGINT nor a
+//! stop of the process (SIGSTOP, SIGCONT) breaks the link.
 //!
 //! Where each field of [`BackendState`] comes from:
 //!
@@ -14,45 +21,34 @@
 //! | `q`, `dq`, `q_d`, `dq_d`, `ddq_d` | `RobotState` fields of the same names |
 //! | `tau_j`, `tau_d` | `tau_J`, `tau_J_d` |
 //! | `tau_ext_hat` | **−**`tau_ext_hat_filtered` (the robot reports the torque the joints exert on the environment; the stack uses the torque the environment applies to the joints, as the simulator does) |
-//! | `gravity` | the project's own model, g(q) of the vendored URDF (libfranka's model library is a binary only a real robot serves) |
-//! | `mode`, `error` | `robot_mode` (Move; Reflex or UserStopped → Reflex; otherwise Idle) and `current_errors`; a motion libfranka aborted (`ControlException`) counts as a reflex until the recovery |
+//! | `gravity` | the project's own model of the arm, g(q) of its vendored URDF |
+//! | `mode`, `error` | `robot_mode` (Move; Reflex or UserStopped → Reflex; otherwise Idle) and `current_errors`; a motion the robot aborted counts as a reflex until the recovery |
 //! | `tick` | realtime: the robot's time (`message_id`, ms) since the bridge's first state, so a cycle the bridge missed shows as a gap; lockstep robot: one per state |
 
-use std::cell::Cell;
-use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::{mpsc, Once};
+use std::sync::mpsc;
 use std::time::Duration;
 
 use franka::{
-    Finishable, JointVelocities, RealtimeConfig, Robot, RobotState, MAX_CUTOFF_FREQUENCY,
+    ActiveMotionGenerator, FciVersion, FrankaError, JointVelocities, MoveControllerMode,
+    RealtimeConfig, Robot, RobotMode, RobotOptions, RobotState, VersionPolicy,
 };
-use unstuck_model::{ArmModel, JointVec, Limits};
+use unstuck_model::{Arm, ArmModel, JointVec, Limits};
 use unstuck_msgs::Text;
 
 use crate::backend::{BackendError, BackendMode, BackendState};
-use crate::config::{PandaConfig, RealtimeSetting};
+use crate::config::{RealtimeSetting, RobotConfig};
 
-/// libfranka's `robot_mode` codes (its `RobotMode` enum, `repr(u8)`).
-const MODE_MOVE: u8 = 2;
-const MODE_REFLEX: u8 = 4;
-const MODE_USER_STOPPED: u8 = 5;
-
-/// What the callback wants the robot to do next.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Reply {
-    /// Joint velocities for the next cycle (rad/s).
-    Velocity(JointVec),
-    /// End the motion (with these velocities: zero, the arm at rest).
-    Finish(JointVec),
-}
-
-/// How a motion ended.
+/// How a motion ended, or why a step of it failed.
 #[derive(Debug)]
 pub enum MotionEnd {
-    /// The callback finished it.
-    Finished,
-    /// The robot aborted it (a reflex, a `ControlException`): the text says why.
-    Aborted(String),
+    /// The robot aborted it (a reflex) or refused to start it.
+    Aborted {
+        /// Why, in the robot's words (its error flags named).
+        why: String,
+        /// The robot stopped the motion itself because commands went missing
+        /// (`communication_constraints_violation`).
+        communication: bool,
+    },
     /// The link to the robot failed.
     Lost(BackendError),
 }
@@ -67,14 +63,14 @@ pub struct StateMap {
     /// The tick of the first state (a session that continues the stack's clock).
     base: u64,
     tick: u64,
-    /// A motion libfranka aborted: reported as a reflex until the recovery.
+    /// A motion the robot aborted: reported as a reflex until the recovery.
     aborted: Option<Text>,
     last: Option<BackendState>,
 }
 
 impl StateMap {
     /// A map for a robot that runs its own clock (`lockstep = false`) or waits for every
-    /// command (`lockstep = true`: one tick per state).
+    /// command (`lockstep = true`: one tick per state); gravity from `model`.
     pub fn new(model: ArmModel, lockstep: bool) -> Self {
         StateMap {
             model,
@@ -112,17 +108,17 @@ impl StateMap {
 
     /// The [`BackendState`] of `rs`. Allocation-free except on entering a reflex (its text).
     pub fn map(&mut self, rs: &RobotState) -> BackendState {
-        let ms = rs.time.as_millis() as u64;
+        let ms = rs.time.as_millis();
         let t0 = *self.t0_ms.get_or_insert(ms);
         self.tick = match (self.last.is_some(), self.lockstep) {
             (false, _) => self.base,
             (true, true) => self.tick + 1,
             (true, false) => (self.base + ms.saturating_sub(t0)).max(self.tick + 1),
         };
-        let code = rs.robot_mode as u8;
-        let mode = if code == MODE_REFLEX || code == MODE_USER_STOPPED || self.aborted.is_some() {
+        let held = matches!(rs.robot_mode, RobotMode::Reflex | RobotMode::UserStopped);
+        let mode = if held || self.aborted.is_some() {
             BackendMode::Reflex
-        } else if code == MODE_MOVE {
+        } else if rs.robot_mode == RobotMode::Move {
             BackendMode::Move
         } else {
             BackendMode::Idle
@@ -131,7 +127,7 @@ impl StateMap {
             (BackendMode::Reflex, Some(t)) if self.aborted.is_none() => Some(t),
             (BackendMode::Reflex, _) => Some(match self.aborted {
                 Some(t) => t,
-                None if code == MODE_USER_STOPPED => {
+                None if rs.robot_mode == RobotMode::UserStopped => {
                     Text::new("user stop: the external activation device is pressed")
                 }
                 None => Text::new(&format!("reflex: {}", rs.current_errors)),
@@ -158,158 +154,119 @@ impl StateMap {
     }
 }
 
-/// A connected Panda.
-pub struct PandaRobot {
-    robot: Robot,
-    config: PandaConfig,
-    limits: Limits,
-}
-
-impl std::fmt::Debug for PandaRobot {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PandaRobot")
-            .field("robot_ip", &self.config.robot_ip)
-            .finish_non_exhaustive()
+/// The arm that speaks `v`.
+pub fn arm_of(v: FciVersion) -> Arm {
+    match v {
+        FciVersion::V5 => Arm::Panda,
+        FciVersion::V10 => Arm::Fr3,
     }
 }
 
-/// The text of a panic's payload.
-fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
-    p.downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| p.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "unknown panic".to_string())
-}
-
-/// Whether a libfranka-rs panic is an interrupted wait: it unwraps the `io::Error` of its
-/// `poll` calls, and `EINTR` (what Linux returns from a blocking `epoll_wait` after the process
-/// was stopped and continued, with or without a handler) prints as `kind: Interrupted`.
-fn interrupted(text: &str) -> bool {
-    text.contains("kind: Interrupted")
-}
-
-thread_local! {
-    /// Inside [`guarded`] on this thread: a panic is libfranka-rs's, and the caller turns it
-    /// into an error.
-    static GUARDED: Cell<bool> = const { Cell::new(false) };
-}
-
-/// A panic hook in front of the default one: a panic inside [`guarded`] is logged as one
-/// warning with where libfranka-rs panicked (the caller reports what it means and what the
-/// bridge does next), not as a panic with a backtrace; every other panic goes to the default
-/// hook as before.
-fn hook_libfranka_panics() {
-    static HOOK: Once = Once::new();
-    HOOK.call_once(|| {
-        let default = std::panic::take_hook();
-        std::panic::set_hook(Box::new(move |info| {
-            if GUARDED.with(Cell::get) {
-                let at = info
-                    .location()
-                    .map(|l| format!("{}:{}", l.file(), l.line()))
-                    .unwrap_or_default();
-                tracing::warn!(at, "libfranka-rs panicked: {}", panic_text(info.payload()));
-            } else {
-                default(info);
-            }
-        }));
-    });
-}
-
-/// Runs a libfranka call, turning its panics (it has a few on unexpected replies, and it
-/// unwraps an interrupted `poll`) into errors: [`BackendError::Interrupted`] for an interrupted
-/// wait, [`BackendError::Connection`] otherwise. Nothing of the process is left behind by the
-/// panic: it unwinds through libfranka-rs's own frames only (the bridge's callback returned
-/// before libfranka waits), the panic count is this thread's and `catch_unwind` resets it, and
-/// the caller drops the [`Robot`] whose state the panic cut short.
-fn guarded<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, BackendError> {
-    hook_libfranka_panics();
-    let outer = GUARDED.with(|g| g.replace(true));
-    let r = catch_unwind(AssertUnwindSafe(f));
-    GUARDED.with(|g| g.set(outer));
-    r.map_err(|p| {
-        let text = panic_text(&*p);
-        if interrupted(&text) {
-            // The panic's own text and place are in the log (the hook above).
-            BackendError::Interrupted(format!(
-                "EINTR in libfranka-rs's {what}, which panicked on it"
-            ))
-        } else {
-            BackendError::Connection(format!("libfranka-rs failed in {what}: {text}"))
-        }
-    })
-}
-
-fn connect_error(what: &str, e: franka::exception::FrankaException) -> BackendError {
-    match franka_error(what, e) {
-        BackendError::Connection(m) => BackendError::Connect(m),
-        other => other,
-    }
-}
-
-fn franka_error(what: &str, e: franka::exception::FrankaException) -> BackendError {
-    use franka::exception::FrankaException as F;
+/// A franka-rs error outside a motion, as a [`BackendError`] (`what` failed).
+fn franka_error(what: &str, e: FrankaError) -> BackendError {
     match e {
-        F::IncompatibleLibraryVersionError {
-            server_version,
-            library_version,
-        } => BackendError::Connection(format!(
-            "{what}: the robot speaks FCI protocol version {server_version}, this bridge (libfranka-rs 0.9) needs version {library_version} (Panda system >= 4.2.1)"
+        FrankaError::IncompatibleVersion {
+            server_version, ..
+        } => BackendError::Connect(format!(
+            "{what}: the robot speaks FCI protocol version {server_version}; this bridge (franka-rs 0.4) speaks 5 (Panda) and 10 (FR3)"
+        )),
+        FrankaError::Realtime(m) => BackendError::Realtime(format!(
+            "{what}: {m} (set [bridge.robot] realtime_config = \"ignore\" to run without realtime priority)"
         )),
         other => BackendError::Connection(format!("{what}: {other}")),
     }
 }
 
-impl PandaRobot {
+/// A franka-rs error inside a motion: the robot ended it ([`MotionEnd::Aborted`]: a reflex, a
+/// refused command or start) or the link failed.
+fn motion_error(e: FrankaError) -> MotionEnd {
+    match e {
+        FrankaError::Control(c) => MotionEnd::Aborted {
+            communication: c
+                .last_motion_errors
+                .get("communication_constraints_violation"),
+            why: c.message,
+        },
+        FrankaError::Command(m) => MotionEnd::Aborted {
+            why: m,
+            communication: false,
+        },
+        other => MotionEnd::Lost(franka_error("control loop", other)),
+    }
+}
+
+/// A connected robot.
+pub struct RobotBackend {
+    robot: Robot,
+    config: RobotConfig,
+    arm: Arm,
+    limits: Limits,
+}
+
+impl std::fmt::Debug for RobotBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RobotBackend")
+            .field("robot_ip", &self.config.robot_ip)
+            .field("arm", &self.arm)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RobotBackend {
     /// Connects to the robot at `config.robot_ip` (port 1337) within `config.connect_timeout`,
-    /// sets its collision behaviour and joint impedance. A refused connection, a robot that does
-    /// not answer, a wrong protocol version: an error that says which.
-    pub fn connect(config: &PandaConfig) -> Result<PandaRobot, BackendError> {
+    /// negotiating the protocol version (10, else 5), and sets its collision behaviour and
+    /// joint impedance. A refused connection, a robot that does not answer, a protocol version
+    /// that is neither: an error that says which.
+    ///
+    /// franka-rs bounds the TCP connect (1 s) but not the wait for the robot's answer to
+    /// `Connect`, so the connection is made on a thread of its own that is left behind when the
+    /// robot does not answer in time.
+    pub fn connect(config: &RobotConfig) -> Result<RobotBackend, BackendError> {
         let ip = config.robot_ip.clone();
         let rt = match config.realtime_config {
             RealtimeSetting::Enforce => RealtimeConfig::Enforce,
             RealtimeSetting::Ignore => RealtimeConfig::Ignore,
         };
+        let options = RobotOptions {
+            realtime_config: rt,
+            version: VersionPolicy::Auto,
+            log_size: 0,
+        };
+        let at = format!("robot at {}:1337", config.robot_ip);
         let (tx, rx) = mpsc::channel();
         let spawned = std::thread::Builder::new()
             .name("franka-connect".into())
             .spawn(move || {
-                let r = guarded("connecting", || Robot::new(&ip, rt, 1));
                 // The receiver may be gone (timed out): nothing to do then.
-                let _ = tx.send(r);
+                let _ = tx.send(Robot::with_options(&ip, options));
             });
         if let Err(e) = spawned {
             return Err(BackendError::Connect(format!(
                 "cannot start the connection: {e}"
             )));
         }
-        let at = format!("robot at {}:1337", config.robot_ip);
         let timeout = Duration::from_secs_f64(config.connect_timeout);
-        let mut robot = match rx.recv_timeout(timeout) {
-            Ok(Ok(Ok(robot))) => robot,
-            Ok(Ok(Err(e))) => return Err(connect_error(&at, e)),
-            Ok(Err(BackendError::Interrupted(m))) => {
-                return Err(BackendError::Interrupted(format!("{at}: {m}")))
+        let robot = match rx.recv_timeout(timeout) {
+            Ok(Ok(robot)) => robot,
+            Ok(Err(FrankaError::Network(m))) => {
+                return Err(BackendError::Connect(format!("{at}: {m}")))
             }
-            Ok(Err(panic)) => {
-                let panic = match panic {
-                    BackendError::Connection(m) => m,
-                    other => other.to_string(),
-                };
-                return Err(BackendError::Connect(format!(
-                    "{at}: cannot connect ({panic}); is robot_ip an address of this network?"
-                )));
+            Ok(Err(e)) => {
+                return Err(match franka_error(&at, e) {
+                    BackendError::Connection(m) => BackendError::Connect(m),
+                    other => other,
+                })
             }
             Err(_) => {
                 return Err(BackendError::Connect(format!(
-                    "{at} did not answer within {} s (panda.connect_timeout)",
+                    "{at} did not answer within {} s (robot.connect_timeout)",
                     config.connect_timeout
                 )))
             }
         };
         let c = config;
-        guarded("set_collision_behavior", || {
-            robot.set_collision_behavior(
+        robot
+            .set_collision_behavior(
                 c.lower_torque_thresholds,
                 c.upper_torque_thresholds,
                 c.lower_torque_thresholds,
@@ -319,90 +276,145 @@ impl PandaRobot {
                 c.lower_force_thresholds,
                 c.upper_force_thresholds,
             )
-        })?
-        .map_err(|e| franka_error("set_collision_behavior", e))?;
-        guarded("set_joint_impedance", || {
-            robot.set_joint_impedance(c.joint_impedance)
-        })?
-        .map_err(|e| franka_error("set_joint_impedance", e))?;
-        Ok(PandaRobot {
+            .map_err(|e| franka_error("set_collision_behavior", e))?;
+        robot
+            .set_joint_impedance(c.joint_impedance)
+            .map_err(|e| franka_error("set_joint_impedance", e))?;
+        let arm = arm_of(robot.fci_version());
+        Ok(RobotBackend {
             robot,
             config: config.clone(),
-            limits: Limits::panda(),
+            arm,
+            limits: Limits::for_arm(arm),
         })
     }
 
-    /// The Panda's limits (the datasheet's, as the robot checks them).
+    /// The arm the robot is (its protocol version).
+    pub fn arm(&self) -> Arm {
+        self.arm
+    }
+
+    /// The arm's limits (the datasheet's, as the robot checks them).
     pub fn limits(&self) -> &Limits {
         &self.limits
     }
 
-    /// The next state (blocks until the robot sends one, at most 1 s).
-    pub fn read(&mut self, map: &mut StateMap) -> Result<BackendState, BackendError> {
+    /// The next state outside a motion (blocks until the robot sends one, at most 1 s).
+    pub fn read(&self, map: &mut StateMap) -> Result<BackendState, BackendError> {
         Ok(map.map(&self.read_raw()?))
     }
 
-    /// libfranka's `read_once`, its panics and errors as [`BackendError`].
-    fn read_raw(&mut self) -> Result<RobotState, BackendError> {
-        guarded("read_once", || self.robot.read_once())?
+    fn read_raw(&self) -> Result<RobotState, BackendError> {
+        self.robot
+            .read_once()
             .map_err(|e| franka_error("reading the robot state", e))
     }
 
-    /// libfranka's `automatic_error_recovery` when the robot is in a reflex (a motion
-    /// libfranka aborted without one needs none), then the state after it.
-    pub fn recover(&mut self, map: &mut StateMap) -> Result<BackendState, BackendError> {
-        if self.read_raw()?.robot_mode as u8 == MODE_REFLEX {
-            guarded("automatic_error_recovery", || {
-                self.robot.automatic_error_recovery()
-            })?
-            .map_err(|e| BackendError::Recovery(format!("{e}")))?;
+    /// The robot's `automatic_error_recovery` when it is in a reflex (a motion the robot
+    /// aborted without one needs none), then the state after it.
+    pub fn recover(&self, map: &mut StateMap) -> Result<BackendState, BackendError> {
+        if self.read_raw()?.robot_mode == RobotMode::Reflex {
+            self.robot.automatic_error_recovery().map_err(|e| match e {
+                FrankaError::Network(m) => {
+                    BackendError::Connection(format!("automatic_error_recovery: {m}"))
+                }
+                other => BackendError::Recovery(other.to_string()),
+            })?;
         }
         map.clear_abort();
         self.read(map)
     }
 
-    /// One joint-velocity motion with the joint impedance controller: `callback` gets every
-    /// state (and the map, to map it when it counts as a tick) and returns the next command,
-    /// until it returns [`Reply::Finish`] or the robot aborts the motion.
-    pub fn control(
-        &mut self,
-        map: &mut StateMap,
-        mut callback: impl FnMut(&mut StateMap, &RobotState) -> Reply,
-    ) -> MotionEnd {
-        let cutoff = if self.config.cutoff_frequency >= 1000.0 {
-            MAX_CUTOFF_FREQUENCY
-        } else {
-            self.config.cutoff_frequency
-        };
-        let limit_rate = self.config.libfranka_limit_rate;
-        let robot = &mut self.robot;
-        let r = guarded("control_joint_velocities", || {
-            robot.control_joint_velocities(
-                |rs: &RobotState, _dt: &Duration| match callback(map, rs) {
-                    Reply::Velocity(v) => JointVelocities::new(v.into()),
-                    Reply::Finish(v) => {
-                        let mut out = JointVelocities::new(v.into());
-                        out.set_motion_finished(true);
-                        out
-                    }
-                },
-                franka::ControllerMode::JointImpedance,
-                limit_rate,
-                cutoff,
-            )
-        });
-        use franka::exception::FrankaException as F;
-        match r {
-            Ok(Ok(())) => MotionEnd::Finished,
-            Ok(Err(F::ControlException { error, .. })) => MotionEnd::Aborted(error),
-            // The robot refused to start the motion (e.g. it is in a reflex).
-            Ok(Err(F::CommandException { message })) => MotionEnd::Aborted(message),
-            Ok(Err(F::RealTimeException { message })) => MotionEnd::Lost(BackendError::Realtime(
-                format!("{message} (set [bridge.panda] realtime_config = \"ignore\" to run without realtime priority)"),
-            )),
-            Ok(Err(e)) => MotionEnd::Lost(franka_error("control loop", e)),
-            Err(e) => MotionEnd::Lost(e),
+    /// Starts a joint-velocity motion with the robot's joint impedance controller.
+    pub fn start_motion(&self) -> Result<Motion<'_>, MotionEnd> {
+        let ctl = self
+            .robot
+            .start_joint_velocity_control(MoveControllerMode::JointImpedance)
+            .map_err(motion_error)?;
+        Ok(Motion {
+            ctl,
+            robot: &self.robot,
+            limits: &self.limits,
+            limit_rate: self.config.libfranka_limit_rate,
+            cutoff: self.config.cutoff_frequency,
+            last: None,
+        })
+    }
+}
+
+/// One joint-velocity motion, driven by the bridge: [`Motion::read`] the robot's state,
+/// [`Motion::write`] the command for its next cycle, until [`Motion::finish`] or the robot
+/// aborts it. Dropped unfinished, it asks the robot to stop the motion.
+pub struct Motion<'a> {
+    ctl: ActiveMotionGenerator<'a, JointVelocities>,
+    robot: &'a Robot,
+    limits: &'a Limits,
+    /// franka-rs's port of libfranka's rate limiter, after the bridge's own.
+    limit_rate: bool,
+    /// The low-pass filter's cut-off (Hz); ≥ 1000: off.
+    cutoff: f64,
+    /// The command last sent (the filter's memory).
+    last: Option<[f64; 7]>,
+}
+
+impl std::fmt::Debug for Motion<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Motion")
+            .field("limit_rate", &self.limit_rate)
+            .field("cutoff", &self.cutoff)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Motion<'_> {
+    /// The robot's next state (blocks until it comes, at most 1 s).
+    pub fn read(&mut self) -> Result<RobotState, MotionEnd> {
+        self.ctl.read_once().map(|(rs, _)| rs).map_err(motion_error)
+    }
+
+    /// The command `v` for the cycle after `rs`, through libfranka's filter and rate limiter
+    /// when configured (as libfranka's own control loop applies them: from the robot's `dq_d`,
+    /// `ddq_d`, within the arm's velocity limits at `rs.q`).
+    fn shape(&mut self, v: &JointVec, rs: &RobotState) -> Result<[f64; 7], MotionEnd> {
+        let mut out: [f64; 7] = (*v).into();
+        if self.cutoff < 1000.0 {
+            for (i, x) in out.iter_mut().enumerate() {
+                let last = self.last.map_or(rs.dq_d[i], |l| l[i]);
+                *x = franka::low_pass_filter(1e-3, *x, last, self.cutoff)
+                    .map_err(|e| MotionEnd::Lost(franka_error("low-pass filter", e)))?;
+            }
         }
+        if self.limit_rate {
+            let upper = self.robot.upper_joint_velocity_limits(&rs.q);
+            let lower = self.robot.lower_joint_velocity_limits(&rs.q);
+            out = franka::limit_rate_joint_velocities(
+                &upper,
+                &lower,
+                &self.limits.ddq_max,
+                &self.limits.jerk_max,
+                &out,
+                &rs.dq_d,
+                &rs.ddq_d,
+            )
+            .map_err(|e| MotionEnd::Lost(franka_error("rate limiter", e)))?;
+        }
+        self.last = Some(out);
+        Ok(out)
+    }
+
+    /// Sends the velocities `v` (rad/s) for the cycle after `rs`.
+    pub fn write(&mut self, v: &JointVec, rs: &RobotState) -> Result<(), MotionEnd> {
+        let out = self.shape(v, rs)?;
+        self.ctl
+            .write_once(&JointVelocities::new(out), None)
+            .map_err(motion_error)
+    }
+
+    /// Ends the motion with the velocities `v` (zero: the arm at rest).
+    pub fn finish(mut self, v: &JointVec) -> Result<(), MotionEnd> {
+        let mut out = JointVelocities::new((*v).into());
+        out.motion_finished = true;
+        self.ctl.write_once(&out, None).map_err(motion_error)
     }
 }
 
@@ -412,7 +424,7 @@ mod tests {
 
     fn state(ms: u64, q: [f64; 7], tau_ext: [f64; 7]) -> RobotState {
         RobotState {
-            time: Duration::from_millis(ms),
+            time: franka::Duration::from_millis(ms),
             q,
             tau_ext_hat_filtered: tau_ext,
             ..RobotState::default()
@@ -420,30 +432,43 @@ mod tests {
     }
 
     #[test]
-    fn an_interrupted_wait_that_libfranka_unwraps_is_an_interruption_and_other_panics_are_not() {
-        // What libfranka-rs's `poll(..).unwrap()` does with EINTR after SIGSTOP, SIGCONT.
-        let poll = |errno| {
-            move || {
-                let r: std::io::Result<()> =
-                    std::hint::black_box(Err(std::io::Error::from_raw_os_error(errno)));
-                r.unwrap()
-            }
-        };
-        let eintr = poll(4);
-        match guarded("control_joint_velocities", eintr) {
-            Err(BackendError::Interrupted(m)) => {
-                assert!(m.contains("control_joint_velocities"), "{m}")
-            }
-            other => panic!("{other:?}"),
+    fn the_protocol_version_is_the_arm() {
+        assert_eq!(arm_of(FciVersion::V5), Arm::Panda);
+        assert_eq!(arm_of(FciVersion::V10), Arm::Fr3);
+        for v in [FciVersion::V5, FciVersion::V10] {
+            assert_eq!(
+                Arm::from_fci_version(match v {
+                    FciVersion::V5 => 5,
+                    FciVersion::V10 => 10,
+                }),
+                Some(arm_of(v))
+            );
         }
-        let refused = poll(111);
+    }
+
+    #[test]
+    fn errors_map_to_the_link_or_to_the_motion() {
+        let e = franka_error(
+            "robot at x:1337",
+            FrankaError::IncompatibleVersion {
+                server_version: 4,
+                library_version: 5,
+            },
+        );
+        assert!(
+            matches!(&e, BackendError::Connect(m) if m.contains("speaks FCI protocol version 4")),
+            "{e}"
+        );
         assert!(matches!(
-            guarded("read_once", refused),
-            Err(BackendError::Connection(_))
+            motion_error(FrankaError::Control(franka::ControlException::new(
+                "motion aborted by reflex! [\"joint_velocity_violation\"]"
+            ))),
+            MotionEnd::Aborted { why, communication: false } if why.contains("joint_velocity_violation")
         ));
-        // The thread is left as it was: a panic outside `guarded` is not taken for libfranka's.
-        assert!(!GUARDED.with(Cell::get));
-        assert_eq!(guarded("nothing", || 7).expect("no panic"), 7);
+        assert!(matches!(
+            motion_error(FrankaError::Network("libfranka: UDP receive: Timeout".into())),
+            MotionEnd::Lost(BackendError::Connection(m)) if m.contains("Timeout")
+        ));
     }
 
     #[test]
@@ -460,7 +485,7 @@ mod tests {
             s.gravity, g,
             "gravity from the project's model at the measured q"
         );
-        // libfranka's default robot_mode (Other) is not a motion.
+        // franka-rs's default robot_mode (Other) is not a motion.
         assert_eq!(s.mode, BackendMode::Idle);
         assert!(s.error.is_none());
         // Realtime: the robot's time; a state the bridge did not see is a gap.
@@ -480,7 +505,7 @@ mod tests {
         for (i, ms) in [7u64, 9, 30, 31].into_iter().enumerate() {
             assert_eq!(ls.map(&state(ms, q, tau)).tick, i as u64);
         }
-        // A motion libfranka aborted is a reflex with its text until the recovery.
+        // A motion the robot aborted is a reflex with its text until the recovery.
         ls.abort("motion aborted by reflex! [\"joint_velocity_violation\"]");
         let s = ls.map(&state(32, q, tau));
         assert_eq!(s.mode, BackendMode::Reflex);
@@ -491,5 +516,11 @@ mod tests {
             .contains("joint_velocity_violation"));
         ls.clear_abort();
         assert_eq!(ls.map(&state(33, q, tau)).mode, BackendMode::Idle);
+        // A reflex the robot reports names its errors.
+        let mut rs = state(34, q, tau);
+        rs.robot_mode = RobotMode::Reflex;
+        let s = ls.map(&rs);
+        assert_eq!(s.mode, BackendMode::Reflex);
+        assert!(s.error.expect("text").as_str().starts_with("reflex: ["));
     }
 }
