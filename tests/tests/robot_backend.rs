@@ -40,12 +40,17 @@ impl Drop for Killed {
     }
 }
 
-/// Starts `unstuck-fci` on `address` and waits until it listens.
+/// Starts `unstuck-fci` (a Panda) on `address` and waits until it listens.
 fn emulator(dir: &Path, address: &str, clock: &str) -> Killed {
+    emulator_of(dir, address, clock, "panda")
+}
+
+/// Starts `unstuck-fci --arm arm` on `address` and waits until it listens.
+fn emulator_of(dir: &Path, address: &str, clock: &str, arm: &str) -> Killed {
     let log = dir.join(format!("fci-{address}.log"));
     let f = std::fs::File::create(&log).expect("log");
     let mut child = unstuck_e2e::bin("unstuck-fci")
-        .args(["--address", address, "--clock", clock])
+        .args(["--address", address, "--clock", clock, "--arm", arm])
         .stdout(Stdio::null())
         .stderr(f)
         .spawn()
@@ -804,4 +809,77 @@ fn the_probe_tells_the_emulators_arm_and_leaves_it_as_it_was() {
         "{err}"
     );
     stop(&mut fci);
+}
+
+/// An FR3 (`unstuck-fci --arm fr3`, FCI version 10): the probe says so; a bridge for a Panda
+/// stack refuses it in one line (exit 1, nothing moved); a bridge for an FR3 stack connects at
+/// version 10, moves joint 1 and, on SIGTERM, stops the arm to rest and ends the motion.
+#[test]
+fn an_fr3_is_told_refused_by_a_panda_stack_and_driven_by_an_fr3_one() {
+    let _turn = turn();
+    let (dir, ns) = place("fr3");
+    let address = "127.0.3.14";
+    let mut fci = emulator_of(&dir, address, "realtime", "fr3");
+    assert_eq!(
+        unstuck_bridge::probe_arm(address, Duration::from_secs(5)),
+        Ok(unstuck_model::Arm::Fr3)
+    );
+    let (code, err) = bridge_once(
+        &dir,
+        &ns,
+        "panda-stack",
+        &robot_body("realtime", address, "", ""),
+    );
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.trim().lines().last().unwrap_or_default().contains(
+            "the robot at 127.0.3.14 is an FR3 (FCI protocol 10), but [stack] arm = \"panda\": set [stack] arm = \"fr3\""
+        ),
+        "{err}"
+    );
+    let config = bridge_config(
+        &dir,
+        &ns,
+        "fr3-stack",
+        &format!("arm = \"fr3\"\n{}", robot_body("realtime", address, "", "")),
+    );
+    let fake = Fake::new(&ns);
+    let mut bridge = spawn_bridge(&config);
+    let mut seen = Seen::default();
+    let code = fake.drive(
+        &mut bridge,
+        &mut seen,
+        |s| {
+            let v = (s.dq_d[0] + 0.002).min(0.2);
+            Some(velocity(s.tick, [v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        },
+        |seen| seen.states.last().is_some_and(|s| s.dq[0] > 0.15),
+    );
+    assert_eq!(code, None, "{}", stderr(&mut bridge));
+    let status = unstuck_testkit::terminate(&mut bridge);
+    let err = stderr(&mut bridge);
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("robot backend (fr3 at 127.0.3.14, franka-rs 0.4, FCI protocol 10)"),
+        "{err}"
+    );
+    // The gravity the bridge publishes is the FR3's, at the measured q.
+    let fr3 = unstuck_model::ArmModel::fr3().expect("model");
+    let s = seen.states.last().expect("states");
+    let g = fr3.gravity(&unstuck_model::JointVec::from(s.q));
+    for i in 0..NJ {
+        assert!(
+            (s.gravity[i] - g[i]).abs() < 1e-12,
+            "joint {}: {s:?}",
+            i + 1
+        );
+    }
+    stop(&mut fci);
+    let log = std::fs::read_to_string(dir.join(format!("fci-{address}.log"))).expect("log");
+    assert!(log.contains("library version 10"), "{log}");
+    assert!(log.contains("motion finished"), "{log}");
+    assert!(
+        !log.contains("communication_constraints_violation"),
+        "{log}"
+    );
 }
