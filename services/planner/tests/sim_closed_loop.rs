@@ -6,7 +6,7 @@
 mod common;
 
 use common::Follower;
-use unstuck_model::{ArmModel, JointVec, NJ};
+use unstuck_model::{Arm, ArmModel, JointVec, NJ};
 use unstuck_planner::{InitialStateMode, Mpc, Planner, PlannerConfig};
 use unstuck_sim::{Command, RobotMode, Sim, SimConfig};
 
@@ -15,7 +15,12 @@ const Q0: [f64; NJ] = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
 
 /// Runs one goal; returns (joint error at T_F (rad, max over joints), end-effector error (m)).
 fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64) {
-    let panda = ArmModel::panda().expect("urdf");
+    run_arm(Arm::Panda, mode, q_f, t_f, seed)
+}
+
+/// [`run`] on `arm`'s model, limits and simulator.
+fn run_arm(arm: Arm, mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64) {
+    let panda = ArmModel::new(arm).expect("urdf");
     let cfg = PlannerConfig {
         initial_state: mode,
         ..Default::default()
@@ -61,13 +66,17 @@ fn run(mode: InitialStateMode, q_f: [f64; NJ], t_f: f64, seed: u64) -> (f64, f64
 
 #[test]
 fn closed_loop_reaches_the_goal_in_the_simulator() {
-    for (goal, tf, seed) in [
-        ([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6], 5.0, 1),
-        ([-0.6, 0.2, 0.4, -1.6, -0.5, 2.2, -0.8], 4.0, 2),
+    for (arm, goal, tf, seed) in [
+        (Arm::Panda, [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6], 5.0, 1),
+        (Arm::Panda, [-0.6, 0.2, 0.4, -1.6, -0.5, 2.2, -0.8], 4.0, 2),
+        (Arm::Fr3, [0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6], 5.0, 1),
+        // Joint 1 to 0.1 rad of its end, where its velocity bound is 0.85 rad/s (the whole
+        // motion's box): 2.64 rad in 6 s.
+        (Arm::Fr3, [2.64, 0.2, 0.4, -1.6, -0.5, 2.2, -0.8], 6.0, 2),
     ] {
-        let (joint, ee) = run(InitialStateMode::Closed, goal, tf, seed);
+        let (joint, ee) = run_arm(arm, InitialStateMode::Closed, goal, tf, seed);
         eprintln!(
-            "closed loop, goal {goal:?}: {:.3} mm, {joint:.2e} rad",
+            "closed loop, {arm}, goal {goal:?}: {:.3} mm, {joint:.2e} rad",
             ee * 1e3
         );
         // The arm is still moving into q_F through the impedance loop at T_F: a few tenths of
