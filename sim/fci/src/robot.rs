@@ -783,7 +783,8 @@ impl Robot {
         m.started = true;
         let q_d = self.sim.state().q_d;
         let generator = m.generator;
-        let sim_cmd = match m.controller {
+        let controller = m.controller;
+        let sim_cmd = match controller {
             Controller::External => {
                 // The motion generator's part is only checked (none runs with kNone).
                 let mg_finite = generator == Generator::None
@@ -880,7 +881,7 @@ impl Robot {
         }
         tracing::info!("motion finished");
         self.end_motion(id, Status::Success, Phase::Idle);
-        if generator == Generator::None {
+        if controller == Controller::External {
             // A torque motion can end with the arm moving: the robot's controller takes over
             // and holds it, stepped through until it is at rest.
             self.settled = false;
