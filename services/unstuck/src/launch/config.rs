@@ -359,6 +359,14 @@ impl RunConfig {
             // The emulated robot is the simulator the sim backend would run: the same
             // `[bridge.sim]` (the user's, with the scenario's values on top) as `[fci.sim]`.
             let fci = c.fci.get_or_insert_with(FciConfig::default);
+            if user.sets(&["fci", "arm"]) && fci.arm != *arm {
+                anyhow::bail!(
+                    "--config: [fci] arm = \"{}\", but the run's arm is {arm} (--arm, else \
+                     [stack] arm); give --arm {} or leave [fci] arm out",
+                    fci.arm,
+                    fci.arm
+                );
+            }
             fci.sim = b.sim.clone();
             fci.arm = *arm;
             fci.address = robot.ip.clone();
@@ -597,7 +605,11 @@ mod tests {
         };
         let mut c = RunConfig::build(&user, &s, &Limits::panda(), &setup).expect("config");
         assert_eq!(c.stack.arm, Arm::Fr3, "the run's arm, for every process");
-        assert_eq!(c.fci.as_ref().map(|f| f.arm), Some(Arm::Fr3), "and the emulator");
+        assert_eq!(
+            c.fci.as_ref().map(|f| f.arm),
+            Some(Arm::Fr3),
+            "and the emulator"
+        );
         c.record(Some(Path::new("/r/recording.rrd")), None);
         let text = c.to_toml().expect("renders");
         assert_eq!(read_back::<StackSection>(&text, "stack"), c.stack);
@@ -661,6 +673,17 @@ mod tests {
         assert!(c.bridge.robot.lockstep_robot);
         assert!(!c.bridge.robot.gap_tolerant);
         assert_eq!(c.planner.ddq_scale, 1.0);
+
+        // The emulator is the run's arm; a config's [fci] arm naming another is refused.
+        let user = UserConfig::parse("[fci]\narm = \"fr3\"\n", None).expect("user config");
+        let e = RunConfig::build(&user, &s, &Limits::panda(), &setup(Clock::Lockstep, &emu))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "--config: [fci] arm = \"fr3\", but the run's arm is panda (--arm, else [stack] arm); \
+             give --arm fr3 or leave [fci] arm out"
+        );
 
         // Realtime on a robot: plan and command within jerk_max · 1 ms, unless the user says.
         let real = Robot::resolve(Backend::Robot, Some("172.16.0.2"), None).expect("robot");
