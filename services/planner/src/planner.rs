@@ -551,6 +551,17 @@ impl Planner {
         let mut jerk = [[0.0; KNOTS]; NJ];
         for _ in 0..if dependent { MAX_RANGE_PASSES } else { 1 } {
             self.dq_box = std::array::from_fn(|i| self.limits.dq_over(i, range[i].0, range[i].1));
+            // A joint already faster than its box (measured from a robot that rode the bound
+            // while it narrowed) has no plan inside it: said as for the constant box.
+            if let Some(i) = (0..NJ).find(|&i| x0.dq[i].abs() > self.dq_box[i]) {
+                return Err(PlanError::InitialState(LimitViolation {
+                    joint: i + 1,
+                    kind: LimitKind::Velocity,
+                    value: x0.dq[i],
+                    lower: -self.dq_box[i],
+                    upper: self.dq_box[i],
+                }));
+            }
             iterations = self.solve_joints(x0, q_f, h, remaining, &mut jerk)?;
             if !dependent {
                 break;

@@ -82,3 +82,28 @@ fn panda_plans_are_the_constant_box_ones() {
         .expect("feasible");
     assert!(worst_over_bounds(&plan, &panda, 0.0).0 <= 0.0);
 }
+
+#[test]
+fn a_joint_already_faster_than_its_bound_is_named() {
+    let fr3 = Limits::for_arm(Arm::Fr3);
+    let mut planner = Planner::new(&fr3, PlannerConfig::default()).expect("planner");
+    // Joint 1 at 2.6 rising at 1.0 rad/s towards 2.7, where 0.475 rad/s is the most allowed.
+    let x0 = JointState {
+        q: [2.6, 0.0, 0.0, -1.6, 0.0, 1.8, 0.0],
+        dq: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ddq: [0.0; NJ],
+    };
+    let mut qf = x0.q;
+    qf[0] = 2.7;
+    let mut plan = Plan::hold(x0.q, 0.0);
+    match planner.plan(&x0, &qf, 0.0, 3.0, &mut plan) {
+        Err(PlanError::InitialState(v)) => {
+            assert_eq!((v.joint, v.kind), (1, LimitKind::Velocity));
+            assert!(
+                (v.upper - fr3.dq_bounds_joint(0, 2.7).1).abs() < 1e-12,
+                "{v:?}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+}
