@@ -28,10 +28,22 @@ fn torques(
     robot: &mut Robot,
     duration: f64,
     limit_rate: bool,
-    mut tau: impl FnMut(f64) -> [f64; 7],
+    tau: impl FnMut(f64) -> [f64; 7],
 ) -> Result<Vec<RobotState>, FrankaException> {
-    let mut t = 0.0;
     let mut states = Vec::new();
+    torques_into(robot, duration, limit_rate, tau, &mut states)?;
+    Ok(states)
+}
+
+/// [`torques`], the states kept in `states` also when the motion fails.
+fn torques_into(
+    robot: &mut Robot,
+    duration: f64,
+    limit_rate: bool,
+    mut tau: impl FnMut(f64) -> [f64; 7],
+    states: &mut Vec<RobotState>,
+) -> Result<(), FrankaException> {
+    let mut t = 0.0;
     robot.control_torques(
         |s: &RobotState, dt: &Duration| {
             t += dt.as_secs_f64();
@@ -45,8 +57,7 @@ fn torques(
         },
         Some(limit_rate),
         Some(franka::MAX_CUTOFF_FREQUENCY),
-    )?;
-    Ok(states)
+    )
 }
 
 /// Per joint drift (rad) and the end effector's displacement (mm) from the first to the last
@@ -102,9 +113,16 @@ fn panda_zero_torque_floats_with_the_load_declared_and_falls_by_the_model_error_
     // decreasing) until the robot's position-limit reflex stops it, or for the whole 2 s.
     robot.set_load(0.0, [0.0; 3], [0.0; 9]).unwrap();
     let mut seen = Vec::new();
-    let result = torques(&mut robot, 2.0, true, |_| [0.0; 7]);
+    let mut fall = Vec::new();
+    let result = torques_into(&mut robot, 2.0, true, |_| [0.0; 7], &mut fall);
     let end = robot.read_once().unwrap();
     seen.push(end.q[3] - b.q[3]);
+    let at = |k: usize| fall.get(k).map(|s| s.dq[3]).unwrap_or(f64::NAN);
+    eprintln!(
+        "panda, load undeclared: {} ms of motion, dq4 {:.3} rad/s at 1.3 s",
+        fall.len(),
+        at(1300)
+    );
     match result {
         Ok(_) => {}
         Err(e) => {
