@@ -31,6 +31,13 @@ fn bad_input_exits_2_with_one_line() {
     bad(&["--q0=0,-0.79,0,0.5,0,1.57,0"], "joint 4");
     bad(&["--address", "10.1.2.3"], "--address");
     bad(&["--bogus"], "--bogus");
+    bad(&["--arm", "ur5"], "--arm");
+    // q6 = 0.3 is inside the Panda's range, below the FR3's 0.5445.
+    bad(&["--arm", "fr3", "--q0", "0,-0.79,0,-2.36,0,0.3,0"], "joint 6");
+    let (code, out, _) = run(&["--q0", "0,-0.79,0,-2.36,0,0.3,0", "--check-config"]);
+    assert_eq!((code, out.trim()), (0, "config ok"));
+    let (code, out, _) = run(&["--arm", "fr3", "--check-config"]);
+    assert_eq!((code, out.trim()), (0, "config ok"));
     let dir = std::env::temp_dir().join(format!("unstuck-fci-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let f = dir.join("bad.toml");
