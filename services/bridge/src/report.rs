@@ -122,7 +122,11 @@ impl RunStats {
             if speed > r.max_abs_dq[i] || speed.is_nan() {
                 r.max_abs_dq[i] = speed;
             }
-            violated |= !(s.q[i] >= l.q_min[i] && s.q[i] <= l.q_max[i] && speed <= l.dq_max[i]);
+            // The measured velocity within the bounds at the measured position (an FR3's
+            // narrow near its ends; a Panda's are ±q̇_max).
+            let (lo, hi) = l.dq_bounds_joint(i, s.q[i]);
+            violated |=
+                !(s.q[i] >= l.q_min[i] && s.q[i] <= l.q_max[i] && s.dq[i] >= lo && s.dq[i] <= hi);
         }
         if violated {
             r.limit_violations += 1;
