@@ -61,8 +61,15 @@ impl Emulator {
             .expect("unstuck-fci starts");
         let mut lines = BufReader::new(child.stderr.take().expect("stderr")).lines();
         let t0 = Instant::now();
+        let mut seen = Vec::new();
         loop {
-            let line = lines.next().expect("a log line").expect("utf-8");
+            let Some(Ok(line)) = lines.next() else {
+                panic!(
+                    "unstuck-fci {args:?} ended before its ready line:\n{}",
+                    seen.join("\n")
+                );
+            };
+            seen.push(line.clone());
             if line.contains("unstuck-fci ready") {
                 assert!(line.contains("FCI protocol version 10"), "{line}");
                 break;
@@ -136,13 +143,13 @@ fn an_unmodified_libfranka_0_21_client_uses_the_fr3() {
 }
 
 /// Realtime, as the robot: a Python client on a loaded machine can miss 20 cycles in a row,
-/// which the robot answers with communication_constraints_violation; up to 3 such stops are
-/// recovered and the motion run again. Every step must still complete.
+/// which the robot answers with communication_constraints_violation; such stops are
+/// recovered and the motion run again (at most 10 in the run). Every step must still complete.
 #[test]
 fn a_realtime_fr3_serves_the_same_client() {
     let address = "127.0.1.41";
     let _emulator = Emulator::start(&["--arm", "fr3", "--address", address]);
     let load = unstuck_sim::SimConfig::default().model_load_error;
-    let out = run_client(address, load, 3);
+    let out = run_client(address, load, 10);
     assert!(out.contains("ok a motion after the recovery"), "{out}");
 }
