@@ -1335,6 +1335,45 @@ mod tests {
     }
 
     #[test]
+    fn declared_load_compensation_is_the_gradient_of_its_potential_energy() {
+        // −J_Cᵀ m g is ∂V/∂q of V(q) = −m gᵀ p_C(q): central differences of the load's height.
+        for arm in [Arm::Panda, Arm::Fr3] {
+            let mut r = Robot::new(arm, unstuck_sim::SimConfig::default(), true, 10.0).unwrap();
+            let c = [0.02, -0.03, 0.08];
+            r.handle(
+                1,
+                &Request::SetLoad {
+                    m_load: 1.5,
+                    f_x_cload: c,
+                    i_load: [0.0; 9],
+                },
+            );
+            let q = JointVec::from([0.3, -0.6, 0.2, -2.1, 0.4, 1.9, -0.5]);
+            let model = r.sim.panda();
+            let potential = |q: &JointVec| {
+                let p = model.link_poses(q)[NJ] * nalgebra::Point3::new(c[0], c[1], c[2]);
+                -1.5 * model.gravity_vector().dot(&p.coords)
+            };
+            let comp = r.load_compensation(&q);
+            let h = 1e-6;
+            for i in 0..NJ {
+                let mut qp = q;
+                let mut qm = q;
+                qp[i] += h;
+                qm[i] -= h;
+                let fd = (potential(&qp) - potential(&qm)) / (2.0 * h);
+                assert!(
+                    (comp[i] - fd).abs() < 1e-6,
+                    "{arm} joint {}: {} vs {fd}",
+                    i + 1,
+                    comp[i]
+                );
+            }
+            assert!(comp.amax() > 0.1, "{comp}");
+        }
+    }
+
+    #[test]
     fn idle_state_reports_q0_and_modes() {
         let mut r = robot();
         let s = r.state_msg();
