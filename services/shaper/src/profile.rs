@@ -386,6 +386,61 @@ mod tests {
             .collect()
     }
 
+    /// On an FR3 the budget is the velocity bound at the measured q: with joint 1 near the end
+    /// of its range, s settles at what the bound there leaves, below what the constant q̇_max
+    /// (the Panda's, at the same q) allows.
+    #[test]
+    fn the_budget_keeps_an_fr3_joint_within_its_bound_at_q() {
+        // A minimum speed no budget meets: s runs at its cap.
+        let set = SustainedSettings {
+            alpha: 5.0,
+            min_speed: 3.0,
+            ..settings()
+        };
+        let u = unit();
+        let q = JointVec::from([2.6, -0.4, 0.0, -1.6, 0.0, 1.8, 0.0]);
+        let settle = |limits: &Limits| {
+            let mut p = Sustained::default();
+            let mut measured = [0.0; NJ];
+            let mut s = 0.0;
+            for k in 0..3000 {
+                let inp = TickInput {
+                    unit: &u,
+                    q: &q,
+                    dq: &ZERO,
+                    measured: &measured,
+                    ddq: &ZERO,
+                    jerk: &ZERO,
+                    remaining: (100_000 - k) as f64 * TICK,
+                };
+                s = p.step(&set, limits, &inp);
+                measured = (u * s).into();
+            }
+            s.abs()
+        };
+        // By hand: joint 1 may rise at −0.30 + √(12 (2.7501 − 2.6)) = 1.0420 rad/s; the other
+        // joints' bounds are their constant q̇_max here.
+        let cap = |v: [f64; NJ]| {
+            (0..NJ)
+                .map(|i| v[i] / u[i].abs())
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut fr3_v = fr3_constant();
+        fr3_v[0] = -0.30 + (12.0_f64 * (2.7501 - 2.6)).sqrt();
+        let fr3 = settle(&Limits::for_arm(unstuck_model::Arm::Fr3));
+        assert!((fr3 - cap(fr3_v)).abs() < 1e-6, "{fr3} vs {}", cap(fr3_v));
+        let panda = settle(&Limits::panda());
+        assert!(
+            (panda - cap(Limits::panda().dq_max)).abs() < 1e-6,
+            "{panda}"
+        );
+        assert!(fr3 < panda);
+    }
+
+    fn fr3_constant() -> [f64; NJ] {
+        Limits::for_arm(unstuck_model::Arm::Fr3).dq_max
+    }
+
     #[test]
     fn interval_elimination_finds_the_smallest_speed_that_moves_every_joint() {
         let set = settings();
