@@ -580,3 +580,48 @@ fn a_panda_refuses_version_10() {
         }
     );
 }
+
+#[test]
+fn the_fr3_refuses_a_velocity_beyond_its_position_dependent_limit() {
+    // Joint 4 near its lower end (−3.0421): towards it the FR3 allows only
+    // −0.30 + √(8 (q₄ + 3.0481)) rad/s, about 0.79 rad/s at q₄ = −2.9 and less further on.
+    let _server = common::start_with(17, Clock::Lockstep, |c| {
+        c.arm = unstuck_model::Arm::Fr3;
+        c.sim.q0 = [0.0, -0.79, 0.0, -2.9, 0.0, 1.57, 0.0];
+    });
+    let mut c = RawClient::connect_as(17, Protocol::V10);
+    let id = c.send(&RawClient::move_request(JOINT_IMPEDANCE, JOINT_VELOCITY));
+    assert_eq!(c.reply().status_in(c.p), Some(Status::MotionStarted));
+    c.state_until(|s| s.motion_generator_mode == MotionGeneratorMode::JointVelocity as u8);
+    // Speed up at 4 rad/s² towards the end, up to 1 rad/s (under the constant 2.62 rad/s).
+    let mut refused_at = None;
+    for k in 1..=1000 {
+        let v = -(f64::from(k) * 0.004).min(1.0);
+        c.command(RobotCommandMsg {
+            dq_c: [0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0],
+            ..RobotCommandMsg::default()
+        });
+        let s = c.state();
+        if s.robot_mode == RobotMode::Reflex as u8 {
+            refused_at = Some((v, s));
+            break;
+        }
+    }
+    let (v, s) = refused_at.expect("the robot refuses before the end");
+    assert!(v > -1.0, "refused below the constant limit: {v}");
+    let bound = -0.30 + (8.0 * (s.q[3] + 3.0481)).sqrt();
+    assert!(
+        -v > bound * 0.95,
+        "at q4 = {} the bound is {bound}, v = {v}",
+        s.q[3]
+    );
+    assert_eq!(
+        s.error_names(),
+        ["joint_motion_generator_velocity_limits_violation"]
+    );
+    let r = c.reply();
+    assert_eq!(
+        (r.command_id, r.status_in(c.p)),
+        (id, Some(Status::ReflexAborted))
+    );
+}
