@@ -13,7 +13,7 @@
 //! through the same window ([`TorqueFilter`]). So the estimate for tick k − m exists when state
 //! k has arrived, and [`FrictionMsg::tick`] is the tick the estimate is *for*.
 
-use unstuck_model::{JointVec, Panda};
+use unstuck_model::{ArmModel, JointVec};
 use unstuck_msgs::{FrictionMsg, StateMsg, NJ, TICK};
 
 use crate::config::TorqueFilter;
@@ -36,7 +36,7 @@ pub struct Estimate {
 /// allocate.
 #[derive(Debug, Clone)]
 pub struct FrictionEstimator {
-    panda: Panda,
+    panda: ArmModel,
     sg: SavitzkyGolay,
     torque_filter: TorqueFilter,
     q: [[f64; NJ]; RING],
@@ -51,7 +51,11 @@ pub struct FrictionEstimator {
 
 impl FrictionEstimator {
     /// An estimator with half-width `window` (ticks).
-    pub fn new(panda: Panda, window: usize, torque_filter: TorqueFilter) -> Result<Self, String> {
+    pub fn new(
+        panda: ArmModel,
+        window: usize,
+        torque_filter: TorqueFilter,
+    ) -> Result<Self, String> {
         let sg = SavitzkyGolay::new(window).map_err(|e| format!("window: {e}"))?;
         Ok(FrictionEstimator {
             panda,
@@ -162,7 +166,7 @@ mod tests {
 
     /// A state on a known trajectory whose torques follow the model exactly plus a friction f:
     /// τ_d + g + τ_ext = M q̈ + C q̇ + g + f.
-    fn state_on(panda: &Panda, tick: u64, friction: &JointVec) -> StateMsg {
+    fn state_on(panda: &ArmModel, tick: u64, friction: &JointVec) -> StateMsg {
         let t = tick as f64 * TICK;
         let mut q = JointVec::from([0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0]);
         let mut dq = JointVec::zeros();
@@ -188,7 +192,7 @@ mod tests {
 
     #[test]
     fn recovers_the_friction_of_an_exact_trajectory() {
-        let panda = Panda::from_embedded().expect("model");
+        let panda = ArmModel::panda().expect("model");
         let f = JointVec::from([0.3, -0.2, 0.1, 0.5, -0.4, 0.05, 0.2]);
         for filter in [TorqueFilter::Raw, TorqueFilter::Savgol] {
             let mut est = FrictionEstimator::new(panda.clone(), 10, filter).expect("estimator");
@@ -217,7 +221,7 @@ mod tests {
 
     #[test]
     fn a_gap_restarts_the_window() {
-        let panda = Panda::from_embedded().expect("model");
+        let panda = ArmModel::panda().expect("model");
         let f = JointVec::zeros();
         let mut est = FrictionEstimator::new(panda.clone(), 3, TorqueFilter::Raw).expect("est");
         for k in 0..7 {
