@@ -53,12 +53,16 @@ def motion(robot, run):
 
 
 def velocity_bump(robot, joint, height, duration):
-    """A smooth velocity bump on one joint: h/2 (1 - cos 2 pi t / T), ended at rest."""
+    """A smooth velocity bump on one joint: h/2 (1 - cos 2 pi t / T), ended at rest. Returns
+    the joint positions at its first state."""
     ctrl = robot.start_joint_velocity_control(franka.ControllerMode.JointImpedance)
     t = 0.0
+    start = None
     while True:
         state, dt = ctrl.readOnce()
         t += dt.to_sec()
+        if start is None:
+            start = list(state.q)
         dq = [0.0] * 7
         if t < duration:
             dq[joint] = height / 2.0 * (1.0 - math.cos(2.0 * math.pi * t / duration))
@@ -66,7 +70,7 @@ def velocity_bump(robot, joint, height, duration):
         if t >= duration:
             out.motion_finished = True
             ctrl.writeOnce(out)
-            return state
+            return start
         ctrl.writeOnce(out)
 
 
@@ -145,8 +149,7 @@ def main():
     print("ok setters", flush=True)
 
     # A joint velocity motion: joint 4 by about 0.2 rad/s * 1 s / 2 = 0.1 rad.
-    before = fresh(robot).q
-    motion(robot, lambda: velocity_bump(robot, 3, 0.2, 1.0))
+    before = motion(robot, lambda: velocity_bump(robot, 3, 0.2, 1.0))
     after = fresh(robot)
     moved = after.q[3] - before[3]
     check(0.08 < moved < 0.12, f"joint 4 moved {moved} rad")
@@ -206,8 +209,7 @@ def main():
     check(state.last_motion_errors.controller_torque_discontinuity, "last motion's errors kept")
     print("ok automatic_error_recovery", flush=True)
 
-    before = fresh(robot).q
-    motion(robot, lambda: velocity_bump(robot, 3, -0.2, 1.0))
+    before = motion(robot, lambda: velocity_bump(robot, 3, -0.2, 1.0))
     moved = fresh(robot).q[3] - before[3]
     check(-0.12 < moved < -0.08, f"joint 4 moved back {moved} rad")
     print("ok a motion after the recovery", flush=True)
