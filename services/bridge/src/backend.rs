@@ -267,13 +267,12 @@ impl Backend for SimBackend {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use unstuck_model::Panda;
+    use unstuck_model::ArmModel;
     use unstuck_sim::SimConfig;
 
     #[test]
     fn sim_backend_reports_gravity_and_reflex_once_formatted() {
-        let sim =
-            Sim::new(Panda::from_embedded().expect("model"), SimConfig::default()).expect("sim");
+        let sim = Sim::new(ArmModel::panda().expect("model"), SimConfig::default()).expect("sim");
         let mut b = SimBackend::new(sim);
         let g = b.sim().panda().gravity(&b.state().q);
         assert_eq!(b.state().gravity, g);
@@ -301,8 +300,7 @@ mod tests {
 
     #[test]
     fn a_simulator_state_maps_to_the_state_message_field_by_field() {
-        let sim =
-            Sim::new(Panda::from_embedded().expect("model"), SimConfig::default()).expect("sim");
+        let sim = Sim::new(ArmModel::panda().expect("model"), SimConfig::default()).expect("sim");
         let mut b = SimBackend::new(sim);
         let reading = *b
             .step(&BackendCommand::Velocity(JointVec::from_element(0.001)))
