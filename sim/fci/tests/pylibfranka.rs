@@ -142,9 +142,10 @@ fn an_unmodified_libfranka_0_21_client_uses_the_fr3() {
     }
 }
 
-/// Realtime, as the robot: a Python client on a loaded machine can miss 20 cycles in a row,
-/// which the robot answers with communication_constraints_violation; such stops are
-/// recovered and the motion run again (at most 10 in the run). Every step must still complete.
+/// Realtime, as the robot: a Python client on a loaded machine can miss 20 cycles in a row
+/// (the robot answers communication_constraints_violation) or send a position command a cycle
+/// late (a motion generator discontinuity); such stops are recovered and the motion run again
+/// (at most 10 in the run). Every step must still complete.
 #[test]
 fn a_realtime_fr3_serves_the_same_client() {
     let address = "127.0.1.41";

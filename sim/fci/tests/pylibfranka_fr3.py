@@ -5,8 +5,10 @@ refuses with its error flags, automatic error recovery, and a motion after it.
 
 Usage: python pylibfranka_fr3.py ADDRESS Q0 LOAD [STALLS] (Q0: 7 comma-separated radians; LOAD:
 kg at the flange declared with set_load before the torque steps; STALLS: how many motions may
-end in the robot's communication_constraints_violation reflex, each then recovered and run
-again: a client on a loaded machine that misses 20 cycles in a row is stopped as on the robot).
+end in a reflex a late client causes, each then recovered and run again: on a loaded machine
+a client that misses 20 cycles in a row is stopped with communication_constraints_violation,
+and a position command that arrives a cycle late, after the robot extrapolated the previous
+one, is a step back the robot refuses as a motion generator discontinuity, as on the robot).
 Every check raises on failure; the script prints one `ok <step>` line per step and exits 0 when
 all hold.
 """
@@ -36,16 +38,22 @@ def fresh(robot):
 
 
 STALLS = [0]
+LATE_CLIENT_REFLEXES = (
+    "communication_constraints_violation",
+    "joint_motion_generator_velocity_discontinuity",
+    "joint_motion_generator_acceleration_discontinuity",
+)
 
 
 def motion(robot, run):
-    """run(), again after a recovery when the robot stopped it for missed cycles (at most
-    STALLS[0] times in the whole script)."""
+    """run(), again after a recovery when the robot stopped it for a late client's reflex (at
+    most STALLS[0] times in the whole script)."""
     while True:
         try:
             return run()
         except franka.ControlException as e:
-            if "communication_constraints_violation" not in str(e) or STALLS[0] <= 0:
+            late = any(flag in str(e) for flag in LATE_CLIENT_REFLEXES)
+            if not late or STALLS[0] <= 0:
                 raise
             STALLS[0] -= 1
             print(f"stalled (the robot's reflex), recovering: {e}", flush=True)
