@@ -13,5 +13,5 @@ pub use config::{
 };
 pub use friction::{DEFAULT_BREAKAWAY, GAZ_PHI1, GAZ_PHI2, GAZ_PHI3};
 pub use operator::{Guide, Push};
-pub use sim::{Sim, SimError, DT};
+pub use sim::{velocity_interface_torque, Sim, SimError, DT};
 pub use state::{Command, ReflexError, RobotMode, RobotState, Truth};

@@ -3,7 +3,7 @@
 
 use unstuck_model::{ArmModel, JointVec, LimitKind, LimitViolation, Limits, NJ};
 
-use crate::config::{ConfigError, SimConfig};
+use crate::config::{ConfigError, ControllerConfig, SimConfig};
 use crate::dynamics::{Inputs, Plant};
 use crate::rng::SimRng;
 use crate::state::{Command, ReflexError, RobotMode, RobotState, Truth};
@@ -20,6 +20,31 @@ pub enum SimError {
     /// The initial position is outside the robot's joint limits.
     #[error("config field `q0`: {0}")]
     InitialPosition(LimitViolation),
+}
+
+/// The robot's joint-velocity interface, the torque of one tick without gravity: its motion
+/// generator has integrated the commanded velocity `dq_c` into `q_d` (and `ddq` is the
+/// commanded acceleration, zero at a motion's start), and its joint impedance controller tracks
+/// both, τ = K (q_d − q) + D (q̇_c − q̇) + s·M(q) q̈ (`c`: K, D and the feed-forward scale s,
+/// 0 = none). The simulator adds g(q) and clamps to τ_max; the bridge's torque interface sends
+/// it as the command of a robot that adds its gravity itself: the same law on both sides.
+pub fn velocity_interface_torque(
+    c: &ControllerConfig,
+    model: &ArmModel,
+    q: &JointVec,
+    dq: &JointVec,
+    q_d: &JointVec,
+    dq_c: &JointVec,
+    ddq: &JointVec,
+) -> JointVec {
+    let ff = if c.feedforward_scale > 0.0 {
+        model.mass_matrix(q) * ddq * c.feedforward_scale
+    } else {
+        JointVec::zeros()
+    };
+    JointVec::from_fn(|i, _| {
+        c.stiffness[i] * (q_d[i] - q[i]) + c.damping[i] * (dq_c[i] - dq[i]) + ff[i]
+    })
 }
 
 /// Which control loop the robot is running.
@@ -359,19 +384,17 @@ impl Sim {
                 self.internal.q_d += dq_c * DT;
                 self.internal.dq_d = *dq_c;
                 self.internal.ddq_d = ddq;
-                let c = &self.config.controller;
-                let ff = if c.feedforward_scale > 0.0 {
-                    self.panda.mass_matrix(q) * ddq * c.feedforward_scale
-                } else {
-                    JointVec::zeros()
-                };
                 let qd = self.internal.q_d;
-                let tau = JointVec::from_fn(|i, _| {
-                    c.stiffness[i] * (qd[i] - q[i])
-                        + c.damping[i] * (dq_c[i] - dq[i])
-                        + ff[i]
-                        + g[i]
-                });
+                let law = velocity_interface_torque(
+                    &self.config.controller,
+                    &self.panda,
+                    q,
+                    dq,
+                    &qd,
+                    dq_c,
+                    &ddq,
+                );
+                let tau = JointVec::from_fn(|i, _| law[i] + g[i]);
                 let tau = self.clamp_tau(&tau);
                 Ok((tau, tau - g))
             }

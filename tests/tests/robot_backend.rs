@@ -622,13 +622,14 @@ fn a_robot_that_does_not_answer_or_speaks_another_version_is_one_clear_line() {
 fn a_velocity_jump_is_the_robots_reflex_and_the_bridge_recovers_and_moves_on() {
     let address = "127.0.3.7";
     // Lockstep on both sides: deterministic; the bridge's limiter off, so the jump reaches the
-    // robot.
+    // robot's velocity interface (the torque interface's law would track it within the torque
+    // rate instead).
     let mut stack = emulator_and_bridge(
         "jump",
         address,
         "lockstep",
         "max_ticks = 600\nlimit_rate = false\nauto_recover = true\nrecover_delay = 0.05\n",
-        "lockstep_robot = true\n",
+        "lockstep_robot = true\ninterface = \"velocity\"\n",
     );
     let mut seen = Seen::default();
     let code = stack.fake.drive(
@@ -860,7 +861,9 @@ fn an_fr3_is_told_refused_by_a_panda_stack_and_driven_by_an_fr3_one() {
     let err = stderr(&mut bridge);
     assert_eq!(status.code(), Some(0), "{err}");
     assert!(
-        err.contains("robot backend (fr3 at 127.0.3.14, franka-rs 0.4, FCI protocol 10)"),
+        err.contains(
+            "robot backend (fr3 at 127.0.3.14, franka-rs 0.4, FCI protocol 10, torque interface)"
+        ),
         "{err}"
     );
     // The gravity the bridge publishes is the FR3's, at the measured q.
@@ -882,4 +885,40 @@ fn an_fr3_is_told_refused_by_a_panda_stack_and_driven_by_an_fr3_one() {
         !log.contains("communication_constraints_violation"),
         "{log}"
     );
+}
+
+/// Algorithm 1 on a robot: the bridge's torque interface (the default) runs the robot's torque
+/// control for the whole run, so the supervisor's switches to admittance (eq. 21) and back
+/// happen inside one motion. `push-during-motion` and `exp4-leadthrough` through the emulator
+/// (lockstep: deterministic), for both arms: completed, with their mode switches, no reflex,
+/// no limit violated.
+#[test]
+fn admittance_runs_through_the_emulator_for_both_arms() {
+    let _turn = turn();
+    for (i, arm) in ["panda", "fr3"].into_iter().enumerate() {
+        for (j, scenario, min_switches) in
+            [(0, "push-during-motion", 2u64), (1, "exp4-leadthrough", 10)]
+        {
+            let address = format!("127.0.3.{}", 20 + 2 * i + j);
+            let tag = format!("adm{i}{j}");
+            let (out, json, dir) = run(
+                &tag,
+                &address,
+                &["--clock", "lockstep", "--arm", arm, "--scenario", scenario],
+            );
+            let why = || format!("{arm} {scenario}: {}", explain(&out, &dir));
+            assert!(out.status.success(), "{}", why());
+            let s = json.expect("summary");
+            assert_eq!(s["status"], "completed", "{}", why());
+            assert_eq!(s["arm"], arm, "{}", why());
+            assert_eq!(s["reflexes"], 0, "{}", why());
+            assert_eq!(s["limit_violations"], 0, "{}", why());
+            let switches = s["mode_switches"].as_u64().expect("mode_switches");
+            assert!(switches >= min_switches, "{switches} switches: {}", why());
+            if scenario == "push-during-motion" {
+                let err = s["final_position_error_mm"].as_f64().expect("error");
+                assert!(err < 1.0, "final end-effector error {err} mm: {}", why());
+            }
+        }
+    }
 }

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 use unstuck_model::{JointVec, Limits, NJ};
-use unstuck_sim::SimConfig;
+use unstuck_sim::{ControllerConfig, SimConfig};
 
 /// Which robot the bridge drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -40,6 +40,21 @@ pub enum RealtimeSetting {
     /// Run without realtime priority (a robot on loopback, a machine without a realtime
     /// kernel).
     Ignore,
+}
+
+/// How the bridge commands a robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InterfaceSetting {
+    /// The robot's torque control (an external controller) for the whole run: a velocity
+    /// command becomes a torque in the bridge (`[bridge.robot.impedance]`, the joint impedance
+    /// law the simulator models for the robot's velocity interface), a torque command (the
+    /// supervisor's admittance mode) goes through; the robot adds gravity. Trajectory and
+    /// admittance mode can follow each other inside one motion.
+    Torque,
+    /// The robot's joint-velocity motion generator with its internal joint impedance
+    /// controller: no torque commands.
+    Velocity,
 }
 
 /// `[bridge.robot]`: a Franka arm (FR3 or Panda) behind the FCI.
@@ -86,6 +101,13 @@ pub struct RobotConfig {
     /// `[bridge] limit_rate`. `false`: the full q̈_max, and a late command during a hard
     /// acceleration is a reflex.
     pub gap_tolerant: bool,
+    /// How the robot is commanded: `"torque"` (default: torque control throughout, velocity
+    /// commands tracked by the bridge's joint impedance law) or `"velocity"` (the robot's
+    /// velocity interface; torque commands are refused).
+    pub interface: InterfaceSetting,
+    /// `[bridge.robot.impedance]`: the torque interface's joint impedance law (stiffness,
+    /// damping, feed-forward scale); the simulator's robot controller by default.
+    pub impedance: ControllerConfig,
 }
 
 impl Default for RobotConfig {
@@ -104,6 +126,8 @@ impl Default for RobotConfig {
             connect_timeout: 5.0,
             command_wait_us: 500,
             gap_tolerant: true,
+            interface: InterfaceSetting::Torque,
+            impedance: ControllerConfig::default(),
         }
     }
 }
@@ -178,6 +202,25 @@ impl RobotConfig {
             1000.0,
         )?;
         positive("joint_impedance", &self.joint_impedance, 14_250.0)?;
+        let within = |name: &str, v: &[f64], max: f64| -> Result<(), String> {
+            for (i, x) in v.iter().enumerate() {
+                if !(*x >= 0.0 && *x <= max) {
+                    return Err(format!(
+                        "robot.impedance.{name}[{}] = {x} is outside [0, {max}]",
+                        i + 1
+                    ));
+                }
+            }
+            Ok(())
+        };
+        within("stiffness", &self.impedance.stiffness, 5000.0)?;
+        within("damping", &self.impedance.damping, 200.0)?;
+        let s = self.impedance.feedforward_scale;
+        if !(s >= 0.0 && s <= 1.5) {
+            return Err(format!(
+                "robot.impedance.feedforward_scale = {s} is outside [0, 1.5]"
+            ));
+        }
         for i in 0..NJ {
             if self.lower_torque_thresholds[i] > self.upper_torque_thresholds[i] {
                 return Err(format!(
@@ -401,6 +444,18 @@ mod tests {
             c.validate()
         );
         c.robot.upper_torque_thresholds[2] = 40.0;
+        c.robot.impedance.damping[4] = -1.0;
+        assert_eq!(
+            c.validate().unwrap_err(),
+            "robot.impedance.damping[5] = -1 is outside [0, 200]"
+        );
+        c.robot.impedance.damping[4] = 8.8;
+        c.robot.impedance.feedforward_scale = f64::NAN;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .starts_with("robot.impedance.feedforward_scale = NaN"));
+        c.robot.impedance.feedforward_scale = 0.8;
         c.robot.robot_ip = "not an address!".into();
         assert!(c.validate().unwrap_err().contains("robot.robot_ip"));
 

@@ -14,7 +14,7 @@ pub use backend::{
     Backend, BackendCommand, BackendError, BackendMode, BackendState, Capabilities, SimBackend,
 };
 pub use bridge::{Advance, Bridge, Policy};
-pub use config::{BackendKind, BridgeConfig, RealtimeSetting, RobotConfig};
+pub use config::{BackendKind, BridgeConfig, InterfaceSetting, RealtimeSetting, RobotConfig};
 pub use probe::{probe_arm, ProbeError};
 pub use report::{Applied, LatencyHistogram, RunStats, STILL_VELOCITY};
 pub use safe_stop::{rate_limit, SafeStop, SAFE_STOP_SCALE};

@@ -228,7 +228,7 @@ mod tests {
         ));
     }
 
-    /// A robot on `127.0.4.x` that reads the request and answers `answer` (None: nothing).
+    /// A robot on `127.0.6.x` that reads the request and answers `answer` (None: nothing).
     fn fake(ip: &str, answer: Option<[u8; HEADER + REPLY]>) -> std::thread::JoinHandle<Vec<u8>> {
         let l = std::net::TcpListener::bind((ip, FCI_PORT)).expect("bind");
         std::thread::spawn(move || {
@@ -247,32 +247,32 @@ mod tests {
     #[test]
     fn the_probe_sends_connect_for_version_10_and_reads_the_answer() {
         let t = Duration::from_secs(2);
-        let h = fake("127.0.4.1", Some(reply(0, 15, 1, 5)));
-        assert_eq!(probe_arm("127.0.4.1", t), Ok(Arm::Panda));
+        let h = fake("127.0.6.1", Some(reply(0, 15, 1, 5)));
+        assert_eq!(probe_arm("127.0.6.1", t), Ok(Arm::Panda));
         let req = h.join().expect("fake");
         assert_eq!(&req[0..4], &0u32.to_le_bytes(), "Connect");
         assert_eq!(&req[8..12], &16u32.to_le_bytes(), "size, header included");
         assert_eq!(&req[12..14], &10u16.to_le_bytes(), "version 10 asked for");
-        let h = fake("127.0.4.2", Some(reply(0, 15, 0, 10)));
-        assert_eq!(probe_arm("127.0.4.2", t), Ok(Arm::Fr3));
+        let h = fake("127.0.6.2", Some(reply(0, 15, 0, 10)));
+        assert_eq!(probe_arm("127.0.6.2", t), Ok(Arm::Fr3));
         h.join().expect("fake");
-        let h = fake("127.0.4.3", Some(reply(0, 15, 1, 4)));
-        let e = probe_arm("127.0.4.3", t).unwrap_err();
+        let h = fake("127.0.6.3", Some(reply(0, 15, 1, 4)));
+        let e = probe_arm("127.0.6.3", t).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "robot at 127.0.4.3:1337 speaks FCI protocol version 4: this bridge speaks 5 (Panda) and 10 (FR3)"
+            "robot at 127.0.6.3:1337 speaks FCI protocol version 4: this bridge speaks 5 (Panda) and 10 (FR3)"
         );
         h.join().expect("fake");
-        let _silent = fake("127.0.4.4", None);
-        let e = probe_arm("127.0.4.4", Duration::from_millis(300)).unwrap_err();
+        let _silent = fake("127.0.6.4", None);
+        let e = probe_arm("127.0.6.4", Duration::from_millis(300)).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "robot at 127.0.4.4:1337 did not answer FCI Connect within 0.3 s"
+            "robot at 127.0.6.4:1337 did not answer FCI Connect within 0.3 s"
         );
         // Nobody listens there.
-        let e = probe_arm("127.0.4.5", t).unwrap_err();
+        let e = probe_arm("127.0.6.5", t).unwrap_err();
         assert!(
-            matches!(&e, ProbeError::Connect { at, .. } if at == "127.0.4.5:1337"),
+            matches!(&e, ProbeError::Connect { at, .. } if at == "127.0.6.5:1337"),
             "{e}"
         );
     }

@@ -29,14 +29,16 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use franka::{
-    ActiveMotionGenerator, FciVersion, FrankaError, JointVelocities, MoveControllerMode,
-    RealtimeConfig, Robot, RobotMode, RobotOptions, RobotState, VersionPolicy,
+    ActiveMotionGenerator, ActiveTorqueControl, FciVersion, FrankaError, JointVelocities,
+    MoveControllerMode, RealtimeConfig, Robot, RobotMode, RobotOptions, RobotState, Torques,
+    VersionPolicy,
 };
 use unstuck_model::{Arm, ArmModel, JointVec, Limits};
 use unstuck_msgs::Text;
+use unstuck_sim::{velocity_interface_torque, ControllerConfig, DT};
 
-use crate::backend::{BackendError, BackendMode, BackendState};
-use crate::config::{RealtimeSetting, RobotConfig};
+use crate::backend::{BackendCommand, BackendError, BackendMode, BackendState};
+use crate::config::{InterfaceSetting, RealtimeSetting, RobotConfig};
 
 /// How a motion ended, or why a step of it failed.
 #[derive(Debug)]
@@ -325,12 +327,19 @@ impl RobotBackend {
         self.read(map)
     }
 
-    /// Starts a joint-velocity motion with the robot's joint impedance controller.
+    /// Starts a motion: the robot's torque control (`"torque"`) or a joint-velocity motion
+    /// with its joint impedance controller (`"velocity"`).
     pub fn start_motion(&self) -> Result<Motion<'_>, MotionEnd> {
-        let ctl = self
-            .robot
-            .start_joint_velocity_control(MoveControllerMode::JointImpedance)
-            .map_err(motion_error)?;
+        let ctl = match self.config.interface {
+            InterfaceSetting::Velocity => Active::Velocity(
+                self.robot
+                    .start_joint_velocity_control(MoveControllerMode::JointImpedance)
+                    .map_err(motion_error)?,
+            ),
+            InterfaceSetting::Torque => {
+                Active::Torque(self.robot.start_torque_control().map_err(motion_error)?)
+            }
+        };
         Ok(Motion {
             ctl,
             robot: &self.robot,
@@ -342,11 +351,17 @@ impl RobotBackend {
     }
 }
 
-/// One joint-velocity motion, driven by the bridge: [`Motion::read`] the robot's state,
-/// [`Motion::write`] the command for its next cycle, until [`Motion::finish`] or the robot
-/// aborts it. Dropped unfinished, it asks the robot to stop the motion.
+/// The robot's side of a motion.
+enum Active<'a> {
+    Velocity(ActiveMotionGenerator<'a, JointVelocities>),
+    Torque(ActiveTorqueControl<'a>),
+}
+
+/// One motion, driven by the bridge: [`Motion::read`] the robot's state, [`Motion::write`] the
+/// command for its next cycle, until [`Motion::finish`] or the robot aborts it. Dropped
+/// unfinished, it asks the robot to stop the motion.
 pub struct Motion<'a> {
-    ctl: ActiveMotionGenerator<'a, JointVelocities>,
+    ctl: Active<'a>,
     robot: &'a Robot,
     limits: &'a Limits,
     /// franka-rs's port of libfranka's rate limiter, after the bridge's own.
@@ -369,7 +384,17 @@ impl std::fmt::Debug for Motion<'_> {
 impl Motion<'_> {
     /// The robot's next state (blocks until it comes, at most 1 s).
     pub fn read(&mut self) -> Result<RobotState, MotionEnd> {
-        self.ctl.read_once().map(|(rs, _)| rs).map_err(motion_error)
+        match &mut self.ctl {
+            Active::Velocity(c) => c.read_once(),
+            Active::Torque(c) => c.read_once(),
+        }
+        .map(|(rs, _)| rs)
+        .map_err(motion_error)
+    }
+
+    /// Whether this is the robot's torque control.
+    pub fn is_torque(&self) -> bool {
+        matches!(self.ctl, Active::Torque(_))
     }
 
     /// The command `v` for the cycle after `rs`, through libfranka's filter and rate limiter
@@ -402,19 +427,167 @@ impl Motion<'_> {
         Ok(out)
     }
 
-    /// Sends the velocities `v` (rad/s) for the cycle after `rs`.
-    pub fn write(&mut self, v: &JointVec, rs: &RobotState) -> Result<(), MotionEnd> {
-        let out = self.shape(v, rs)?;
-        self.ctl
-            .write_once(&JointVelocities::new(out), None)
-            .map_err(motion_error)
+    /// Sends `out` for the cycle after `rs`: velocities (rad/s) to a velocity motion, torques
+    /// without gravity (Nm) to the torque control.
+    pub fn write(&mut self, out: &JointVec, rs: &RobotState) -> Result<(), MotionEnd> {
+        match &mut self.ctl {
+            Active::Velocity(_) => {
+                let v = self.shape(out, rs)?;
+                let Active::Velocity(c) = &mut self.ctl else {
+                    unreachable!("matched above")
+                };
+                c.write_once(&JointVelocities::new(v), None)
+            }
+            Active::Torque(c) => c.write_once(&Torques::new((*out).into())),
+        }
+        .map_err(motion_error)
     }
 
-    /// Ends the motion with the velocities `v` (zero: the arm at rest).
-    pub fn finish(mut self, v: &JointVec) -> Result<(), MotionEnd> {
-        let mut out = JointVelocities::new((*v).into());
-        out.motion_finished = true;
-        self.ctl.write_once(&out, None).map_err(motion_error)
+    /// Ends the motion with `out` (velocities: zero, the arm at rest; torques: the hold).
+    pub fn finish(mut self, out: &JointVec) -> Result<(), MotionEnd> {
+        match &mut self.ctl {
+            Active::Velocity(c) => {
+                let mut v = JointVelocities::new((*out).into());
+                v.motion_finished = true;
+                c.write_once(&v, None)
+            }
+            Active::Torque(c) => {
+                let mut t = Torques::new((*out).into());
+                t.motion_finished = true;
+                c.write_once(&t)
+            }
+        }
+        .map_err(motion_error)
+    }
+}
+
+/// What the robot's velocity interface runs, run by the bridge over the robot's torque
+/// control: a motion generator that integrates each velocity command into q_d (a new velocity
+/// segment starts from the measured q and q̇, with zero acceleration) and the joint impedance
+/// law that tracks it ([`velocity_interface_torque`], the simulator's for the robot's own
+/// velocity interface). A torque command passes through; `Idle` holds where it began. Every
+/// torque sent stays within τ_max with gravity and within 99 % of the torque-rate limit of the
+/// torque the robot last applied (its `tau_J_d`: a cycle it filled with the command before
+/// counts), whichever command it came from, so a switch between trajectory and admittance mode
+/// never makes the robot refuse one.
+#[derive(Debug, Clone)]
+pub struct TorqueInterface {
+    model: ArmModel,
+    gains: ControllerConfig,
+    limits: Limits,
+    segment: Segment,
+    q_d: JointVec,
+    dq_d: JointVec,
+    ddq_d: JointVec,
+    /// The torque last sent (without gravity), once one was.
+    tau: Option<JointVec>,
+}
+
+/// What the torque interface's last command was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Segment {
+    None,
+    Velocity,
+    Torque,
+    Hold,
+}
+
+impl TorqueInterface {
+    /// For the arm of `model`, with the law's `gains`.
+    pub fn new(model: ArmModel, gains: ControllerConfig, limits: Limits) -> Self {
+        TorqueInterface {
+            model,
+            gains,
+            limits,
+            segment: Segment::None,
+            q_d: JointVec::zeros(),
+            dq_d: JointVec::zeros(),
+            ddq_d: JointVec::zeros(),
+            tau: None,
+        }
+    }
+
+    /// A new motion of the robot's torque control: the next velocity command starts a segment
+    /// from the measured state.
+    pub fn restart(&mut self) {
+        self.segment = Segment::None;
+        self.tau = None;
+    }
+
+    /// The torque (without gravity) for `command` at the measured `q`, `dq`, the robot having
+    /// last applied `applied` (its `tau_J_d`): the command for the robot's next cycle.
+    pub fn torque(
+        &mut self,
+        command: &BackendCommand,
+        q: &JointVec,
+        dq: &JointVec,
+        applied: &JointVec,
+    ) -> JointVec {
+        let zero = JointVec::zeros();
+        let raw = match command {
+            BackendCommand::Velocity(dq_c) => {
+                let continuing = self.segment == Segment::Velocity;
+                let ddq = if continuing {
+                    (dq_c - self.dq_d) / DT
+                } else {
+                    self.q_d = *q;
+                    zero
+                };
+                self.segment = Segment::Velocity;
+                self.q_d += dq_c * DT;
+                self.dq_d = *dq_c;
+                self.ddq_d = ddq;
+                velocity_interface_torque(&self.gains, &self.model, q, dq, &self.q_d, dq_c, &ddq)
+            }
+            BackendCommand::Torque(t) => {
+                self.segment = Segment::Torque;
+                self.q_d = *q;
+                self.dq_d = *dq;
+                self.ddq_d = zero;
+                *t
+            }
+            BackendCommand::Idle => {
+                if self.segment != Segment::Hold {
+                    self.segment = Segment::Hold;
+                    self.q_d = *q;
+                    self.dq_d = zero;
+                    self.ddq_d = zero;
+                }
+                velocity_interface_torque(&self.gains, &self.model, q, dq, &self.q_d, &zero, &zero)
+            }
+        };
+        let g = self.model.gravity(q);
+        let l = &self.limits;
+        let out = JointVec::from_fn(|i, _| {
+            // The torque rate first, then τ_max with gravity (the robot's range reflex wins).
+            let step = 0.99 * l.dtau_max[i] * DT;
+            let x = raw[i].clamp(applied[i] - step, applied[i] + step);
+            let (lo, hi) = (-l.tau_max[i] - g[i], l.tau_max[i] - g[i]);
+            if x > hi {
+                hi
+            } else if x < lo {
+                lo
+            } else {
+                x
+            }
+        });
+        self.tau = Some(out);
+        out
+    }
+
+    /// `s` as the torque interface makes it: the motion generator's `q_d`, `dq_d`, `ddq_d`
+    /// (in a torque segment the measured q and q̇, as the robot reports them under torque
+    /// control) and the torque sent as `tau_d`.
+    pub fn overlay(&self, s: &mut BackendState) {
+        if self.segment == Segment::None {
+            return;
+        }
+        s.q_d = self.q_d;
+        s.dq_d = self.dq_d;
+        s.ddq_d = self.ddq_d;
+        if let Some(t) = self.tau {
+            s.tau_d = t;
+        }
     }
 }
 
@@ -428,6 +601,101 @@ mod tests {
             q,
             tau_ext_hat_filtered: tau_ext,
             ..RobotState::default()
+        }
+    }
+
+    #[test]
+    fn the_torque_interface_tracks_velocity_by_the_impedance_law_and_keeps_the_torque_rate() {
+        let model = ArmModel::panda().expect("model");
+        let limits = *model.limits();
+        let gains = ControllerConfig::default();
+        let mut ti = TorqueInterface::new(model.clone(), gains.clone(), limits);
+        ti.restart();
+        let q = JointVec::from([0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.3]);
+        let dq = JointVec::from_element(0.01);
+        let zero = JointVec::zeros();
+        // A velocity segment starts at the measured q with zero acceleration:
+        // τ = K·(q̇_c·Δ) + D·(q̇_c − q̇), by hand.
+        let v1 = JointVec::from_element(0.02);
+        let t1 = ti.torque(&BackendCommand::Velocity(v1), &q, &dq, &zero);
+        for i in 0..7 {
+            let hand = gains.stiffness[i] * (0.02 * 1e-3) + gains.damping[i] * (0.02 - 0.01);
+            assert!(
+                (t1[i] - hand).abs() < 1e-12,
+                "joint {}: {} vs {hand}",
+                i + 1,
+                t1[i]
+            );
+        }
+        let mut s = BackendState {
+            tick: 1,
+            q,
+            dq,
+            tau_j: zero,
+            tau_ext_hat: zero,
+            q_d: zero,
+            dq_d: zero,
+            ddq_d: zero,
+            tau_d: zero,
+            gravity: zero,
+            mode: BackendMode::Move,
+            error: None,
+        };
+        ti.overlay(&mut s);
+        assert_eq!(s.q_d, q + v1 * 1e-3);
+        assert_eq!(s.dq_d, v1);
+        assert_eq!(s.ddq_d, zero);
+        assert_eq!(s.tau_d, t1, "tau_d is the torque sent");
+        // Continuing: the acceleration (q̇_c2 − q̇_c1)/Δ and its feed-forward s·M(q)·q̈.
+        let v2 = JointVec::from_element(0.021);
+        let t2 = ti.torque(&BackendCommand::Velocity(v2), &q, &dq, &t1);
+        let ddq = (v2 - v1) / 1e-3;
+        let ff = model.mass_matrix(&q) * ddq * gains.feedforward_scale;
+        let q_d = q + v1 * 1e-3 + v2 * 1e-3;
+        for i in 0..7 {
+            let hand =
+                gains.stiffness[i] * (q_d[i] - q[i]) + gains.damping[i] * (v2[i] - dq[i]) + ff[i];
+            let step = 0.99 * limits.dtau_max[i] * 1e-3;
+            let hand = hand.clamp(t1[i] - step, t1[i] + step);
+            assert!(
+                (t2[i] - hand).abs() < 1e-9,
+                "joint {}: {} vs {hand}",
+                i + 1,
+                t2[i]
+            );
+        }
+        // A torque command passes through, within the torque rate of what the robot applied
+        // (0.99 Nm from it at 1000 Nm/s) and within τ_max with gravity.
+        let far = JointVec::from_element(30.0);
+        let t3 = ti.torque(&BackendCommand::Torque(far), &q, &dq, &t2);
+        for i in 0..7 {
+            let step = 0.99 * limits.dtau_max[i] * 1e-3;
+            assert!((t3[i] - (t2[i] + step)).abs() < 1e-12, "joint {}", i + 1);
+        }
+        let near = t3 + JointVec::from_element(0.1);
+        assert_eq!(ti.torque(&BackendCommand::Torque(near), &q, &dq, &t3), near);
+        let g = model.gravity(&q);
+        let huge = JointVec::from_fn(|i, _| limits.tau_max[i] * 2.0);
+        let near_max = JointVec::from_fn(|i, _| limits.tau_max[i] - g[i] - 0.5);
+        let at_max = ti.torque(&BackendCommand::Torque(huge), &q, &dq, &near_max);
+        for i in 0..7 {
+            assert!(
+                (at_max[i] + g[i] - limits.tau_max[i]).abs() < 1e-9,
+                "joint {}",
+                i + 1
+            );
+        }
+        // After a torque segment the next velocity command starts a new one from the measured
+        // state (no acceleration from the last velocity command).
+        let t4 = ti.torque(&BackendCommand::Velocity(v1), &q, &dq, &t1);
+        assert_eq!(t4, t1);
+        // Idle holds where it began: K·(q_hold − q) − D·q̇.
+        let hold = ti.torque(&BackendCommand::Idle, &q, &dq, &zero);
+        let q2 = q + JointVec::from_element(1e-4);
+        let t5 = ti.torque(&BackendCommand::Idle, &q2, &zero, &hold);
+        for i in 0..7 {
+            assert!((hold[i] + gains.damping[i] * 0.01).abs() < 1e-12);
+            assert!((t5[i] + gains.stiffness[i] * 1e-4).abs() < 1e-9);
         }
     }
 

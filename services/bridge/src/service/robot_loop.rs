@@ -11,7 +11,8 @@
 use super::*;
 use crate::backend::{BackendCommand, BackendError, BackendMode, BackendState};
 use crate::bridge::Advance;
-use crate::robot::{MotionEnd, RobotBackend, StateMap};
+use crate::config::InterfaceSetting;
+use crate::robot::{MotionEnd, RobotBackend, StateMap, TorqueInterface};
 use crate::safe_stop::{SafeStop, MOTION_START_SCALE};
 use unstuck_model::{JointVec, Limits};
 
@@ -28,10 +29,10 @@ const AWAY_RECENT: Duration = Duration::from_millis(100);
 /// What a cycle sends the robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Reply {
-    /// Joint velocities for the next cycle (rad/s).
-    Velocity(JointVec),
-    /// End the motion (with these velocities: zero, the arm at rest).
-    Finish(JointVec),
+    /// The command for the next cycle.
+    Send(BackendCommand),
+    /// End the motion, the arm at rest.
+    Finish,
 }
 
 /// Why the run ends.
@@ -69,6 +70,8 @@ struct Cycle<'a> {
     last_cycle: Instant,
     /// The last gap between two cycles longer than [`AWAY`]: when it ended, and how long.
     away: Option<(Instant, Duration)>,
+    /// The torque interface (`[bridge.robot] interface = "torque"`).
+    ti: Option<TorqueInterface>,
 }
 
 /// The first command of a motion within [`MOTION_START_SCALE`]·q̈_max·Δ of `dq`, the velocity
@@ -86,10 +89,11 @@ fn motion_start(dq: &JointVec, v: &JointVec, limits: &Limits) -> JointVec {
     out
 }
 
+/// A command in the velocity interface.
 fn velocity(c: &BackendCommand) -> JointVec {
     match c {
         BackendCommand::Velocity(v) => *v,
-        // Torque commands are refused (no torque interface); holding is zero velocity.
+        // Torque commands are refused there; holding is zero velocity.
         BackendCommand::Torque(_) | BackendCommand::Idle => JointVec::zeros(),
     }
 }
@@ -169,35 +173,40 @@ impl Cycle<'_> {
             // The first state of a motion: the command decided for the last published state
             // goes out now. The state is not a tick of its own: a robot in lockstep sends the
             // one it held while the motion started.
+            // (The velocity interface's motion generator refuses a first command far from the
+            // measured velocity; the torque interface starts its segment there.)
             let c = match c {
-                BackendCommand::Velocity(v) => BackendCommand::Velocity(motion_start(
-                    &JointVec::from(rs.dq),
-                    &v,
-                    &self.p.limits(),
-                )),
+                BackendCommand::Velocity(v) if self.ti.is_none() => BackendCommand::Velocity(
+                    motion_start(&JointVec::from(rs.dq), &v, &self.p.limits()),
+                ),
                 other => other,
             };
             self.applied = c;
-            return Reply::Velocity(velocity(&c));
+            return Reply::Send(c);
         }
-        let s = &map.map(rs);
+        let mut s = map.map(rs);
+        if let Some(ti) = &self.ti {
+            ti.overlay(&mut s);
+        }
         if !self.winding_down {
             // In a motion the robot is in Move: a recovery is never due here.
-            let _ = self.observe(s);
+            let _ = self.observe(&s);
             let c = self.prepare(entered);
             if self.end.is_none() {
                 self.applied = c;
-                return Reply::Velocity(velocity(&c));
+                return Reply::Send(c);
             }
             self.winding_down = true;
         }
         // The run ends: to rest first, from what the robot applied, every cycle anew (closed
         // loop, as the safe stop), then `motion_finished`.
         if s.at_rest() {
-            return Reply::Finish(JointVec::zeros());
+            return Reply::Finish;
         }
         let limits = self.p.limits();
-        Reply::Velocity(SafeStop::gap_tolerant(&s.dq_d, &s.ddq_d, &limits).next_command())
+        Reply::Send(BackendCommand::Velocity(
+            SafeStop::gap_tolerant(&s.dq_d, &s.ddq_d, &limits).next_command(),
+        ))
     }
 }
 
@@ -207,11 +216,34 @@ fn motion(robot: &RobotBackend, map: &mut StateMap, cy: &mut Cycle<'_>) -> Resul
     let mut m = robot.start_motion()?;
     // Between motions the bridge reads states without cycles: no absence.
     cy.last_cycle = Instant::now();
+    let mut first = true;
     loop {
         let rs = m.read()?;
-        match cy.cycle(map, &rs) {
-            Reply::Velocity(v) => m.write(&v, &rs)?,
-            Reply::Finish(v) => return m.finish(&v),
+        if first {
+            if let Some(ti) = &mut cy.ti {
+                ti.restart();
+            }
+            first = false;
+        }
+        let reply = cy.cycle(map, &rs);
+        let (q, dq, applied) = (
+            JointVec::from(rs.q),
+            JointVec::from(rs.dq),
+            JointVec::from(rs.tau_J_d),
+        );
+        let out = |cy: &mut Cycle<'_>, c: &BackendCommand| match &mut cy.ti {
+            Some(ti) if m.is_torque() => ti.torque(c, &q, &dq, &applied),
+            _ => velocity(c),
+        };
+        match reply {
+            Reply::Send(c) => {
+                let o = out(cy, &c);
+                m.write(&o, &rs)?
+            }
+            Reply::Finish => {
+                let o = out(cy, &BackendCommand::Idle);
+                return m.finish(&o);
+            }
         }
     }
 }
@@ -296,9 +328,18 @@ fn session(
     let model = ArmModel::new(arm).context("robot model")?;
     let mut map = StateMap::new(model, clock == ClockMode::Lockstep);
     let s0 = robot.read(&mut map)?;
-    let mut p = Policy::new(*robot.limits(), &s0, config, clock)
-        .without_torque_interface()
-        .on_robot_clock();
+    let mut p = Policy::new(*robot.limits(), &s0, config, clock).on_robot_clock();
+    let ti = match rc.interface {
+        InterfaceSetting::Torque => Some(TorqueInterface::new(
+            ArmModel::new(arm).context("robot model")?,
+            rc.impedance.clone(),
+            *robot.limits(),
+        )),
+        InterfaceSetting::Velocity => {
+            p = p.without_torque_interface();
+            None
+        }
+    };
     if rc.gap_tolerant {
         p = p.gap_tolerant_commands();
     }
@@ -309,9 +350,13 @@ fn session(
     io.start_session(&mut p, after)?;
     map.continue_at(p.tick());
     let robot_name = format!(
-        "robot backend ({arm} at {}, franka-rs 0.4, FCI protocol {})",
+        "robot backend ({arm} at {}, franka-rs 0.4, FCI protocol {}, {} interface)",
         rc.robot_ip,
-        arm.fci_version()
+        arm.fci_version(),
+        match rc.interface {
+            InterfaceSetting::Torque => "torque",
+            InterfaceSetting::Velocity => "velocity",
+        }
     );
     io.start(ipc, config, &mut p, &robot_name)?;
     let mut cy = Cycle {
@@ -327,6 +372,7 @@ fn session(
         cycles: 0,
         last_cycle: Instant::now(),
         away: None,
+        ti,
     };
     if clock == ClockMode::Realtime {
         cy.io.published_at = Some(Instant::now());
