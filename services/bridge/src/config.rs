@@ -216,7 +216,7 @@ impl RobotConfig {
         within("stiffness", &self.impedance.stiffness, 5000.0)?;
         within("damping", &self.impedance.damping, 200.0)?;
         let s = self.impedance.feedforward_scale;
-        if !(s >= 0.0 && s <= 1.5) {
+        if !(0.0..=1.5).contains(&s) {
             return Err(format!(
                 "robot.impedance.feedforward_scale = {s} is outside [0, 1.5]"
             ));
