@@ -922,3 +922,102 @@ fn admittance_runs_through_the_emulator_for_both_arms() {
         }
     }
 }
+
+/// The torque interface's safe stop: joint 1 moving at 0.2 rad/s under the robot's torque
+/// control when the commands stop (a killed supervisor): the bridge's safe stop brakes it to
+/// rest through the impedance law and holds it there, without a reflex of the robot; the
+/// state's `tau_d` is the torque the bridge sends, within the torque rate from tick to tick.
+#[test]
+fn commands_that_stop_under_torque_control_brake_the_arm_to_rest_and_hold_it() {
+    let address = "127.0.3.15";
+    let mut stack = emulator_and_bridge("tstop", address, "realtime", "", "");
+    let mut seen = Seen::default();
+    let silent = std::cell::Cell::new(false);
+    let code = stack.fake.drive(
+        &mut stack.bridge,
+        &mut seen,
+        |s| {
+            if s.dq[0] > 0.15 {
+                silent.set(true);
+            }
+            if silent.get() {
+                return None;
+            }
+            let v = (s.dq_d[0] + 0.002).min(0.2);
+            Some(velocity(s.tick, [v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        },
+        |seen| {
+            let stop = seen
+                .events
+                .iter()
+                .find(|e| e.event_kind() == Ok(BridgeEventKind::SafeStop));
+            stop.is_some_and(|e| seen.states.last().is_some_and(|s| s.tick > e.tick + 1500))
+        },
+    );
+    assert_eq!(code, None, "{}", stderr(&mut stack.bridge));
+    let status = unstuck_testkit::terminate(&mut stack.bridge);
+    let err = stderr(&mut stack.bridge);
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(err.contains("torque interface"), "{err}");
+    let kinds: Vec<_> = seen
+        .events
+        .iter()
+        .map(|e| e.event_kind().expect("kind"))
+        .collect();
+    assert!(
+        !kinds.contains(&BridgeEventKind::Reflex),
+        "{kinds:?}\n{err}"
+    );
+    let stop_tick = seen
+        .events
+        .iter()
+        .find(|e| e.event_kind() == Ok(BridgeEventKind::SafeStop))
+        .expect("safe stop")
+        .tick;
+    // At rest and held for the last second: every joint still, in SafeStop, where it stopped.
+    let held: Vec<&StateMsg> = seen
+        .states
+        .iter()
+        .filter(|s| s.tick > stop_tick + 500)
+        .collect();
+    assert!(held.len() > 500, "{} states held", held.len());
+    for s in &held {
+        assert_eq!(
+            s.robot_mode,
+            RobotModeCode::SafeStop as u32,
+            "tick {}",
+            s.tick
+        );
+        assert!(
+            s.dq.iter().all(|v| v.abs() < 0.01),
+            "tick {}: dq = {:?}",
+            s.tick,
+            s.dq
+        );
+    }
+    let (first, last) = (held[0], held[held.len() - 1]);
+    assert!(
+        (0..NJ).all(|i| (first.q[i] - last.q[i]).abs() < 1e-3),
+        "held in place: {:?} then {:?}",
+        first.q,
+        last.q
+    );
+    // tau_d, the torque sent, never jumps by more than the torque rate allows per tick.
+    for w in seen.states.windows(2) {
+        if w[1].tick == w[0].tick + 1 && w[0].session == w[1].session {
+            for i in 0..NJ {
+                let d = (w[1].tau_d[i] - w[0].tau_d[i]).abs();
+                assert!(
+                    d <= 1.0,
+                    "tick {} joint {}: tau_d jumped {d} Nm",
+                    w[1].tick,
+                    i + 1
+                );
+            }
+        }
+    }
+    stop(&mut stack.fci);
+    let log = std::fs::read_to_string(stack.dir.join(format!("fci-{address}.log"))).expect("log");
+    assert!(log.contains("with External"), "{log}");
+    assert!(!log.contains("reflex"), "{log}");
+}
