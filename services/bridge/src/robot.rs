@@ -342,11 +342,13 @@ impl RobotBackend {
         };
         Ok(Motion {
             ctl,
-            robot: &self.robot,
-            limits: &self.limits,
-            limit_rate: self.config.libfranka_limit_rate,
-            cutoff: self.config.cutoff_frequency,
-            last: None,
+            shaper: Shaper {
+                robot: &self.robot,
+                limits: &self.limits,
+                limit_rate: self.config.libfranka_limit_rate,
+                cutoff: self.config.cutoff_frequency,
+                last: None,
+            },
         })
     }
 }
@@ -362,6 +364,11 @@ enum Active<'a> {
 /// unfinished, it asks the robot to stop the motion.
 pub struct Motion<'a> {
     ctl: Active<'a>,
+    shaper: Shaper<'a>,
+}
+
+/// libfranka's filter and rate limiter on a velocity motion's commands, when configured.
+struct Shaper<'a> {
     robot: &'a Robot,
     limits: &'a Limits,
     /// franka-rs's port of libfranka's rate limiter, after the bridge's own.
@@ -375,8 +382,9 @@ pub struct Motion<'a> {
 impl std::fmt::Debug for Motion<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Motion")
-            .field("limit_rate", &self.limit_rate)
-            .field("cutoff", &self.cutoff)
+            .field("torque", &self.is_torque())
+            .field("limit_rate", &self.shaper.limit_rate)
+            .field("cutoff", &self.shaper.cutoff)
             .finish_non_exhaustive()
     }
 }
@@ -396,7 +404,9 @@ impl Motion<'_> {
     pub fn is_torque(&self) -> bool {
         matches!(self.ctl, Active::Torque(_))
     }
+}
 
+impl Shaper<'_> {
     /// The command `v` for the cycle after `rs`, through libfranka's filter and rate limiter
     /// when configured (as libfranka's own control loop applies them: from the robot's `dq_d`,
     /// `ddq_d`, within the arm's velocity limits at `rs.q`).
@@ -426,16 +436,15 @@ impl Motion<'_> {
         self.last = Some(out);
         Ok(out)
     }
+}
 
+impl Motion<'_> {
     /// Sends `out` for the cycle after `rs`: velocities (rad/s) to a velocity motion, torques
     /// without gravity (Nm) to the torque control.
     pub fn write(&mut self, out: &JointVec, rs: &RobotState) -> Result<(), MotionEnd> {
         match &mut self.ctl {
-            Active::Velocity(_) => {
-                let v = self.shape(out, rs)?;
-                let Active::Velocity(c) = &mut self.ctl else {
-                    unreachable!("matched above")
-                };
+            Active::Velocity(c) => {
+                let v = self.shaper.shape(out, rs)?;
                 c.write_once(&JointVelocities::new(v), None)
             }
             Active::Torque(c) => c.write_once(&Torques::new((*out).into())),
