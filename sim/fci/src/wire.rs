@@ -1758,31 +1758,48 @@ mod tests {
     #[test]
     fn status_tables_agree_with_the_v5_constants() {
         let v5 = Protocol::V5;
-        assert_eq!(
-            Status::ReflexAborted.code(Command::Move, v5),
-            Some(move_status::REFLEX_ABORTED)
-        );
-        assert_eq!(
-            Status::Aborted.code(Command::StopMove, v5),
-            Some(stop_move_status::ABORTED)
-        );
-        assert_eq!(
-            Status::Aborted.code(Command::AutomaticErrorRecovery, v5),
-            Some(recovery_status::ABORTED)
-        );
-        assert_eq!(
-            Status::InvalidArgumentRejected.code(Command::SetLoad, v5),
-            Some(setter_status::INVALID_ARGUMENT_REJECTED)
-        );
-        // Version 10 inserts the safety statuses: kReflexAborted moves from 6 to 8.
-        assert_eq!(
-            Status::ReflexAborted.code(Command::Move, Protocol::V10),
-            Some(8)
-        );
-        assert_eq!(
-            Status::Aborted.code(Command::AutomaticErrorRecovery, Protocol::V10),
-            Some(6)
-        );
+        // (status, command, protocol, its code there)
+        let codes = [
+            (
+                Status::ReflexAborted,
+                Command::Move,
+                v5,
+                move_status::REFLEX_ABORTED,
+            ),
+            (
+                Status::Aborted,
+                Command::StopMove,
+                v5,
+                stop_move_status::ABORTED,
+            ),
+            (
+                Status::Aborted,
+                Command::AutomaticErrorRecovery,
+                v5,
+                recovery_status::ABORTED,
+            ),
+            (
+                Status::InvalidArgumentRejected,
+                Command::SetLoad,
+                v5,
+                setter_status::INVALID_ARGUMENT_REJECTED,
+            ),
+            // Version 10 inserts the safety statuses: kReflexAborted moves from 6 to 8.
+            (Status::ReflexAborted, Command::Move, Protocol::V10, 8),
+            (
+                Status::Aborted,
+                Command::AutomaticErrorRecovery,
+                Protocol::V10,
+                6,
+            ),
+        ];
+        for (status, command, p, code) in codes {
+            assert_eq!(
+                status.code(command, p),
+                Some(code),
+                "{status:?} {command:?} {p:?}"
+            );
+        }
         assert_eq!(Status::MotionStarted.code(Command::StopMove, v5), None);
     }
 }
