@@ -2,13 +2,27 @@
 
 use unstuck_fci::wire::*;
 
+/// The robot state's and command's sizes in `p`, as the protocol names them and as encoded.
+fn assert_message_sizes(p: Protocol, state: usize, command: usize) {
+    assert_eq!(p.robot_state_size(), state);
+    assert_eq!(p.robot_command_size(), command);
+    assert_eq!(RobotStateMsg::default().encode(p).len(), state);
+    assert_eq!(RobotCommandMsg::default().encode(p).len(), command);
+}
+
+/// `expected` is (command, request size, fixed reply size), each command numbered by its place.
+fn assert_commands(p: Protocol, expected: &[(Command, usize, usize)]) {
+    for (i, (c, req, rep)) in expected.iter().enumerate() {
+        assert_eq!(c.wire(p), Some(i as u32), "{c:?} is command {i}");
+        assert_eq!(c.request_size(p), *req, "{c:?} request");
+        assert_eq!(c.reply_size(), *rep, "{c:?} reply");
+    }
+}
+
 #[test]
 fn sizes_are_the_headers() {
     let v5 = Protocol::V5;
-    assert_eq!(v5.robot_state_size(), 2373);
-    assert_eq!(v5.robot_command_size(), 370);
-    assert_eq!(RobotStateMsg::default().encode(v5).len(), 2373);
-    assert_eq!(RobotCommandMsg::default().encode(v5).len(), 370);
+    assert_message_sizes(v5, 2373, 370);
     let expected: [(Command, usize, usize); 14] = [
         (Command::Connect, 16, 15),
         (Command::Move, 68, 13),
@@ -25,13 +39,11 @@ fn sizes_are_the_headers() {
         (Command::AutomaticErrorRecovery, 12, 13),
         (Command::LoadModelLibrary, 14, 13),
     ];
-    for (i, (c, req, rep)) in expected.iter().enumerate() {
-        assert_eq!(c.wire(v5), Some(i as u32), "{c:?} is command {i}");
-        assert_eq!(c.request_size(v5), *req, "{c:?} request");
-        assert_eq!(c.reply_size(), *rep, "{c:?} reply");
+    assert_commands(v5, &expected);
+    for (c, _, rep) in expected {
         assert_eq!(
-            Reply::status(v5, *c, 9, Status::Success).encode(v5).len(),
-            *rep
+            Reply::status(v5, c, 9, Status::Success).encode(v5).len(),
+            rep
         );
     }
     assert!(Command::from_wire(v5, 14).is_err());
@@ -41,10 +53,7 @@ fn sizes_are_the_headers() {
 #[test]
 fn version_10_sizes_and_numbers_are_the_headers() {
     let v10 = Protocol::V10;
-    assert_eq!(v10.robot_state_size(), 1377);
-    assert_eq!(v10.robot_command_size(), 371);
-    assert_eq!(RobotStateMsg::default().encode(v10).len(), 1377);
-    assert_eq!(RobotCommandMsg::default().encode(v10).len(), 371);
+    assert_message_sizes(v10, 1377, 371);
     // (command, its number, request size, fixed reply size)
     let expected: [(Command, usize, usize); 12] = [
         (Command::Connect, 16, 15),
@@ -62,11 +71,7 @@ fn version_10_sizes_and_numbers_are_the_headers() {
         // the URDF follows the status byte
         (Command::GetRobotModel, 12, 13),
     ];
-    for (i, (c, req, rep)) in expected.iter().enumerate() {
-        assert_eq!(c.wire(v10), Some(i as u32), "{c:?} is command {i}");
-        assert_eq!(c.request_size(v10), *req, "{c:?} request");
-        assert_eq!(c.reply_size(), *rep, "{c:?} reply");
-    }
+    assert_commands(v10, &expected);
     for gone in [
         Command::GetCartesianLimit,
         Command::SetFilters,
