@@ -33,6 +33,22 @@ fn start_velocity_motion(c: &mut RawClient) -> u32 {
     id
 }
 
+/// Sends Connect with `version` (states to `c`'s UDP port) and checks the reply: `status` and
+/// the version the robot speaks, `robot_version`.
+fn assert_connect(c: &mut RawClient, version: u16, status: u8, robot_version: u16) {
+    let r = c.request(&Request::Connect {
+        version,
+        udp_port: c.udp.local_addr().unwrap().port(),
+    });
+    assert_eq!(
+        r.body,
+        ReplyBody::Connect {
+            status,
+            version: robot_version
+        }
+    );
+}
+
 fn velocity(dq: [f64; 7], finished: bool) -> RobotCommandMsg {
     RobotCommandMsg {
         dq_c: dq,
@@ -45,17 +61,7 @@ fn velocity(dq: [f64; 7], finished: bool) -> RobotCommandMsg {
 fn connect_checks_the_version() {
     let _server = start(10, Clock::Realtime);
     let mut c = RawClient::open(10);
-    let r = c.request(&Request::Connect {
-        version: 4,
-        udp_port: c.udp.local_addr().unwrap().port(),
-    });
-    assert_eq!(
-        r.body,
-        ReplyBody::Connect {
-            status: 1,
-            version: 5
-        }
-    );
+    assert_connect(&mut c, 4, 1, 5);
     // Not connected: no state comes, and other requests close the connection.
     c.udp
         .set_read_timeout(Some(std::time::Duration::from_millis(100)))
@@ -67,17 +73,7 @@ fn connect_checks_the_version() {
     c.send(&Request::StopMove);
     assert!(c.closed_by_server());
     let mut c = RawClient::open(10);
-    let r = c.request(&Request::Connect {
-        version: 5,
-        udp_port: c.udp.local_addr().unwrap().port(),
-    });
-    assert_eq!(
-        r.body,
-        ReplyBody::Connect {
-            status: 0,
-            version: 5
-        }
-    );
+    assert_connect(&mut c, 5, 0, 5);
     let s = c.state();
     assert_eq!(mode(&s), RobotMode::Idle as u8);
 }
@@ -482,17 +478,7 @@ fn an_fr3_speaks_version_10_and_refuses_version_5() {
     });
     // A version-5 client learns the robot's version.
     let mut c = RawClient::open(15);
-    let r = c.request(&Request::Connect {
-        version: 5,
-        udp_port: c.udp.local_addr().unwrap().port(),
-    });
-    assert_eq!(
-        r.body,
-        ReplyBody::Connect {
-            status: 1,
-            version: 10
-        }
-    );
+    assert_connect(&mut c, 5, 1, 10);
     drop(c);
     let mut c = RawClient::connect_as(15, Protocol::V10);
     let s = c.state();
@@ -568,17 +554,7 @@ fn a_panda_refuses_version_10() {
     let _server = start(16, Clock::Lockstep);
     let mut c = RawClient::open(16);
     c.p = Protocol::V10;
-    let r = c.request(&Request::Connect {
-        version: 10,
-        udp_port: c.udp.local_addr().unwrap().port(),
-    });
-    assert_eq!(
-        r.body,
-        ReplyBody::Connect {
-            status: 1,
-            version: 5
-        }
-    );
+    assert_connect(&mut c, 10, 1, 5);
 }
 
 #[test]
