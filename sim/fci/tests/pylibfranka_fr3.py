@@ -60,64 +60,67 @@ def motion(robot, run):
             robot.automatic_error_recovery()
 
 
+def control_loop(ctrl, duration, command):
+    """Reads each state and writes command(t, state) until t, the time summed from the states'
+    dt, reaches `duration` s; that last command is marked motion_finished."""
+    t = 0.0
+    while True:
+        state, dt = ctrl.readOnce()
+        t += dt.to_sec()
+        out = command(t, state)
+        if t >= duration:
+            out.motion_finished = True
+            ctrl.writeOnce(out)
+            return
+        ctrl.writeOnce(out)
+
+
 def velocity_bump(robot, joint, height, duration):
     """A smooth velocity bump on one joint: h/2 (1 - cos 2 pi t / T), ended at rest. Returns
     the joint positions at its first state."""
     ctrl = robot.start_joint_velocity_control(franka.ControllerMode.JointImpedance)
-    t = 0.0
-    start = None
-    while True:
-        state, dt = ctrl.readOnce()
-        t += dt.to_sec()
-        if start is None:
-            start = list(state.q)
+    start = []
+
+    def command(t, state):
+        if not start:
+            start.extend(state.q)
         dq = [0.0] * 7
         if t < duration:
             dq[joint] = height / 2.0 * (1.0 - math.cos(2.0 * math.pi * t / duration))
-        out = franka.JointVelocities(dq)
-        if t >= duration:
-            out.motion_finished = True
-            ctrl.writeOnce(out)
-            return start
-        ctrl.writeOnce(out)
+        return franka.JointVelocities(dq)
+
+    control_loop(ctrl, duration, command)
+    return start
 
 
 def position_move(robot, joint, delta, duration):
     """q_c = q_start + delta (1 - cos pi t / T) / 2 on one joint, from where the robot holds."""
     ctrl = robot.start_joint_position_control(franka.ControllerMode.JointImpedance)
-    t = 0.0
-    start = None
-    while True:
-        state, dt = ctrl.readOnce()
-        t += dt.to_sec()
-        if start is None:
-            start = list(state.q_d)
+    start = []
+
+    def command(t, state):
+        if not start:
+            start.extend(state.q_d)
         q = list(start)
         s = min(t / duration, 1.0)
         q[joint] += delta * (1.0 - math.cos(math.pi * s)) / 2.0
-        out = franka.JointPositions(q)
-        if t >= duration:
-            out.motion_finished = True
-            ctrl.writeOnce(out)
-            return start
-        ctrl.writeOnce(out)
+        return franka.JointPositions(q)
+
+    control_loop(ctrl, duration, command)
+    return start
 
 
 def torque_run(robot, duration, tau_of_t):
     """Torque control for `duration` s with tau_of_t(t); returns the states seen."""
     ctrl = robot.start_torque_control()
-    t = 0.0
     states = []
-    while True:
-        state, dt = ctrl.readOnce()
-        t += dt.to_sec()
+
+    def command(t, state):
         states.append(state)
-        out = franka.Torques(tau_of_t(t))
-        if t >= duration:
-            out.motion_finished = True
-            ctrl.writeOnce(out)
-            return states
-        ctrl.writeOnce(out)
+        return franka.Torques(tau_of_t(t))
+
+    control_loop(ctrl, duration, command)
+    return states
 
 
 def main():
