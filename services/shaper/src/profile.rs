@@ -359,6 +359,25 @@ mod tests {
 
     const ZERO: [f64; NJ] = [0.0; NJ];
 
+    /// One tick's input with the MPC at rest (no q̇, q̈ or jerk of its own): `unit` at measured
+    /// `q` and velocity `measured`, `remaining` s left of the window.
+    fn at_rest<'a>(
+        unit: &'a JointVec,
+        q: &'a JointVec,
+        measured: &'a [f64; NJ],
+        remaining: f64,
+    ) -> TickInput<'a> {
+        TickInput {
+            unit,
+            q,
+            dq: &ZERO,
+            measured,
+            ddq: &ZERO,
+            jerk: &ZERO,
+            remaining,
+        }
+    }
+
     /// Runs the profile with the MPC at rest for `ticks` ticks from `q` (the arm following
     /// s·unit exactly) and returns the scales.
     fn hold(set: &SustainedSettings, ticks: usize, q0: JointVec, u: JointVec) -> Vec<f64> {
@@ -368,16 +387,7 @@ mod tests {
         let mut measured = [0.0; NJ];
         (0..ticks)
             .map(|k| {
-                let remaining = (ticks - k) as f64 * TICK;
-                let inp = TickInput {
-                    unit: &u,
-                    q: &q,
-                    dq: &ZERO,
-                    measured: &measured,
-                    ddq: &ZERO,
-                    jerk: &ZERO,
-                    remaining,
-                };
+                let inp = at_rest(&u, &q, &measured, (ticks - k) as f64 * TICK);
                 let s = p.step(set, &limits, &inp);
                 q += u * s * TICK;
                 measured = (u * s).into();
@@ -404,15 +414,7 @@ mod tests {
             let mut measured = [0.0; NJ];
             let mut s = 0.0;
             for k in 0..3000 {
-                let inp = TickInput {
-                    unit: &u,
-                    q: &q,
-                    dq: &ZERO,
-                    measured: &measured,
-                    ddq: &ZERO,
-                    jerk: &ZERO,
-                    remaining: (100_000 - k) as f64 * TICK,
-                };
+                let inp = at_rest(&u, &q, &measured, (100_000 - k) as f64 * TICK);
                 s = p.step(&set, limits, &inp);
                 measured = (u * s).into();
             }
