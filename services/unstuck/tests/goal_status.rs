@@ -1,15 +1,49 @@
 //! `unstuck goal` and `unstuck status` against a namespace where nothing runs, and against the
 //! real `unstuck-planner` binary.
 
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 
 const CLI: &str = env!("CARGO_BIN_EXE_unstuck");
 
-fn planner_bin() -> std::path::PathBuf {
-    // The planner binary is built in the same target directory.
+/// The `unstuck-planner` binary beside the CLI in the target directory; None (the test is
+/// skipped, said on stderr) where it is not built.
+fn planner_bin() -> Option<std::path::PathBuf> {
     let mut p = std::path::PathBuf::from(CLI);
     p.set_file_name("unstuck-planner");
-    p
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipped: {} not built", p.display());
+        None
+    }
+}
+
+/// `unstuck status --namespace <ns> EXTRA`, run to its end.
+fn status(ns: &str, extra: &[&str]) -> Output {
+    Command::new(CLI)
+        .args(["status", "--namespace", ns])
+        .args(extra)
+        .output()
+        .expect("runs")
+}
+
+/// Ends `planner` with SIGTERM and waits for it.
+fn stop(mut planner: Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &planner.id().to_string()])
+        .status();
+    let _ = planner.wait();
+}
+
+/// `unstuck goal` exited 0 and printed that the goal was accepted.
+fn assert_accepted(out: &Output) {
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("accepted"));
 }
 
 /// `unstuck goal --qf <qf> --tf <tf> --namespace <ns>`, run to its end.
@@ -30,10 +64,7 @@ fn nothing_running_is_exit_1() {
         err.trim(),
         format!("error: no planner is running in namespace {ns}")
     );
-    let out = Command::new(CLI)
-        .args(["status", "--namespace", &ns])
-        .output()
-        .expect("runs");
+    let out = status(&ns, &[]);
     assert_eq!(out.status.code(), Some(1));
     let out = goal("0,0,0,1,0,1,0", "3", &ns);
     assert_eq!(out.status.code(), Some(2), "bad --qf");
@@ -41,35 +72,21 @@ fn nothing_running_is_exit_1() {
 
 #[test]
 fn goal_and_status_with_a_planner() {
-    let bin = planner_bin();
-    if !bin.exists() {
-        eprintln!("skipped: {} not built", bin.display());
+    let Some(bin) = planner_bin() else {
         return;
-    }
+    };
     let ns = unstuck_testkit::namespace("gs");
-    let mut planner = Command::new(&bin)
+    let planner = Command::new(&bin)
         .args(["--namespace", &ns])
         .stderr(Stdio::null())
         .spawn()
         .expect("planner starts");
     let ok = goal("0,0,0,-1,0,1,0", "3", &ns);
     let rejected = goal("0,0,0,-1,0,1,0", "0.01", &ns);
-    let status = Command::new(CLI)
-        .args(["status", "--namespace", &ns, "--json"])
-        .output()
-        .expect("runs");
-    let _ = Command::new("kill")
-        .args(["-TERM", &planner.id().to_string()])
-        .status();
-    let _ = planner.wait();
+    let status = status(&ns, &["--json"]);
+    stop(planner);
 
-    assert_eq!(
-        ok.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
-    assert!(String::from_utf8_lossy(&ok.stdout).contains("accepted"));
+    assert_accepted(&ok);
     assert_eq!(rejected.status.code(), Some(2));
     let line = String::from_utf8_lossy(&rejected.stdout);
     assert!(
@@ -85,16 +102,14 @@ fn goal_and_status_with_a_planner() {
 
 #[test]
 fn goals_are_checked_for_the_running_planners_arm() {
-    let bin = planner_bin();
-    if !bin.exists() {
-        eprintln!("skipped: {} not built", bin.display());
+    let Some(bin) = planner_bin() else {
         return;
-    }
+    };
     // An FR3 planner: joint 6 at 4.0 rad is inside the FR3's range, above the Panda's.
     let ns = unstuck_testkit::namespace("fr3");
     let config = std::env::temp_dir().join(format!("unstuck-goal-{ns}.toml"));
     std::fs::write(&config, "[stack]\narm = \"fr3\"\n").expect("config");
-    let mut planner = Command::new(&bin)
+    let planner = Command::new(&bin)
         .args(["--namespace", &ns, "--config"])
         .arg(&config)
         .stderr(Stdio::null())
@@ -104,23 +119,11 @@ fn goals_are_checked_for_the_running_planners_arm() {
     let fr3 = goal(high6, "3", &ns);
     // Joint 6 at 0.2 rad: a Panda's, below the FR3's range; refused here, nothing sent.
     let low6 = goal("0,-0.79,0,-2.36,0,0.2,0", "3", &ns);
-    let status = Command::new(CLI)
-        .args(["status", "--namespace", &ns])
-        .output()
-        .expect("runs");
-    let _ = Command::new("kill")
-        .args(["-TERM", &planner.id().to_string()])
-        .status();
-    let _ = planner.wait();
+    let status = status(&ns, &[]);
+    stop(planner);
     let _ = std::fs::remove_file(&config);
 
-    assert_eq!(
-        fr3.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&fr3.stderr)
-    );
-    assert!(String::from_utf8_lossy(&fr3.stdout).contains("accepted"));
+    assert_accepted(&fr3);
     assert_eq!(low6.status.code(), Some(2));
     let err = String::from_utf8_lossy(&low6.stderr);
     assert!(
