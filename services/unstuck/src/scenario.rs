@@ -494,6 +494,18 @@ mod tests {
         ArmModel::panda().expect("model")
     }
 
+    /// A scenario with the pose `ee` as its goal (position and ZYX Euler angles), tf = 5 s.
+    fn goal_pose_text(ee: &nalgebra::Isometry3<f64>) -> String {
+        let (p, r) = (
+            ee.translation.vector,
+            unstuck_model::euler_zyx(&ee.rotation),
+        );
+        format!(
+            "goal_pose = [{}, {}, {}, {}, {}, {}]\ntf = 5.0",
+            p.x, p.y, p.z, r[0], r[1], r[2]
+        )
+    }
+
     #[test]
     fn every_shipped_scenario_parses() {
         let l = panda();
@@ -628,14 +640,7 @@ mod tests {
         // A pose goal is solved with the arm's own kinematics: FK of the FR3's answer is the pose.
         let q = JointVec::from([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]);
         let ee = f.ee_pose(&q);
-        let (t, r) = (
-            ee.translation.vector,
-            unstuck_model::euler_zyx(&ee.rotation),
-        );
-        let text = format!(
-            "goal_pose = [{}, {}, {}, {}, {}, {}]\ntf = 5.0",
-            t.x, t.y, t.z, r[0], r[1], r[2]
-        );
+        let text = goal_pose_text(&ee);
         let s = Scenario::parse(&text, &f).expect("reachable");
         let e = unstuck_model::pose_error(&ee, &f.ee_pose(&JointVec::from(s.goal)));
         assert!(e.norm() < 2e-6, "{e}");
@@ -683,14 +688,7 @@ mod tests {
     fn a_goal_pose_is_solved_again_from_where_the_arm_is() {
         let m = panda();
         let ee = m.ee_pose(&JointVec::from([0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]));
-        let (p, r) = (
-            ee.translation.vector,
-            unstuck_model::euler_zyx(&ee.rotation),
-        );
-        let text = format!(
-            "goal_pose = [{}, {}, {}, {}, {}, {}]\ntf = 5.0",
-            p.x, p.y, p.z, r[0], r[1], r[2]
-        );
+        let text = goal_pose_text(&ee);
         let mut s = Scenario::parse(&text, &m).expect("reachable");
         let from_eq22 = s.goal;
         let there = [0.3, -0.6, 0.4, -2.1, 0.2, 1.7, 0.9];
