@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::time::Duration;
 
 use serde_json::Value;
 
@@ -100,4 +101,23 @@ pub fn assert_same_fields(a: &Value, b: &Value, fields: &[&str]) {
             "{field} differs between two lockstep runs"
         );
     }
+}
+
+/// Polls `unstuck status --json` in namespace `ns` every 100 ms, `tries` times at the most,
+/// until the stack there has run 0.5 s; that status.
+pub fn wait_for_state(ns: &str, tries: usize) -> Value {
+    for _ in 0..tries {
+        let out = bin("unstuck")
+            .args(["status", "--json", "--namespace", ns])
+            .output()
+            .expect("status");
+        if out.status.success() {
+            let v: Value = serde_json::from_slice(&out.stdout).expect("status JSON");
+            if v["state"]["time"].as_f64().unwrap_or(0.0) > 0.5 {
+                return v;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("the stack in namespace {ns} never published state");
 }

@@ -9,7 +9,7 @@ use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use unstuck_e2e::{explain, f64s};
+use unstuck_e2e::{explain, f64s, wait_for_state};
 use unstuck_model::{Arm, Limits};
 
 /// Tests that start a stack or an emulator run one at a time (two cores).
@@ -284,24 +284,6 @@ fn a_robot_run_without_q0_plans_from_where_the_arm_is_and_reaches_the_goal() {
     }
 }
 
-/// `unstuck status --json` until the stack in `ns` has run 0.5 s.
-fn wait_for_state(ns: &str) -> Value {
-    for _ in 0..200 {
-        let out = unstuck_e2e::bin("unstuck")
-            .args(["status", "--json", "--namespace", ns])
-            .output()
-            .expect("status");
-        if out.status.success() {
-            let v: Value = serde_json::from_slice(&out.stdout).expect("status JSON");
-            if v["state"]["time"].as_f64().unwrap_or(0.0) > 0.5 {
-                return v;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("the stack in namespace {ns} never published state");
-}
-
 #[test]
 fn goals_to_a_running_fr3_stack_are_the_fr3s() {
     let _turn = turn();
@@ -326,7 +308,7 @@ fn goals_to_a_running_fr3_stack_are_the_fr3s() {
             .spawn()
             .expect("unstuck run starts"),
     );
-    let here = wait_for_state(&ns);
+    let here = wait_for_state(&ns, 200);
     assert_eq!(here["planner"]["arm"], "fr3", "{here}");
     let goal = |flag: &str, v: &str| {
         unstuck_e2e::bin("unstuck")

@@ -7,7 +7,7 @@ use std::process::Output;
 use std::time::Duration;
 
 use serde_json::Value;
-use unstuck_e2e::{assert_same_fields, explain, f64s};
+use unstuck_e2e::{assert_same_fields, explain, f64s, wait_for_state};
 
 /// Stack tests run one at a time: each starts five processes, and the realtime ones need the
 /// machine's two cores to keep their 1 ms deadlines.
@@ -215,24 +215,6 @@ fn a_bad_scenario_goal_is_refused_before_anything_moves() {
     let _ = Duration::ZERO;
 }
 
-/// Polls `unstuck status --json` until the stack's state flows (or gives up).
-fn wait_for_state(ns: &str) -> Value {
-    for _ in 0..100 {
-        let out = unstuck_e2e::bin("unstuck")
-            .args(["status", "--json", "--namespace", ns])
-            .output()
-            .expect("status");
-        if out.status.success() {
-            let v: Value = serde_json::from_slice(&out.stdout).expect("status JSON");
-            if v["state"]["time"].as_f64().unwrap_or(0.0) > 0.5 {
-                return v;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("the stack in namespace {ns} never published state");
-}
-
 /// The pid of the running `unstuck-<name>` whose config is in run directory `dir` (from /proc).
 fn pid_of(name: &str, dir: &Path) -> Option<u32> {
     let exe = format!("unstuck-{name}");
@@ -286,7 +268,7 @@ fn bad_goals_and_a_second_stack_on_a_running_stack_are_refused_and_the_arm_stays
         .stdout(std::process::Stdio::null())
         .spawn()
         .expect("unstuck run starts");
-    let before = wait_for_state(&ns);
+    let before = wait_for_state(&ns, 100);
     // A stray signal is not a stop: the observer and the planner go on (they used to exit 1).
     for name in ["friction", "planner"] {
         let pid = pid_of(name, &dir).unwrap_or_else(|| panic!("unstuck-{name} is running"));
@@ -346,7 +328,7 @@ fn bad_goals_and_a_second_stack_on_a_running_stack_are_refused_and_the_arm_stays
     // The pose the arm is at, as a Cartesian goal: the IK from the measured q keeps q, and the
     // planner takes it as it takes --qf (the arm stays where it is).
     let q = |v: &Value| f64s(&v["state"]["q"]);
-    let here = wait_for_state(&ns);
+    let here = wait_for_state(&ns, 100);
     let panda = unstuck_model::ArmModel::panda().expect("model");
     let ee = panda.ee_pose(&unstuck_model::JointVec::from_column_slice(&q(&here)));
     let (p, r) = (
@@ -381,7 +363,7 @@ fn bad_goals_and_a_second_stack_on_a_running_stack_are_refused_and_the_arm_stays
         "{text}"
     );
     assert!(!dir.join("second").exists(), "nothing written");
-    let after = wait_for_state(&ns);
+    let after = wait_for_state(&ns, 100);
     for (a, b) in q(&before).iter().zip(q(&after)) {
         assert!(
             (a - b).abs() < 2e-3,
