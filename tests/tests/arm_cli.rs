@@ -10,7 +10,14 @@ fn unstuck(args: &[&str]) -> Output {
         .expect("the unstuck binary starts")
 }
 
-fn json(out: &Output) -> serde_json::Value {
+/// `unstuck ARGS`, which must succeed (its stderr in the message): its stdout as JSON.
+fn succeeded(args: &[&str]) -> serde_json::Value {
+    let out = unstuck(args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("JSON")
 }
 
@@ -18,13 +25,8 @@ fn json(out: &Output) -> serde_json::Value {
 fn model_of_each_arm() {
     // Joint 6 at 0.3 rad is inside the Panda's range and outside the FR3's [0.5445, 4.5169].
     let q = "0,0,0,-1.6,0,0.3,0";
-    let out = unstuck(&["model", "--arm", "panda", "--q", q, "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert_eq!(json(&out)["arm"], "panda");
+    let v = succeeded(&["model", "--arm", "panda", "--q", q, "--json"]);
+    assert_eq!(v["arm"], "panda");
     let out = unstuck(&["model", "--arm", "fr3", "--q", q, "--json"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -33,7 +35,7 @@ fn model_of_each_arm() {
         "{err}"
     );
     // Near the ends of its joints 4 and 6 the FR3 is inside its range.
-    let out = unstuck(&[
+    let v = succeeded(&[
         "model",
         "--arm",
         "fr3",
@@ -41,12 +43,6 @@ fn model_of_each_arm() {
         "0,0,0,-0.2,0,0.6,0",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v = json(&out);
     assert_eq!(v["arm"], "fr3");
     let out = unstuck(&["model", "--arm", "ur5", "--q", q]);
     assert_eq!(out.status.code(), Some(2));
@@ -56,15 +52,9 @@ fn model_of_each_arm() {
 #[test]
 fn an_fr3_plan_keeps_its_velocity_bounds_between_knots() {
     let (q0, qf) = ("1.0,0,0,-1.6,0,1.8,0", "2.7,0,0,-1.6,0,1.8,0");
-    let out = unstuck(&[
+    let v = succeeded(&[
         "plan", "--arm", "fr3", "--q0", q0, "--qf", qf, "--tf", "6", "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v = json(&out);
     assert_eq!(v["arm"], "fr3");
     assert_eq!(
         v["exceeded_between_knots"].as_array().map(Vec::len),
