@@ -5,8 +5,8 @@
 //! them beside the test executables' `deps/` folder.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::time::Duration;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
@@ -100,6 +100,43 @@ pub fn assert_same_fields(a: &Value, b: &Value, fields: &[&str]) {
             a[field], b[field],
             "{field} differs between two lockstep runs"
         );
+    }
+}
+
+/// A child process that is killed when the test ends, whichever way it ends.
+#[derive(Debug)]
+pub struct Killed(pub Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `unstuck-fci --address ADDRESS ARGS`, started and listening (30 s at the most); its log,
+/// `fci-<address>.log`, in `dir`.
+pub fn emulator(dir: &Path, address: &str, args: &[&str]) -> (Killed, PathBuf) {
+    let log = dir.join(format!("fci-{address}.log"));
+    let f = std::fs::File::create(&log).expect("log");
+    let mut child = bin("unstuck-fci")
+        .args(["--address", address])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(f)
+        .spawn()
+        .expect("start unstuck-fci");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        if text.contains("unstuck-fci ready") {
+            return (Killed(child), log);
+        }
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            panic!("unstuck-fci exited with {s}: {text}");
+        }
+        assert!(Instant::now() < deadline, "unstuck-fci not ready: {text}");
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 

@@ -5,11 +5,10 @@
 //! The FCI command port is fixed (1337): each test binds its own 127.0.4.x address.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Output, Stdio};
 
 use serde_json::Value;
-use unstuck_e2e::{explain, f64s, wait_for_state};
+use unstuck_e2e::{emulator, explain, f64s, wait_for_state, Killed};
 use unstuck_model::{Arm, Limits};
 
 /// Tests that start a stack or an emulator run one at a time (two cores).
@@ -17,41 +16,6 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn turn() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// A child process that is killed when the test ends, whichever way it ends.
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// `unstuck-fci ARGS` on `address` (realtime), started and listening; its log in `dir`.
-fn emulator(dir: &Path, address: &str, args: &[&str]) -> (Killed, PathBuf) {
-    let log = dir.join(format!("fci-{address}.log"));
-    let f = std::fs::File::create(&log).expect("log");
-    let mut child = unstuck_e2e::bin("unstuck-fci")
-        .args(["--address", address])
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(f)
-        .spawn()
-        .expect("start unstuck-fci");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        if text.contains("unstuck-fci ready") {
-            return (Killed(child), log);
-        }
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            panic!("unstuck-fci exited with {s}: {text}");
-        }
-        assert!(Instant::now() < deadline, "unstuck-fci not ready: {text}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// `unstuck run --no-record ARGS` in its own namespace and directory.

@@ -11,7 +11,7 @@ use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use unstuck_e2e::{explain, f64s};
+use unstuck_e2e::{explain, f64s, Killed};
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, CommandMsg, RobotModeCode, RunReport, StateMsg, NJ,
 };
@@ -30,16 +30,6 @@ fn place(tag: &str) -> (PathBuf, String) {
     unstuck_e2e::place("p", tag)
 }
 
-/// A child process that is killed when the test ends, whichever way it ends.
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts `unstuck-fci` (a Panda) on `address` and waits until it listens.
 fn emulator(dir: &Path, address: &str, clock: &str) -> Killed {
     emulator_of(dir, address, clock, "panda")
@@ -47,26 +37,7 @@ fn emulator(dir: &Path, address: &str, clock: &str) -> Killed {
 
 /// Starts `unstuck-fci --arm arm` on `address` and waits until it listens.
 fn emulator_of(dir: &Path, address: &str, clock: &str, arm: &str) -> Killed {
-    let log = dir.join(format!("fci-{address}.log"));
-    let f = std::fs::File::create(&log).expect("log");
-    let mut child = unstuck_e2e::bin("unstuck-fci")
-        .args(["--address", address, "--clock", clock, "--arm", arm])
-        .stdout(Stdio::null())
-        .stderr(f)
-        .spawn()
-        .expect("start unstuck-fci");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        if text.contains("unstuck-fci ready") {
-            return Killed(child);
-        }
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            panic!("unstuck-fci exited with {s}: {text}");
-        }
-        assert!(Instant::now() < deadline, "unstuck-fci not ready: {text}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    unstuck_e2e::emulator(dir, address, &["--clock", clock, "--arm", arm]).0
 }
 
 fn stop(child: &mut Killed) {
