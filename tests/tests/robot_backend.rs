@@ -7,7 +7,7 @@
 
 use std::io::Read as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Output, Stdio};
+use std::process::{Child, Output};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -79,13 +79,7 @@ fn bridge_once(dir: &Path, ns: &str, name: &str, body: &str) -> (Option<i32>, St
 }
 
 fn spawn_bridge(config: &Path) -> Child {
-    unstuck_e2e::bin("unstuck-bridge")
-        .arg("--config")
-        .arg(config)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start unstuck-bridge")
+    unstuck_testkit::spawn_with_config(&unstuck_e2e::bin_path("unstuck-bridge"), config)
 }
 
 /// One test's emulator and bridge, set up in this order: the test's turn, its directory and

@@ -1,8 +1,8 @@
 //! The real `unstuck-bridge` binary over iceoryx2, driven by a tiny fake supervisor in the test.
 //! Each test has its own namespace and a whole-test timeout; nothing asserts on run time.
 
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use unstuck_msgs::{
@@ -21,14 +21,8 @@ fn write_config(ns: &str, body: &str) -> PathBuf {
     path
 }
 
-fn spawn(config: &PathBuf) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_unstuck-bridge"))
-        .arg("--config")
-        .arg(config)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start unstuck-bridge")
+fn spawn(config: &Path) -> Child {
+    unstuck_testkit::spawn_with_config(Path::new(env!("CARGO_BIN_EXE_unstuck-bridge")), config)
 }
 
 fn velocity(tick: u64, values: [f64; NJ]) -> CommandMsg {

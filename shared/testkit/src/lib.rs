@@ -4,6 +4,7 @@ pub mod build;
 pub mod fuzz;
 
 use std::io::{BufRead, BufReader};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -37,6 +38,18 @@ pub fn start(bin: &str, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
         }
     });
     (child, rx)
+}
+
+/// Starts `bin --config CONFIG` with stdout discarded and stderr piped (read it once the
+/// process ends).
+pub fn spawn_with_config(bin: &Path, config: &Path) -> Child {
+    Command::new(bin)
+        .arg("--config")
+        .arg(config)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {}: {e}", bin.display()))
 }
 
 /// Waits for a line containing `needle` (or finds it among the lines already `seen`); every
