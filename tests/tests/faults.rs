@@ -168,13 +168,12 @@ fn a_bridge_killed_and_started_again_reconnects_in_a_new_session_and_the_motion_
 /// does: it connects again in a new session (the stack's clock continues after its last tick:
 /// the stall does not count against T_F), recovers the reflex the stall left, the others pick up
 /// the new session without a restart, and the motion completes. Wherever the stop caught the
-/// bridge: in libfranka-rs's wait for the robot (most stops: the wait returns `EINTR` on SIGCONT
-/// and libfranka-rs panics on it) or in the bridge's own callback (the robot's next state is its
-/// reflex, after the callback did not run for longer than 20 cycles).
+/// bridge: in franka-rs's wait for the robot's state (the wait is taken up again after SIGCONT,
+/// and the next state is the robot's reflex) or in the bridge's own loop (the robot's next state
+/// is its reflex, after the loop did not answer for longer than 20 cycles).
 ///
 /// No limit violation, no reflex but the robot's communication reflex (so no command the robot
 /// refused as outside its limits), no process started again, no panic, the status the truth.
-/// (Measured: 10 of 10 release runs completed with exactly that one reflex.)
 fn a_stalled_bridge_goes_on_by_itself(tag: &str, ip: &str, stop_for: &str) {
     let (out, s, dir) = run_on(
         tag,
