@@ -2,7 +2,7 @@
 //! protocol version 10): `tests/pylibfranka_fr3.py` connects, reads states, sets, moves in joint
 //! velocity, joint position and torque control, is refused a torque jump by the robot's reflex
 //! and recovers. The interpreter is `$UNSTUCK_PYLIBFRANKA_PYTHON` or
-//! `/root/venv-franka/bin/python`; without pylibfranka the test fails, naming the setup.
+//! `$HOME/venv-franka/bin/python`; without pylibfranka the test fails, naming the setup.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -11,13 +11,16 @@ use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_unstuck-fci");
 const SETUP: &str =
-    "python3 -m venv /root/venv-franka && /root/venv-franka/bin/pip install pylibfranka==0.21.3";
+    "python3 -m venv ~/venv-franka && ~/venv-franka/bin/pip install pylibfranka==0.21.3";
 
 /// The interpreter with pylibfranka 0.21.x, or a panic naming the setup command.
 fn python() -> PathBuf {
     let python = std::env::var_os("UNSTUCK_PYLIBFRANKA_PYTHON")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/root/venv-franka/bin/python"));
+        .unwrap_or_else(|| {
+            let home = std::env::var_os("HOME").unwrap_or_else(|| "/root".into());
+            Path::new(&home).join("venv-franka/bin/python")
+        });
     let probe = Command::new(&python)
         .args([
             "-c",
