@@ -278,7 +278,9 @@ impl Policy {
             // stopped): reported, and recovered like one that happens in this run.
             b.reflex_at = Some(0);
             let what = s0.error.unwrap_or_default();
-            b.recover_left_over = what.as_str().contains("communication_constraints_violation");
+            b.recover_left_over = what
+                .as_str()
+                .contains("communication_constraints_violation");
             b.push_event(
                 BridgeEventKind::Reflex,
                 &if b.recover_left_over {

@@ -33,7 +33,10 @@ fn bad_input_exits_2_with_one_line() {
     bad(&["--bogus"], "--bogus");
     bad(&["--arm", "ur5"], "--arm");
     // q6 = 0.3 is inside the Panda's range, below the FR3's 0.5445.
-    bad(&["--arm", "fr3", "--q0", "0,-0.79,0,-2.36,0,0.3,0"], "joint 6");
+    bad(
+        &["--arm", "fr3", "--q0", "0,-0.79,0,-2.36,0,0.3,0"],
+        "joint 6",
+    );
     let (code, out, _) = run(&["--q0", "0,-0.79,0,-2.36,0,0.3,0", "--check-config"]);
     assert_eq!((code, out.trim()), (0, "config ok"));
     let (code, out, _) = run(&["--arm", "fr3", "--check-config"]);
