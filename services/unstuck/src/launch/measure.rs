@@ -8,15 +8,15 @@
 //! ([`crate::scenario::Scenario::start_from`]) and only then starts the planner and the others.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use unstuck_model::NJ;
 use unstuck_msgs::StateMsg;
 use unstuck_runtime::Ipc;
 
 use super::config::RunConfig;
+use super::proc::{Proc, Role};
 
 /// How long the bridge may take to publish the robot's state: its connect timeout, the
 /// moment it listens for a running stack's clock, and room for a loaded machine.
@@ -52,51 +52,43 @@ pub fn measured_configuration(
     let (config_path, log) = files(run_dir);
     start_config(config).write(&config_path)?;
     let states = ipc.subscriber_polled::<StateMsg>()?;
-    let out = std::fs::File::create(&log).with_context(|| format!("log file {}", log.display()))?;
-    let mut child = Command::new(bridge)
-        .arg("--config")
-        .arg(&config_path)
-        .stdin(Stdio::null())
-        .stdout(out.try_clone()?)
-        .stderr(out)
-        .spawn()
-        .with_context(|| format!("starting {}", bridge.display()))?;
+    let mut proc =
+        Proc::new(Role::Bridge, bridge.to_path_buf(), &config_path, run_dir).logging_to(&log);
+    proc.start()?;
     let timeout = Duration::from_secs_f64(config.bridge.robot.connect_timeout) + STATE_TIMEOUT_ROOM;
     let deadline = Instant::now() + timeout;
     let mut first = None;
-    let mut exited = None;
-    while first.is_none() && exited.is_none() {
+    let take = |first: &mut Option<[f64; NJ]>| -> Result<()> {
         while let Some(s) = states.receive()? {
             if first.is_none() && s.validate().is_ok() {
-                first = Some(s.q);
+                *first = Some(s.q);
             }
         }
-        if first.is_some() {
-            break;
-        }
-        exited = child.try_wait()?;
-        if exited.is_none() && Instant::now() >= deadline {
-            end(&mut child);
-            bail!(
-                "the bridge published no state of the robot within {} s (log: {})",
-                timeout.as_secs(),
-                log.display()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let status = match exited {
-        Some(s) => Some(s),
-        None => wait_end(&mut child),
+        Ok(())
     };
-    // A state read while the process ended is still the robot's.
-    while let Some(s) = states.receive()? {
-        if first.is_none() && s.validate().is_ok() {
-            first = Some(s.q);
+    while first.is_none() && proc.running() {
+        take(&mut first)?;
+        if first.is_none() && proc.poll().is_none() {
+            if Instant::now() >= deadline {
+                proc.stop();
+                bail!(
+                    "the bridge published no state of the robot within {} s (log: {})",
+                    timeout.as_secs(),
+                    log.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
         }
     }
+    proc.wait_exit(END_TIMEOUT);
+    let ended = !proc.running();
+    if !ended {
+        proc.stop();
+    }
+    // A state read while the process ended is still the robot's.
+    take(&mut first)?;
     match first {
-        Some(q) if status.is_some_and(|s| s.success()) => Ok(q),
+        Some(q) if ended && proc.exit() == Some("0") => Ok(q),
         _ => {
             let text = std::fs::read_to_string(&log).unwrap_or_default();
             let why = text
@@ -104,9 +96,9 @@ pub fn measured_configuration(
                 .rev()
                 .find_map(|l| l.strip_prefix("error: "))
                 .map(str::to_string)
-                .unwrap_or_else(|| match status {
-                    Some(s) => format!("it exited with status {}", super::proc::describe(s)),
-                    None => "it did not end after its one tick".into(),
+                .unwrap_or_else(|| match (ended, proc.exit()) {
+                    (true, Some(status)) => format!("it exited with status {status}"),
+                    _ => "it did not end after its one tick".into(),
                 });
             bail!(
                 "the bridge could not read the robot's state before the run: {why} (log: {})",
@@ -114,35 +106,6 @@ pub fn measured_configuration(
             )
         }
     }
-}
-
-/// Waits for the start-up run to end by itself, else stops it.
-fn wait_end(child: &mut Child) -> Option<std::process::ExitStatus> {
-    let deadline = Instant::now() + END_TIMEOUT;
-    while Instant::now() < deadline {
-        if let Ok(Some(s)) = child.try_wait() {
-            return Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    end(child);
-    None
-}
-
-/// SIGTERM, then SIGKILL a second later.
-fn end(child: &mut Child) {
-    if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
-        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
-    }
-    let deadline = Instant::now() + Duration::from_secs(1);
-    while Instant::now() < deadline {
-        if let Ok(Some(_)) = child.try_wait() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
 }
 
 #[cfg(test)]

@@ -231,6 +231,12 @@ impl Proc {
         }
     }
 
+    /// The same process logging to `log` instead of `RUN_DIR/<role>.log`.
+    pub fn logging_to(mut self, log: &Path) -> Proc {
+        self.log = log.to_path_buf();
+        self
+    }
+
     /// Whether it runs (started and not seen to exit).
     pub fn running(&self) -> bool {
         self.child.is_some()
