@@ -46,11 +46,6 @@ impl Protocol {
         }
     }
 
-    /// The version with number `v`, if the emulator speaks it.
-    pub fn from_version(v: u16) -> Option<Protocol> {
-        Protocol::ALL.into_iter().find(|p| p.version() == v)
-    }
-
     /// The version `arm`'s controller speaks.
     pub fn of_arm(arm: Arm) -> Protocol {
         match arm {
@@ -104,13 +99,13 @@ impl Protocol {
         }
     }
 
-    /// Size of [`RobotStateMsg`] on the wire: 2373 (v5), 1377 (v10).
+    /// Size of [`RobotStateMsg`] on the wire: 2373 (v5), 1377 (v10); the end of the last field
+    /// of [`robot_state_layout`] (tested), without building the layout for every message.
     pub fn robot_state_size(self) -> usize {
-        let (_, off, size) = robot_state_layout(self)
-            .last()
-            .copied()
-            .unwrap_or(("", 0, 0));
-        off + size
+        match self {
+            Protocol::V5 => 2373,
+            Protocol::V10 => 1377,
+        }
     }
 
     /// Size of [`RobotCommandMsg`] on the wire: 370 (v5), 371 (v10, `torque_command_finished`).
