@@ -93,11 +93,6 @@ impl StateMap {
         self.tick = self.tick.max(tick);
     }
 
-    /// The state last mapped.
-    pub fn last(&self) -> Option<&BackendState> {
-        self.last.as_ref()
-    }
-
     /// Marks the motion as aborted by the robot (`why`), until [`StateMap::clear_abort`].
     pub fn abort(&mut self, why: &str) {
         self.aborted = Some(Text::new(why));

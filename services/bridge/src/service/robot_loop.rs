@@ -216,15 +216,11 @@ fn motion(robot: &RobotBackend, map: &mut StateMap, cy: &mut Cycle<'_>) -> Resul
     let mut m = robot.start_motion()?;
     // Between motions the bridge reads states without cycles: no absence.
     cy.last_cycle = Instant::now();
-    let mut first = true;
+    if let Some(ti) = &mut cy.ti {
+        ti.restart();
+    }
     loop {
         let rs = m.read()?;
-        if first {
-            if let Some(ti) = &mut cy.ti {
-                ti.restart();
-            }
-            first = false;
-        }
         let reply = cy.cycle(map, &rs);
         let (q, dq, applied) = (
             JointVec::from(rs.q),
@@ -326,12 +322,12 @@ fn session(
         );
     }
     let model = ArmModel::new(arm).context("robot model")?;
-    let mut map = StateMap::new(model, clock == ClockMode::Lockstep);
+    let mut map = StateMap::new(model.clone(), clock == ClockMode::Lockstep);
     let s0 = robot.read(&mut map)?;
     let mut p = Policy::new(*robot.limits(), &s0, config, clock).on_robot_clock();
     let ti = match rc.interface {
         InterfaceSetting::Torque => Some(TorqueInterface::new(
-            ArmModel::new(arm).context("robot model")?,
+            model,
             rc.impedance.clone(),
             *robot.limits(),
         )),
