@@ -94,13 +94,7 @@ pub struct Series {
 impl Series {
     /// An empty series with the vendored Panda model; room for `capacity` ticks before growing.
     pub fn new(capacity: usize) -> Result<Self, SeriesError> {
-        Self::for_arm(unstuck_model::Arm::Panda, capacity)
-    }
-
-    /// An empty series with `arm`'s vendored model (the run's `[stack] arm`); room for
-    /// `capacity` ticks before growing.
-    pub fn for_arm(arm: unstuck_model::Arm, capacity: usize) -> Result<Self, SeriesError> {
-        let model = ArmModel::new(arm).map_err(|e| SeriesError::Model(e.to_string()))?;
+        let model = ArmModel::panda().map_err(|e| SeriesError::Model(e.to_string()))?;
         Ok(Self::with_panda(model, capacity))
     }
 

@@ -550,7 +550,7 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
         None => None,
     };
 
-    let mut m = Monitor::new((scenario.duration() / 1e-3) as usize + 16)?;
+    let mut m = Monitor::new((scenario.duration() / 1e-3) as usize + 16, &model)?;
     let outcome = Drive {
         scenario: &scenario,
         soak_goals: &soak_goals,

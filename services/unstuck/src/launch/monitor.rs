@@ -5,6 +5,7 @@
 
 use anyhow::Result;
 use unstuck_dashboards::Series;
+use unstuck_model::ArmModel;
 use unstuck_msgs::{
     BridgeEvent, BridgeEventKind, FrictionStatsMsg, ModeEvent, PlannerStatus, RunReport, StateMsg,
     TrajectoryMsg,
@@ -41,10 +42,11 @@ pub struct Monitor {
 }
 
 impl Monitor {
-    /// Room for a run of `ticks` ticks.
-    pub fn new(ticks: usize) -> Result<Monitor> {
+    /// Room for a run of `ticks` ticks; the series' end-effector pose from `model`, the run's
+    /// arm.
+    pub fn new(ticks: usize, model: &ArmModel) -> Result<Monitor> {
         Ok(Monitor {
-            series: Series::new(ticks)?,
+            series: Series::with_panda(model.clone(), ticks),
             observed: Observed::with_capacity(ticks),
             now: 0.0,
             report: None,
@@ -239,7 +241,7 @@ mod tests {
 
     #[test]
     fn events_modes_and_counts() {
-        let mut m = Monitor::new(100).unwrap();
+        let mut m = Monitor::new(100, &ArmModel::panda().unwrap()).unwrap();
         m.on_event(&event(0, BridgeEventKind::Started, "clock"));
         m.on_event(&event(
             1500,
@@ -282,7 +284,7 @@ mod tests {
 
     #[test]
     fn states_trajectories_and_the_planner() {
-        let mut m = Monitor::new(100).unwrap();
+        let mut m = Monitor::new(100, &ArmModel::panda().unwrap()).unwrap();
         for k in [3, 1, 2] {
             m.on_state(&build::state(k).build());
         }
@@ -310,7 +312,7 @@ mod tests {
 
     #[test]
     fn only_valid_friction_statistics_are_kept() {
-        let mut m = Monitor::new(10).unwrap();
+        let mut m = Monitor::new(10, &ArmModel::panda().unwrap()).unwrap();
         let f = build::friction_stats(500).edges(&[-0.1, 0.0, 0.1]).build();
         m.on_friction_stats(&f);
         assert_eq!(m.friction.map(|s| s.tick), Some(500));
