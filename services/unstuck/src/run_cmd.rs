@@ -57,7 +57,7 @@ pub struct RunArgs {
     robot_ip: Option<String>,
     /// The arm, panda or fr3 (default: the config's [stack] arm, else panda). With --backend
     /// robot the arm the robot reports at connect, and --arm naming another is refused.
-    #[arg(long, value_name = "panda|fr3", value_parser = parse_arm)]
+    #[arg(long, value_name = "panda|fr3")]
     arm: Option<Arm>,
     /// libfranka's realtime config (default: enforce for robot, ignore for emulator).
     #[arg(long, value_enum)]
@@ -67,11 +67,6 @@ pub struct RunArgs {
     /// grants it).
     #[arg(long)]
     no_realtime_priority: bool,
-}
-
-/// `--arm`'s value: `panda` or `fr3`.
-fn parse_arm(text: &str) -> Result<Arm, String> {
-    text.trim().parse::<Arm>().map_err(|e| e.to_string())
 }
 
 /// Runs `unstuck run`.
