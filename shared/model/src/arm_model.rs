@@ -129,8 +129,6 @@ impl MassAccumulator {
 /// frame, an optional tool frame, the gravity vector and the arm's limits.
 #[derive(Debug, Clone)]
 pub struct ArmModel {
-    /// Which arm the description is of.
-    arm: Arm,
     pub(crate) bodies: [Body; NJ],
     /// Flange frame (`<arm>_link8`) in the frame of body 7.
     flange: Isometry3<f64>,
@@ -344,7 +342,6 @@ impl ArmModel {
         }
         let joint_names = std::array::from_fn(|k| walk.bodies[k].3.name.clone());
         Ok(ArmModel {
-            arm,
             bodies,
             flange,
             tool: None,
@@ -357,7 +354,7 @@ impl ArmModel {
 
     /// Which arm this is.
     pub fn arm(&self) -> Arm {
-        self.arm
+        self.limits.arm
     }
 
     /// The arm's joint limits: positions from the URDF, the rest as Franka publishes them for
