@@ -97,6 +97,10 @@ impl Push {
 /// minimum-jerk profile s(u) = 10u³ − 15u⁴ + 6u⁵, u = (t − t_k)/durations[k] (Flash & Hogan
 /// 1985: the profile of point-to-point human arm movements), at rest at every waypoint.
 ///
+/// `pauses` (optional, s, one per waypoint or empty) are hesitations: the hand point rests at
+/// waypoint k for `pauses[k]` seconds before segment k+1 starts (after the last waypoint, before
+/// the release ramp), still gripping. [`Guide::duration`] includes them. Empty = no pauses.
+///
 /// The hand pulls the end effector toward the moving hand point through the arm's and hand's
 /// own compliance: f = s_g(t)·[K (p_h − p) + D (ṗ_h − ṗ)], capped at |f| ≤ `max_force`, and
 /// an optional grip moment −D_r ω (capped at `max_moment`) that damps the end effector's
@@ -112,6 +116,9 @@ pub struct Guide {
     pub waypoints: Vec<[f64; 3]>,
     /// Duration of each segment (s), one per waypoint.
     pub durations: Vec<f64>,
+    /// Rest at each waypoint (s), one per waypoint or empty (no pauses): the hand point holds
+    /// waypoint k for `pauses[k]` before segment k+1, the grip held.
+    pub pauses: Vec<f64>,
     /// Hand stiffness K (N/m): the hand's and arm's muscle stiffness in a grip (a relaxed human
     /// arm is 100–500 N/m, Mussa-Ivaldi, Hogan & Bizzi 1985; higher when it guides a load).
     pub stiffness: f64,
@@ -133,6 +140,7 @@ impl Default for Guide {
             start: 0.5,
             waypoints: Vec::new(),
             durations: Vec::new(),
+            pauses: Vec::new(),
             stiffness: 300.0,
             damping: 20.0,
             max_force: 30.0,
@@ -154,18 +162,23 @@ fn min_jerk(u: f64) -> (f64, f64) {
 }
 
 impl Guide {
-    /// Total duration of the guide (s): the sum of the segment durations.
+    /// Total duration of the guide (s): the sum of the segment durations and the pauses.
     pub fn duration(&self) -> f64 {
-        self.durations.iter().sum()
+        self.durations.iter().sum::<f64>() + self.pauses.iter().sum::<f64>()
+    }
+
+    /// Pause after waypoint `k` (s): 0 when `pauses` is empty.
+    fn pause(&self, k: usize) -> f64 {
+        self.pauses.get(k).copied().unwrap_or(0.0)
     }
 
     /// The hand point's offset from the grip point and its velocity at time `t` (m, m/s, base
-    /// frame). Before `start` the offset is 0; after the last segment it rests at the last
-    /// waypoint.
+    /// frame). Before `start` the offset is 0; during a pause it rests at its waypoint; after
+    /// the last segment it rests at the last waypoint.
     pub fn hand(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
         let mut from = Vector3::zeros();
         let mut t0 = self.start;
-        for (w, &d) in self.waypoints.iter().zip(&self.durations) {
+        for (k, (w, &d)) in self.waypoints.iter().zip(&self.durations).enumerate() {
             let to = Vector3::from(*w);
             if t < t0 + d {
                 if t <= t0 {
@@ -175,7 +188,7 @@ impl Guide {
                 return (from + (to - from) * s, (to - from) * (ds / d));
             }
             from = to;
-            t0 += d;
+            t0 += d + self.pause(k);
         }
         (from, Vector3::zeros())
     }
@@ -245,6 +258,16 @@ impl Guide {
         for (k, &d) in self.durations.iter().enumerate() {
             check_range(&format!("{field}.durations[{k}]"), d, 0.01, 600.0)?;
         }
+        if !self.pauses.is_empty() && self.pauses.len() != self.waypoints.len() {
+            return Err(ConfigError {
+                field: format!("{field}.pauses"),
+                value: format!("{} pauses", self.pauses.len()),
+                range: format!("empty or one per waypoint ({})", self.waypoints.len()),
+            });
+        }
+        for (k, &d) in self.pauses.iter().enumerate() {
+            check_range(&format!("{field}.pauses[{k}]"), d, 0.0, 600.0)?;
+        }
         check_range(&format!("{field}.stiffness"), self.stiffness, 0.0, 5000.0)?;
         check_range(&format!("{field}.damping"), self.damping, 0.0, 500.0)?;
         check_range(&format!("{field}.max_force"), self.max_force, 0.0, 200.0)?;
@@ -297,6 +320,7 @@ mod tests {
             start: 1.0,
             waypoints: vec![[0.1, 0.0, 0.0], [0.1, -0.2, 0.05]],
             durations: vec![1.0, 2.0],
+            pauses: Vec::new(),
             stiffness: 400.0,
             damping: 30.0,
             max_force: 25.0,
@@ -329,6 +353,52 @@ mod tests {
         for t in [1.3, 2.7, 3.9] {
             let d = (g.hand(t + h).0 - g.hand(t - h).0) / (2.0 * h);
             assert!((d - g.hand(t).1).norm() < 1e-6, "t {t}");
+        }
+    }
+
+    #[test]
+    fn pauses_hold_the_hand_at_its_waypoints() {
+        let g = Guide {
+            pauses: vec![0.5, 0.25],
+            ..guide()
+        };
+        // Segments 1 s and 2 s, pauses 0.5 s and 0.25 s: 3.75 s in all.
+        assert!((g.duration() - 3.75).abs() < 1e-12);
+        let plain = guide();
+        let close = |a: Vector3<f64>, b: [f64; 3]| (a - Vector3::from(b)).norm() < 1e-12;
+        // The first segment is unchanged.
+        for t in [1.2, 1.5, 1.9] {
+            assert_eq!(g.hand(t), plain.hand(t));
+        }
+        // The pause after waypoint 0: at rest on it from t = 2 to 2.5 s.
+        for t in [2.0, 2.2, 2.49] {
+            let (p, v) = g.hand(t);
+            assert!(
+                close(p, [0.1, 0.0, 0.0]) && v.norm() < 1e-12,
+                "t {t}: {p} {v}"
+            );
+        }
+        // The second segment is the plain one shifted by the pause.
+        for t in [2.6, 3.5, 4.4] {
+            let (a, b) = (g.hand(t + 0.5), plain.hand(t));
+            assert!(
+                (a.0 - b.0).norm() < 1e-12 && (a.1 - b.1).norm() < 1e-12,
+                "t {t}"
+            );
+        }
+        // The last pause holds the last waypoint with the grip on; the grip ends at 4.75 s.
+        let (p, v) = g.hand(4.52);
+        assert!(close(p, [0.1, -0.2, 0.05]) && v.norm() < 1e-12);
+        assert_eq!(g.grip(4.52), 1.0);
+        assert!(g.grip(4.7) > 0.0 && g.grip(4.7) < 1.0);
+        assert_eq!(g.grip(4.76), 0.0);
+        // A zero pause is no pause.
+        let z = Guide {
+            pauses: vec![0.0, 0.0],
+            ..guide()
+        };
+        for t in [0.5, 1.5, 2.0, 2.5, 3.9, 5.0] {
+            assert_eq!(z.hand(t), plain.hand(t));
         }
     }
 
@@ -434,6 +504,38 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.field, "g.ramp");
         assert!(e.to_string().contains("[0, 1.5]"), "{e}");
+        let e = Guide {
+            pauses: vec![0.3],
+            ..guide()
+        }
+        .validate("g")
+        .unwrap_err();
+        assert_eq!(e.field, "g.pauses");
+        assert!(
+            e.to_string().contains("empty or one per waypoint (2)"),
+            "{e}"
+        );
+        let e = Guide {
+            pauses: vec![0.3, -0.1],
+            ..guide()
+        }
+        .validate("g")
+        .unwrap_err();
+        assert_eq!(e.field, "g.pauses[1]");
+        assert!(e.to_string().contains("[0, 600]"), "{e}");
+        let e = Guide {
+            pauses: vec![f64::NAN, 0.0],
+            ..guide()
+        }
+        .validate("g")
+        .unwrap_err();
+        assert_eq!(e.field, "g.pauses[0]");
+        Guide {
+            pauses: vec![0.3, 600.0],
+            ..guide()
+        }
+        .validate("g")
+        .expect("pauses in range");
     }
 
     #[test]

@@ -15,6 +15,7 @@ fn guide() -> Guide {
         start: 1.9999,
         waypoints: vec![[0.0, 0.08, 0.0], [0.03, 0.08, -0.03]],
         durations: vec![0.8, 0.8],
+        pauses: Vec::new(),
         stiffness: 400.0,
         damping: 25.0,
         max_force: 15.0,
@@ -122,4 +123,69 @@ fn a_free_arm_follows_the_hand() {
     );
     assert!((ee - grip).norm() > 0.07, "the arm moved with the hand");
     assert!(dq3_signs.0 || dq3_signs.1, "joint 3 moved");
+}
+
+#[test]
+fn a_pausing_hand_holds_the_arm_at_its_waypoint_then_goes_on() {
+    // A hesitation of 0.8 s at the first waypoint: the hand point rests there with the grip on,
+    // the free arm comes to it, and the second segment starts after the pause.
+    let g = Guide {
+        start: 0.5,
+        waypoints: vec![[0.0, 0.08, 0.0], [0.0, 0.08, -0.05]],
+        durations: vec![1.0, 1.0],
+        pauses: vec![0.8, 0.0],
+        ..guide()
+    };
+    assert!((g.duration() - 2.8).abs() < 1e-12);
+    let cfg = SimConfig {
+        guides: vec![g.clone()],
+        model_load_error: 0.0,
+        ..SimConfig::default()
+    };
+    let p = common::panda();
+    let mut s = common::sim(cfg);
+    let mut grip = None;
+    let mut at_pause_end = None;
+    let mut pulled_in_pause = 0.0f64;
+    for k in 0..3500 {
+        if k == 500 {
+            grip = Some(p.ee_pose(&s.truth().q).translation.vector);
+        }
+        let dq = s.state().dq;
+        let tau = JointVec::from_fn(|i, _| -0.5 * dq[i]);
+        s.step(&Command::Torque(tau));
+        let t = (k + 1) as f64 * unstuck_sim::DT;
+        if (1.6..2.3).contains(&t) {
+            // Mid-pause the grip is full and the plant's wrench is the hand's of the true state.
+            assert_eq!(g.grip(t), 1.0, "t {t}");
+            let tr = s.truth();
+            let twist = p.jacobian(&tr.q) * tr.dq;
+            let w = g.wrench(
+                t,
+                grip.as_ref().expect("grip"),
+                &p.ee_pose(&tr.q).translation.vector,
+                &Vector3::new(twist[3], twist[4], twist[5]),
+                &Vector3::new(twist[0], twist[1], twist[2]),
+            );
+            assert!((tr.wrench - w).abs().max() < 1e-4, "t {t}");
+            pulled_in_pause = pulled_in_pause.max(w.abs().max());
+        }
+        if k + 1 == 2300 {
+            at_pause_end = Some(p.ee_pose(&s.truth().q).translation.vector);
+        }
+    }
+    let grip = grip.expect("grip");
+    let mid = at_pause_end.expect("pause end") - grip;
+    // At the end of the pause the arm is at waypoint 0 (friction leaves a few mm), not yet
+    // on its way down to waypoint 1.
+    assert!(
+        (mid - Vector3::new(0.0, 0.08, 0.0)).norm() < 0.01,
+        "end of the pause: {mid}"
+    );
+    assert!(pulled_in_pause > 0.0, "the grip is held in the pause");
+    let end = p.ee_pose(&s.truth().q).translation.vector - grip;
+    assert!(
+        (end - Vector3::new(0.0, 0.08, -0.05)).norm() < 0.01,
+        "after the second segment: {end}"
+    );
 }
