@@ -57,8 +57,9 @@ impl From<Qa> for QaRaw {
 pub enum NullspaceProfile {
     /// The paper's eq. (18): α sin(2π(t − t_start)/T), T = T_F − t_start by default.
     Paper,
-    /// Chosen tick by tick to keep every movable joint above the stiction threshold
-    /// (`crate::profile`): fast, jerk-limited reversals, bounded excursion. The default.
+    /// Planned from the MPC's plan to keep every movable joint above the stiction threshold
+    /// (`crate::profile`): bounded acceleration and jerk per joint, few reversals, placed where
+    /// they cost least, bounded excursion. The default.
     #[default]
     Sustained,
 }
@@ -96,12 +97,20 @@ pub struct ShaperConfig {
     pub min_speed: f64,
     /// `"sustained"`: a joint whose |q̇_nsu,i| is at least this is kept moving, [0.01, 1).
     pub movable_component: f64,
-    /// `"sustained"`: bound on the null-space coordinate |∫ s dt| (rad), (0, 3].
+    /// `"sustained"`: bound on the null-space coordinate |∫ s dt| (rad), (0, 3]: how far the
+    /// configuration may wander along the self-motion manifold before a reversal (each
+    /// reversal takes the joints through 0; 1.2 lets an 8 s hold run without one).
     pub excursion: f64,
     /// `"sustained"`: largest rate of the scale |ṡ| (rad/s²), (0, 50].
     pub max_scale_rate: f64,
     /// `"sustained"`: largest |s̈| (rad/s³), (0, 10000].
     pub max_scale_jerk: f64,
+    /// `"sustained"`: largest acceleration of the null-space part of any joint, |q̇_nsu,i ṡ|
+    /// (rad/s²), (0, 10]: what a hand on the arm feels of it (ARCHITECTURE §5.3).
+    pub max_nullspace_accel: f64,
+    /// `"sustained"`: largest jerk of the null-space part of any joint, |q̇_nsu,i s̈| (rad/s³),
+    /// (0, 1000].
+    pub max_nullspace_jerk: f64,
 }
 
 impl Default for ShaperConfig {
@@ -115,9 +124,11 @@ impl Default for ShaperConfig {
             nullspace_profile: NullspaceProfile::Sustained,
             min_speed: 0.03,
             movable_component: 0.1,
-            excursion: 0.4,
+            excursion: 1.2,
             max_scale_rate: 6.0,
             max_scale_jerk: 500.0,
+            max_nullspace_accel: 0.5,
+            max_nullspace_jerk: 3.0,
         }
     }
 }
@@ -182,6 +193,22 @@ impl ShaperConfig {
                 10000.0,
                 " rad/s³",
             ),
+            (
+                "max_nullspace_accel",
+                self.max_nullspace_accel,
+                0.0,
+                false,
+                10.0,
+                " rad/s²",
+            ),
+            (
+                "max_nullspace_jerk",
+                self.max_nullspace_jerk,
+                0.0,
+                false,
+                1000.0,
+                " rad/s³",
+            ),
         ] {
             let above = if closed_lo { v >= lo } else { v > lo };
             let below = if field == "movable_component" {
@@ -215,6 +242,8 @@ impl ShaperConfig {
             excursion: self.excursion,
             accel: self.max_scale_rate,
             jerk: self.max_scale_jerk,
+            joint_accel: self.max_nullspace_accel,
+            joint_jerk: self.max_nullspace_jerk,
         }
     }
 
@@ -341,6 +370,20 @@ mod tests {
                 ..d()
             },
             "max_scale_jerk",
+        );
+        bad(
+            ShaperConfig {
+                max_nullspace_accel: 0.0,
+                ..d()
+            },
+            "max_nullspace_accel = 0 rad/s² is outside (0, 10] rad/s²",
+        );
+        bad(
+            ShaperConfig {
+                max_nullspace_jerk: f64::INFINITY,
+                ..d()
+            },
+            "max_nullspace_jerk",
         );
         assert!(parse("nullspace_profile = \"sine\"")
             .unwrap_err()

@@ -6,7 +6,7 @@ pub mod service;
 mod shaper;
 
 pub use config::{NullspaceProfile, Qa, ShaperConfig, STILL_JOINT};
-pub use profile::{Sustained, SustainedSettings};
+pub use profile::{Outlook, Sustained, SustainedSettings};
 pub use service::run;
 pub use shaper::{GoalStart, Shaper, ShaperStats, PLAN_QUEUE};
 pub use unstuck_runtime::RateLimited;

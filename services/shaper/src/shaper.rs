@@ -8,7 +8,7 @@ use unstuck_msgs::{
 use unstuck_trajectory::{Plan, KNOTS};
 
 use crate::config::{NullspaceProfile, Qa, ShaperConfig, STILL_JOINT};
-use crate::profile::{Sustained, TickInput};
+use crate::profile::{Outlook, Sustained, TickInput};
 
 /// Plans kept for later deployment ticks. The planner publishes one plan a planning delay ahead
 /// of its deployment, so one or two wait at a time; eight leave room for a burst.
@@ -102,6 +102,8 @@ pub struct Shaper {
     stats: ShaperStats,
     /// The session of the states answered ([`StateMsg::session`]).
     session: SessionWatch,
+    /// The plan's q̇_MPC ahead, refilled each tick for the `"sustained"` profile (its step 4).
+    outlook: Outlook,
 }
 
 impl Shaper {
@@ -129,6 +131,7 @@ impl Shaper {
             last_goal_start: None,
             stats: ShaperStats::default(),
             session: SessionWatch::new(),
+            outlook: Outlook::still(0.0),
         })
     }
 
@@ -463,6 +466,19 @@ impl Shaper {
         let alpha = self.config.alpha;
         let profile = self.config.nullspace_profile;
         let unit = self.ns_unit;
+        let remaining = self.goal.as_ref()?.window - s;
+        if profile == NullspaceProfile::Sustained {
+            // The plan's velocity ahead, to T_F (the shrinking horizon reaches it, §4.1); after
+            // the plan's last knot it holds its terminal knot (zero velocity).
+            let t = k as f64 * TICK;
+            match &self.in_force {
+                Some(f) => self.outlook.fill(remaining, |dt| {
+                    std::array::from_fn(|i| f.plan.sample_joint(i, t + dt).dq)
+                }),
+                None => self.outlook = Outlook::still(remaining),
+            }
+        }
+        let outlook = &self.outlook;
         let g = self.goal.as_mut()?;
         Some(match profile {
             NullspaceProfile::Paper => alpha * (std::f64::consts::TAU * s / g.period).sin(),
@@ -475,7 +491,8 @@ impl Shaper {
                     measured,
                     ddq,
                     jerk,
-                    remaining: g.window - s,
+                    remaining,
+                    outlook,
                 };
                 let scale = g.sustained.step(&settings, &limits, &input);
                 self.stats.nullspace_reversals += g.sustained.reversals() - before;
