@@ -271,7 +271,7 @@ pub fn status_arm(s: &PlannerStatus) -> anyhow::Result<Arm> {
 
 /// The running stack's arm, from its planner's status (waiting up to [`ARM_TIMEOUT`]); none
 /// when no planner publishes.
-fn running_arm(ipc: &Ipc) -> anyhow::Result<Option<Arm>> {
+pub(crate) fn running_arm(ipc: &Ipc) -> anyhow::Result<Option<Arm>> {
     let sub = ipc.subscriber::<PlannerStatus>()?;
     let deadline = Instant::now() + ARM_TIMEOUT;
     loop {

@@ -23,3 +23,4 @@ pub mod rng;
 pub mod scenario;
 pub mod soak;
 pub mod summary;
+pub mod teach;

@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 extern crate unstuck;
 
 // The library's modules, as the commands' own (`crate::scenario`, …).
-use unstuck::{args, launch, pose, rng, scenario, summary};
+use unstuck::{args, launch, pose, rng, scenario, summary, teach};
 
 mod bench_cmd;
 mod bench_loop;
@@ -22,6 +22,7 @@ mod model_cmd;
 mod plan_cmd;
 mod run_cmd;
 mod status_cmd;
+mod teach_cmd;
 
 /// unstuck: fixed-time MPC with null-space motion for the Franka Emika Panda.
 #[derive(Debug, Parser)]
@@ -43,6 +44,11 @@ enum Command {
     Goal(goal_cmd::GoalArgs),
     /// The running stack's latest state, planner status, mode and run report.
     Status(status_cmd::StatusArgs),
+    /// Teach: while a person leads the arm, each `unstuck mark` (and with --pause each rest)
+    /// keeps a waypoint; at the end (Ctrl-C, --until, the stack's end) a scenario replaying them.
+    Teach(teach_cmd::TeachArgs),
+    /// Mark a waypoint for the running `unstuck teach` (exit 1 when none listens).
+    Mark(teach_cmd::MarkArgs),
     /// The paper-style figures of a run directory as PNG (Figs. 3-8).
     Figures(figures_cmd::FiguresArgs),
     /// The paper's four experiments (Sec. III), each case a real run of the stack, beside the
@@ -63,6 +69,8 @@ fn main() -> ExitCode {
         Command::Experiment(a) => experiment::run(a),
         Command::Goal(a) => return goal_cmd::run(a),
         Command::Status(a) => return status_cmd::run(a),
+        Command::Teach(a) => return teach_cmd::run_teach(a),
+        Command::Mark(a) => return teach_cmd::run_mark(a),
         Command::Figures(a) => return figures_cmd::run(a),
     };
     match result {

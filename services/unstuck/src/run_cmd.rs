@@ -67,6 +67,15 @@ pub struct RunArgs {
     /// grants it).
     #[arg(long)]
     no_realtime_priority: bool,
+    /// Teach: the run's marks (the scenario's `marks`, the simulated person's) and, with
+    /// --pause, the arm's rests in admittance become waypoints of a scenario written to FILE
+    /// (`[[goals]]`, replayed by `unstuck run --scenario FILE`).
+    #[arg(long, value_name = "FILE")]
+    teach: Option<PathBuf>,
+    /// With --teach: a rest of S s in admittance (every joint below 0.02 rad/s) after the arm
+    /// moved also makes a waypoint; S in [0.05, 60].
+    #[arg(long, value_name = "S", requires = "teach")]
+    pause: Option<f64>,
 }
 
 /// Runs `unstuck run`.
@@ -90,6 +99,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         arm: args.arm,
         realtime_config: args.realtime_config,
         no_realtime_priority: args.no_realtime_priority,
+        teach: args.teach.clone(),
+        teach_pause: args.pause,
     })?;
     if summary.status != RunStatus::Completed {
         let g = &summary.goal_check;

@@ -12,6 +12,16 @@
 //! ([`crate::pose`]). Exactly one of the two is given; a pose the IK does not reach within the
 //! joint limits is refused with the residual.
 //!
+//! A sequence of goals (ARCHITECTURE §12) is `[[goals]]` tables, each with `goal` or `goal_pose`
+//! and its `tf`: the goals are played one after the other, goal k sent when goal k−1's T_F is
+//! reached, and each `tf` is the **duration** of its motion, from the previous goal's T_F (the
+//! first goal's from stack time 0), so goal k's T_F, the absolute stack time the planner is given
+//! (`GoalRequest.t_f`), is the sum of the first k `tf`s ([`Scenario::goal_list`]). A top-level
+//! `goal`/`goal_pose` with `tf` is the first goal and `[[goals]]` the ones after it; without a
+//! top-level goal the first `[[goals]]` entry is the first goal (the form a taught scenario has,
+//! [`crate::teach`]). A `goal_pose` in `[[goals]]` is solved from the previous goal's
+//! configuration: the configuration at that pose nearest where the arm will be.
+//!
 //! Scenarios are read for one arm ([`ArmModel`]): `q0` and `goal` are checked against its joint
 //! limits, `goal_pose` is solved with its kinematics. `q0` is optional: the simulator starts
 //! from eq. (22)'s configuration without it, a robot from where the arm is; on a robot a given
@@ -103,6 +113,15 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "exp4-leadthrough",
         include_str!("../scenarios/exp4-leadthrough.toml"),
     ),
+    (
+        "leadthrough-gentle",
+        include_str!("../scenarios/leadthrough-gentle.toml"),
+    ),
+    (
+        "leadthrough-pause",
+        include_str!("../scenarios/leadthrough-pause.toml"),
+    ),
+    ("teach-demo", include_str!("../scenarios/teach-demo.toml")),
 ];
 
 /// A scenario's text, found by name or path but not yet read for an arm: a run finds it before
@@ -158,6 +177,24 @@ pub enum LoopMode {
     Open,
 }
 
+/// One goal of a sequence after the first (`[[goals]]`, ARCHITECTURE §12).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SeqGoal {
+    /// Goal configuration (rad): as given, or solved from `goal_pose` from the previous goal's.
+    pub goal: [f64; NJ],
+    /// The goal as an end-effector pose, when the file gave one. Not rendered (as
+    /// [`Scenario::goal_pose`]).
+    #[serde(skip)]
+    pub goal_pose: Option<GoalPose>,
+    /// The motion's duration (s): its T_F is the previous goal's plus this.
+    pub tf: f64,
+}
+
+/// Shortest accepted `tf` of a goal after the first (s): it is sent when the previous goal's
+/// T_F is reached, and the planner refuses a T_F closer than its delay and `min_remaining`
+/// (§4.7); a motion to a taught waypoint takes longer anyway.
+pub const MIN_SEQ_TF: f64 = 0.5;
+
 /// One scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -177,8 +214,25 @@ pub struct Scenario {
     /// `q0`. Not rendered: a rendered scenario gives the solved `goal`, which runs the same.
     #[serde(skip)]
     pub goal_pose: Option<GoalPose>,
-    /// Fixed final time T_F (s).
+    /// Fixed final time T_F (s) of the first goal.
     pub tf: f64,
+    /// The goals after the first, `[[goals]]` (read by [`Scenario::parse`], not by serde: each
+    /// entry's fields are checked by name, `goals[2].tf`).
+    #[serde(default, skip_deserializing, skip_serializing_if = "Vec::is_empty")]
+    pub goals: Vec<SeqGoal>,
+    /// The file index of `goals[0]`: 1 when the file's first `[[goals]]` entry is the first
+    /// goal (no top-level goal), else 0; for messages only.
+    #[serde(skip)]
+    goals_offset: usize,
+    /// The run starts in admittance, latched: the launcher requests it (`mode_request`) before
+    /// the clock starts, so a person leads the arm from tick 0 and the planner stays suspended
+    /// (§4.7, §6.1). For teaching (`unstuck run --teach`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub admittance: bool,
+    /// Stack times (s) at which the simulated person marks a waypoint, increasing, within the
+    /// run: what `unstuck mark` does on a running stack, for `unstuck run --teach`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub marks: Vec<f64>,
     /// Closed or open loop replanning.
     #[serde(default = "default_loop", rename = "loop")]
     pub loop_mode: LoopMode,
@@ -303,6 +357,63 @@ pub fn check_start(q0: &[f64; NJ], measured: &[f64; NJ]) -> Result<()> {
     Ok(())
 }
 
+/// Reads `[[goals]]`: an array of tables, each with exactly one of `goal` and `goal_pose`, and
+/// `tf`; every error names the entry and its field (`goals[2].tf`). Poses are solved later, from
+/// the goal before ([`Scenario::parse`]).
+fn read_goals(v: &toml::Value) -> Result<Vec<SeqGoal>> {
+    let Some(items) = v.as_array() else {
+        bail!("goals: expected [[goals]] tables (goal or goal_pose, and tf), got {v}");
+    };
+    if items.is_empty() {
+        bail!("goals: an empty sequence; give at least one [[goals]] table or leave goals out");
+    }
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, item)| {
+            let Some(t) = item.as_table() else {
+                bail!("goals[{i}]: expected a table (goal or goal_pose, and tf), got {item}");
+            };
+            if let Some(k) = t
+                .keys()
+                .find(|k| !["goal", "goal_pose", "tf"].contains(&k.as_str()))
+            {
+                bail!("goals[{i}]: unknown field `{k}`, expected `goal`, `goal_pose` or `tf`");
+            }
+            let tf = match t.get("tf") {
+                Some(toml::Value::Float(f)) => *f,
+                Some(toml::Value::Integer(n)) => *n as f64,
+                Some(other) => bail!("goals[{i}].tf: {other} is not a number (s)"),
+                None => bail!("goals[{i}]: missing field `tf` (the motion's duration, s)"),
+            };
+            let (goal, goal_pose) = match (t.get("goal"), t.get("goal_pose")) {
+                (Some(g), None) => {
+                    let goal = <[f64; NJ]>::deserialize(g.clone()).map_err(|e| {
+                        anyhow::anyhow!("goals[{i}].goal: {} (7 joint positions, rad)", e.message())
+                    })?;
+                    (goal, None)
+                }
+                (None, Some(p)) => (
+                    [0.0; NJ],
+                    Some(GoalPose::from_toml(&format!("goals[{i}].goal_pose"), p)?),
+                ),
+                (Some(_), Some(_)) => {
+                    bail!("goals[{i}]: goal and goal_pose are both given; give exactly one")
+                }
+                (None, None) => bail!(
+                    "goals[{i}]: no goal: give exactly one of goal (joint positions, rad) or \
+                     goal_pose (end-effector pose, m and ZYX rad)"
+                ),
+            };
+            Ok(SeqGoal {
+                goal,
+                goal_pose,
+                tf,
+            })
+        })
+        .collect()
+}
+
 impl Scenario {
     /// Parses scenario TOML for the arm of `model` and checks every field. An error says where:
     /// the line of a TOML syntax error, the field a value does not fit, the field out of its
@@ -310,6 +421,36 @@ impl Scenario {
     pub fn parse(text: &str, model: &ArmModel) -> Result<Self> {
         let mut table: toml::Table =
             toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", toml_error(&e, Some(text))))?;
+        let mut goals = match table.remove("goals") {
+            Some(v) => read_goals(&v)?,
+            None => vec![],
+        };
+        let mut goals_offset = 0;
+        if !goals.is_empty() && !table.contains_key("goal") && !table.contains_key("goal_pose") {
+            // The first `[[goals]]` entry is the first goal.
+            if table.contains_key("tf") {
+                bail!(
+                    "tf: with [[goals]] and no top-level goal every goal has its own tf \
+                     (goals[0].tf, …); leave the top-level tf out"
+                );
+            }
+            let first = goals.remove(0);
+            goals_offset = 1;
+            table.insert("tf".into(), toml::Value::Float(first.tf));
+            match first.goal_pose {
+                Some(p) => {
+                    let v = p.position.iter().chain(&p.euler_zyx);
+                    table.insert(
+                        "goal_pose".into(),
+                        toml::Value::Array(v.map(|x| toml::Value::Float(*x)).collect()),
+                    );
+                }
+                None => {
+                    let v = first.goal.iter().map(|x| toml::Value::Float(*x));
+                    table.insert("goal".into(), toml::Value::Array(v.collect()));
+                }
+            }
+        }
         let pose = match (table.contains_key("goal"), table.remove("goal_pose")) {
             (true, None) => None,
             (false, Some(v)) => Some(GoalPose::from_toml("goal_pose", &v)?),
@@ -319,15 +460,15 @@ impl Scenario {
             ),
             (false, None) => bail!(
                 "no goal: give exactly one of goal (joint positions, rad) or goal_pose \
-                 (end-effector pose, m and ZYX rad)"
+                 (end-effector pose, m and ZYX rad), with tf, or a sequence of [[goals]]"
             ),
         };
         let mut s = Scenario::deserialize(toml::Value::Table(table))
             .map_err(|e| anyhow::anyhow!("{}", toml_error(&e, None)))?;
-        if let Some(pose) = pose {
-            s.goal_pose = Some(pose);
-            s.solve_goal_pose(model)?;
-        }
+        s.goals = goals;
+        s.goals_offset = goals_offset;
+        s.goal_pose = pose;
+        s.solve_goal_pose(model)?;
         s.validate(model)?;
         Ok(s)
     }
@@ -353,18 +494,60 @@ impl Scenario {
         self.validate(model)
     }
 
-    /// `goal` from `goal_pose` (if given) by `model`'s IK from [`Scenario::start`].
+    /// `goal` from `goal_pose` (if given) by `model`'s IK from [`Scenario::start`], and each
+    /// `[[goals]]` pose from the goal before it.
     fn solve_goal_pose(&mut self, model: &ArmModel) -> Result<()> {
-        let Some(pose) = self.goal_pose else {
+        let any_pose = self.goal_pose.is_some() || self.goals.iter().any(|g| g.goal_pose.is_some());
+        if !any_pose {
             return Ok(());
-        };
+        }
         let q0 = JointVec::from(self.start());
         model
             .limits()
             .check(LimitKind::Position, &q0, 0.0)
             .map_err(|e| anyhow::anyhow!("q0: {e}"))?;
-        self.goal = pose.solve(model, &q0, "goal_pose")?.q.into();
+        if let Some(pose) = self.goal_pose {
+            let field = if self.goals_offset == 1 {
+                "goals[0].goal_pose"
+            } else {
+                "goal_pose"
+            };
+            self.goal = pose.solve(model, &q0, field)?.q.into();
+        }
+        let mut previous = self.goal;
+        for (j, g) in self.goals.iter_mut().enumerate() {
+            if let Some(pose) = g.goal_pose {
+                // The previous goal must be a configuration the IK can start from.
+                let seed = JointVec::from(previous);
+                model
+                    .limits()
+                    .check(LimitKind::Position, &seed, 0.0)
+                    .map_err(|e| {
+                        anyhow::anyhow!("the goal before goals[{}]: {e}", j + self.goals_offset)
+                    })?;
+                let field = format!("goals[{}].goal_pose", j + self.goals_offset);
+                g.goal = pose.solve(model, &seed, &field)?.q.into();
+            }
+            previous = g.goal;
+        }
         Ok(())
+    }
+
+    /// Every goal of the run in order: (id, q_f, T_F as absolute stack time, s). Goal 1 is the
+    /// scenario's `goal` at `tf`; goal k + 1 is `goals[k − 1]` at the previous T_F plus its `tf`.
+    pub fn goal_list(&self) -> Vec<(u64, [f64; NJ], f64)> {
+        let mut t = self.tf;
+        let mut list = vec![(1, self.goal, t)];
+        for (k, g) in self.goals.iter().enumerate() {
+            t += g.tf;
+            list.push((k as u64 + 2, g.goal, t));
+        }
+        list
+    }
+
+    /// The last goal's T_F (s, stack time): where the sequence ends.
+    pub fn last_tf(&self) -> f64 {
+        self.tf + self.goals.iter().map(|g| g.tf).sum::<f64>()
     }
 
     /// Finds a scenario by embedded name, or reads it from a file, for the arm of `model`.
@@ -384,9 +567,36 @@ impl Scenario {
         if let Some(q0) = &self.q0 {
             q("q0", q0)?;
         }
-        q("goal", &self.goal)?;
+        let (goal, tf) = if self.goals_offset == 1 {
+            ("goals[0].goal", "goals[0].tf")
+        } else {
+            ("goal", "tf")
+        };
+        q(goal, &self.goal)?;
         if !(self.tf > 0.0 && self.tf <= MAX_TF) {
-            bail!("tf = {} s is outside (0, {MAX_TF}] s", self.tf);
+            bail!("{tf} = {} s is outside (0, {MAX_TF}] s", self.tf);
+        }
+        for (j, g) in self.goals.iter().enumerate() {
+            let i = j + self.goals_offset;
+            q(&format!("goals[{i}].goal"), &g.goal)?;
+            if !(g.tf >= MIN_SEQ_TF && g.tf <= MAX_TF) {
+                bail!(
+                    "goals[{i}].tf = {} s is outside [{MIN_SEQ_TF}, {MAX_TF}] s (the motion's \
+                     duration from the previous goal's T_F)",
+                    g.tf
+                );
+            }
+        }
+        let mut previous_mark = 0.0;
+        for (i, &t) in self.marks.iter().enumerate() {
+            if !(t >= previous_mark && t <= self.duration()) {
+                bail!(
+                    "marks[{i}] = {t} s is outside [{previous_mark}, {}] s (stack times, \
+                     increasing, within the run)",
+                    self.duration()
+                );
+            }
+            previous_mark = t;
         }
         // α scales a unit vector whose components are each below 1 in magnitude (the paper's
         // Experiment 1 uses α = 3); the supervisor's gate keeps every command in the limits.
@@ -477,11 +687,11 @@ impl Scenario {
         Ok(())
     }
 
-    /// Total simulated time of a run (s): T_F plus the settling time.
+    /// Total simulated time of a run (s): the last goal's T_F plus the settling time.
     pub fn duration(&self) -> f64 {
         match &self.soak {
-            Some(s) => s.duration.max(self.tf) + self.settle,
-            None => self.tf + self.settle,
+            Some(s) => s.duration.max(self.last_tf()) + self.settle,
+            None => self.last_tf() + self.settle,
         }
     }
 }
@@ -710,6 +920,100 @@ mod tests {
             s.goal, from_eq22,
             "another seed, another of the redundant solutions"
         );
+    }
+
+    #[test]
+    fn a_sequence_of_goals_is_read_with_each_entry_named() {
+        let m = panda();
+        let (a, b) = (
+            "[0.5, -0.4, 0.0, -2.0, 0.3, 1.9, 0.6]",
+            "[0.2, -0.6, 0.1, -2.2, 0.1, 1.7, 0.2]",
+        );
+        // [[goals]] alone: the first entry is the first goal; the T_Fs add up.
+        let text = format!(
+            "[[goals]]\ngoal = {a}\ntf = 3.0\n[[goals]]\ngoal = {b}\ntf = 2\n\
+             [[goals]]\ngoal = {a}\ntf = 2.5\n"
+        );
+        let s = Scenario::parse(&text, &m).expect("a sequence");
+        let list = s.goal_list();
+        let ids: Vec<u64> = list.iter().map(|g| g.0).collect();
+        let tfs: Vec<f64> = list.iter().map(|g| g.2).collect();
+        assert_eq!((ids, tfs), (vec![1, 2, 3], vec![3.0, 5.0, 7.5]));
+        assert_eq!((s.tf, s.goals.len(), s.duration()), (3.0, 2, 8.0));
+        // Rendered, it reads back as the same run (top-level first goal, [[goals]] the rest).
+        let back = Scenario::parse(&toml::to_string(&s).expect("renders"), &m).expect("reads");
+        assert_eq!(back.goal_list(), list);
+        // A top-level goal, then [[goals]].
+        let top = format!("goal = {a}\ntf = 3.0\n[[goals]]\ngoal = {b}\ntf = 2.0\n");
+        assert_eq!(
+            Scenario::parse(&top, &m).expect("ok").goal_list(),
+            list[..2]
+        );
+        // A pose in the sequence is solved from the goal before it and reaches the pose.
+        let ee = m.ee_pose(&JointVec::from([0.2, -0.6, 0.1, -2.2, 0.1, 1.7, 0.2]));
+        let (p, r) = (
+            ee.translation.vector,
+            unstuck_model::euler_zyx(&ee.rotation),
+        );
+        let posed = format!(
+            "goal = {a}\ntf = 3.0\n[[goals]]\ngoal_pose = [{}, {}, {}, {}, {}, {}]\ntf = 2.0\n",
+            p.x, p.y, p.z, r[0], r[1], r[2]
+        );
+        let s = Scenario::parse(&posed, &m).expect("reachable");
+        let e = unstuck_model::pose_error(&ee, &m.ee_pose(&JointVec::from(s.goals[0].goal)));
+        assert!(e.norm() < 2e-6, "{e}");
+        let from_prev = s.goals[0]
+            .goal_pose
+            .expect("kept")
+            .solve(&m, &JointVec::from(s.goal), "x")
+            .expect("reachable")
+            .q;
+        assert_eq!(
+            JointVec::from(s.goals[0].goal),
+            from_prev,
+            "the IK from goal 1"
+        );
+
+        let err = |t: &str| format!("{:#}", Scenario::parse(t, &m).unwrap_err());
+        let two = |second: &str| {
+            err(&format!(
+                "[[goals]]\ngoal = {a}\ntf = 3.0\n[[goals]]\n{second}"
+            ))
+        };
+        assert!(two(&format!("goal = {b}\ntf = 0.2"))
+            .contains("goals[1].tf = 0.2 s is outside [0.5, 600] s"));
+        assert!(two(&format!("goal = {b}")).contains("goals[1]: missing field `tf`"));
+        assert!(two("tf = 2.0").contains("goals[1]: no goal"));
+        assert!(two(&format!(
+            "goal = {b}\ngoal_pose = [0.5, 0, 0.4, 0, 0, 3]\ntf = 2.0"
+        ))
+        .contains("goals[1]: goal and goal_pose are both given"));
+        assert!(two(&format!("goal = {b}\ntf = 2.0\nspeed = 1"))
+            .contains("goals[1]: unknown field `speed`"));
+        assert!(two("goal = [0.0, 0.0]\ntf = 2.0").contains("goals[1].goal: "));
+        assert!(
+            two("goal = [0.0, -0.79, 0.0, 0.5, 0.0, 1.57, 0.0]\ntf = 2.0")
+                .contains("goals[1].goal: joint 4")
+        );
+        assert!(two("goal_pose = [1.5, 0, 0.5, 0, 0, 0]\ntf = 2.0")
+            .starts_with("goals[1].goal_pose = "));
+        assert!(
+            two(&format!("goal = {b}\ntf = \"2\"")).contains("goals[1].tf: \"2\" is not a number")
+        );
+        assert!(err(&format!("[[goals]]\ngoal = {a}\ntf = 0.0")).contains("goals[0].tf = 0 s"));
+        assert!(err(&format!("tf = 3.0\n[[goals]]\ngoal = {a}\ntf = 2.0"))
+            .starts_with("tf: with [[goals]] and no top-level goal"));
+        assert!(err("goals = 3").starts_with("goals: expected [[goals]] tables"));
+        assert!(err("goals = []").starts_with("goals: an empty sequence"));
+        // Marks: increasing stack times within the run; admittance is a bool.
+        let base = format!("goal = {a}\ntf = 3.0\n");
+        assert!(err(&format!("{base}marks = [1.0, 0.5]"))
+            .contains("marks[1] = 0.5 s is outside [1, 3.5] s"));
+        assert!(err(&format!("{base}marks = [4.0]")).contains("marks[0] = 4 s is outside"));
+        assert!(err(&format!("{base}admittance = 1")).contains("admittance: invalid type"));
+        let s = Scenario::parse(&format!("{base}marks = [1.0, 2.0]\nadmittance = true"), &m)
+            .expect("ok");
+        assert!(s.admittance && s.marks == [1.0, 2.0]);
     }
 
     #[test]

@@ -205,6 +205,8 @@ pub struct GoalOutcome {
     pub outcome: String,
     /// End-effector distance from the goal at its T_F (mm); none when refused or unseen.
     pub error_mm: Option<f64>,
+    /// … and its rotation from the goal's (deg).
+    pub error_deg: Option<f64>,
 }
 
 /// One process's memory and CPU over the soak, from `resources.csv`.

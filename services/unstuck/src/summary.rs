@@ -315,6 +315,10 @@ pub struct Summary {
     /// A soak's goals and resources (`[soak]` scenarios only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub soak: Option<SoakReport>,
+    /// A sequence of goals (`[[goals]]` scenarios only, ARCHITECTURE §12): every goal judged
+    /// at its own T_F as a soak's are (no resources).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sequence: Option<SoakReport>,
 }
 
 /// What a soak did: every goal's outcome, and every process's memory and CPU.
@@ -353,6 +357,7 @@ impl SoakReport {
                         t_f,
                         outcome: format!("refused: {why}"),
                         error_mm: None,
+                        error_deg: None,
                     };
                 }
                 match observed.q_at_or_after(tick_of(t_f)) {
@@ -391,6 +396,7 @@ impl SoakReport {
                             t_f,
                             outcome,
                             error_mm: Some(mm),
+                            error_deg: Some(deg),
                         }
                     }
                     None => crate::soak::GoalOutcome {
@@ -398,6 +404,7 @@ impl SoakReport {
                         t_f,
                         outcome: "not reached (no state seen at its T_F)".into(),
                         error_mm: None,
+                        error_deg: None,
                     },
                 }
             })
@@ -428,6 +435,45 @@ impl SoakReport {
                     .collect(),
                 of: self.goals.len(),
             }
+        }
+    }
+
+    /// A sequence's status: `completed` only when every goal was reached (a refused or
+    /// interrupted one is a goal of the scenario not reached).
+    pub fn sequence_status(&self) -> RunStatus {
+        if self.reached == self.goals.len() {
+            RunStatus::Completed
+        } else {
+            RunStatus::GoalsNotReached {
+                ids: self
+                    .goals
+                    .iter()
+                    .filter(|g| g.outcome != "reached")
+                    .map(|g| g.id)
+                    .collect(),
+                of: self.goals.len(),
+            }
+        }
+    }
+
+    /// The sequence's lines: one per goal.
+    pub fn print_sequence(&self) {
+        out!(
+            "goals           {} of {} reached",
+            self.reached,
+            self.goals.len()
+        );
+        for g in &self.goals {
+            let err = match (g.error_mm, g.error_deg) {
+                (Some(mm), Some(deg)) => format!(" ({mm:.3} mm, {deg:.3} deg)"),
+                _ => String::new(),
+            };
+            out!(
+                "goal            {} (T_F {:.3} s): {}{err}",
+                g.id,
+                g.t_f,
+                g.outcome
+            );
         }
     }
 
@@ -617,6 +663,7 @@ impl Summary {
             friction_sigma_near_zero_nm: ctx.friction_near_zero,
             friction_sigma_elsewhere_nm: ctx.friction_elsewhere,
             soak: None,
+            sequence: None,
         }
     }
 

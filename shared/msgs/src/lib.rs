@@ -33,6 +33,7 @@ mod bridge;
 mod command;
 mod friction;
 mod goal;
+mod mark;
 mod mode;
 mod plan;
 mod state;
@@ -44,6 +45,7 @@ pub use bridge::{BridgeEvent, BridgeEventKind, RunReport};
 pub use command::{CommandKind, CommandMsg};
 pub use friction::{FrictionMsg, FrictionStatsMsg, MAX_VELOCITY_BINS};
 pub use goal::{GoalRequest, GoalResponse, GoalStatus};
+pub use mark::MarkMsg;
 pub use mode::{Mode, ModeEvent, ModeReason, ModeRequest};
 pub use plan::{PlanMsg, PlanStatus, PlannerState, PlannerStatus, ARM_FR3, ARM_PANDA};
 pub use state::{ClockMode, RobotModeCode, StateMsg};
@@ -94,6 +96,8 @@ pub mod service {
     pub const FRICTION: &str = "unstuck/friction";
     /// Friction dispersion statistics, periodically.
     pub const FRICTION_STATS: &str = "unstuck/friction_stats";
+    /// Operator marks during a lead-through (`unstuck mark`, read by `unstuck teach`).
+    pub const MARK: &str = "unstuck/mark";
     /// Suffix of the event service that wakes a topic's subscribers.
     pub const EVENT_SUFFIX: &str = "/event";
 }

@@ -19,7 +19,7 @@ use iceoryx2::prelude::{FileName, NodeName, SemanticString, ServiceName, ZeroCop
 use iceoryx2::service::ipc;
 use unstuck_msgs::{
     service, BridgeEvent, CommandMsg, FrictionMsg, FrictionStatsMsg, GoalRequest, GoalResponse,
-    ModeEvent, ModeRequest, PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
+    MarkMsg, ModeEvent, ModeRequest, PlanMsg, PlannerStatus, RunReport, StateMsg, TrajectoryMsg,
 };
 
 /// A failure of the shared-memory layer, with what was being done.
@@ -64,6 +64,8 @@ pub enum Topic {
     Friction,
     /// Friction statistics (friction).
     FrictionStats,
+    /// Operator marks during a lead-through (CLI: `unstuck mark`, read by `unstuck teach`).
+    Mark,
 }
 
 /// Quality of service of a topic; every opener asks for the same.
@@ -90,6 +92,7 @@ impl Topic {
             Topic::RunReport => service::RUN_REPORT,
             Topic::Friction => service::FRICTION,
             Topic::FrictionStats => service::FRICTION_STATS,
+            Topic::Mark => service::MARK,
         }
     }
 
@@ -127,7 +130,8 @@ impl Topic {
                 history: 1,
                 buffer: 64,
             },
-            Topic::ModeRequest => Qos {
+            // Requests: for whoever listens now, not for a late joiner.
+            Topic::ModeRequest | Topic::Mark => Qos {
                 history: 0,
                 buffer: 16,
             },
@@ -173,6 +177,7 @@ topics! {
     RunReport => RunReport, "run report";
     FrictionMsg => Friction, "friction estimate";
     FrictionStatsMsg => FrictionStats, "friction statistics";
+    MarkMsg => Mark, "mark";
 }
 
 /// Most publishers per topic: one live publisher plus room for restarted ones whose dead

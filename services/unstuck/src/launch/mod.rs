@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use unstuck_model::{Arm, ArmModel};
-use unstuck_msgs::{GoalRequest, GoalStatus, StateMsg};
+use unstuck_msgs::{GoalRequest, GoalStatus, Mode, ModeRequest, StateMsg};
 use unstuck_runtime::{GoalClient, Ipc, StackSection};
 
 pub use config::{resolve_arm, Backend, Clock, Realtime, Robot, RunConfig, Setup, UserConfig};
@@ -88,6 +88,11 @@ pub struct RunOptions {
     pub arm: Option<Arm>,
     pub realtime_config: Option<Realtime>,
     pub no_realtime_priority: bool,
+    /// Teach (`--teach FILE`): the run's marks and pauses make a scenario, written here
+    /// ([`crate::teach`]).
+    pub teach: Option<PathBuf>,
+    /// With `teach`: a rest of this long in admittance also makes a waypoint (s).
+    pub teach_pause: Option<f64>,
 }
 
 /// The directory a command writes to: `out` if given, else `runs/<name>-<unix time>`.
@@ -153,8 +158,8 @@ pub fn print_default_config() -> Result<()> {
 #[derive(Debug, Default)]
 struct Outcome {
     status: RunStatus,
-    /// A soak's goals the planner refused: (id, reason).
-    soak_refused: Vec<(u64, String)>,
+    /// The goals after the first (a sequence's, a soak's) the planner refused: (id, reason).
+    refused: Vec<(u64, String)>,
     /// A soak's process samples.
     sampler: Sampler,
     /// Wall time from the bridge's start to its end (s).
@@ -228,7 +233,9 @@ fn wait_connected(ipc: &Ipc, stack: &mut Stack) -> Result<()> {
 /// A run in progress: what it runs, and its processes.
 struct Drive<'a> {
     scenario: &'a Scenario,
-    soak_goals: &'a [SoakGoal],
+    /// The goals after the first, each sent at its `send_at`: a sequence's (each when the one
+    /// before reaches its T_F), then a soak's.
+    next_goals: &'a [SoakGoal],
     restart: Restart,
     robot: &'a Robot,
     stack: &'a mut Stack,
@@ -269,6 +276,9 @@ impl Drive<'_> {
             }
             Some(_) => {}
         }
+        if self.scenario.admittance {
+            self.request_admittance()?;
+        }
         self.bridge()?.start()?;
         let run_start = Instant::now();
 
@@ -278,8 +288,8 @@ impl Drive<'_> {
             Instant::now() + Duration::from_secs_f64(self.scenario.duration() * 20.0 + 120.0);
         loop {
             let now = m.now;
-            // A soak's next goal, when its time has come.
-            if let Some(g) = self.soak_goals.get(next_goal).filter(|g| now >= g.send_at) {
+            // The next goal (a sequence's or a soak's), when its time has come.
+            if let Some(g) = self.next_goals.get(next_goal).filter(|g| now >= g.send_at) {
                 next_goal += 1;
                 let req = GoalRequest {
                     id: g.id,
@@ -288,9 +298,9 @@ impl Drive<'_> {
                 };
                 match self.goals.request(&req, Duration::from_secs(5))? {
                     Some(r) if r.goal_status()? == GoalStatus::Accepted => {}
-                    Some(r) => out.soak_refused.push((g.id, r.reason.as_str().to_string())),
+                    Some(r) => out.refused.push((g.id, r.reason.as_str().to_string())),
                     None => out
-                        .soak_refused
+                        .refused
                         .push((g.id, "the planner did not answer within 5 s".into())),
                 }
             }
@@ -375,10 +385,51 @@ impl Drive<'_> {
         }
     }
 
+    /// A scenario that starts in admittance (`admittance = true`): the request, before the
+    /// clock starts, once the supervisor listens (`mode_request` keeps no history); it switches
+    /// at the first command and stays until trajectory is requested (§6.1).
+    fn request_admittance(&mut self) -> Result<()> {
+        let deadline = Instant::now() + CONNECT_TIMEOUT;
+        while self.ipc.subscriber_count::<ModeRequest>()? == 0 {
+            if Instant::now() >= deadline {
+                bail!(
+                    "admittance: the supervisor did not subscribe to mode_request within {} s",
+                    CONNECT_TIMEOUT.as_secs()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let request = ModeRequest {
+            id: 1,
+            mode: Mode::Admittance as u32,
+            reserved: 0,
+        };
+        if self.ipc.publisher::<ModeRequest>()?.send(&request)? == 0 {
+            bail!("admittance: the supervisor did not receive the mode request");
+        }
+        Ok(())
+    }
+
     fn bridge(&mut self) -> Result<&mut Proc> {
         self.stack
             .get_mut(Role::Bridge)
             .context("the run has no bridge")
+    }
+}
+
+/// A taught scenario's name: its file's stem (letters, digits, `-`, `_`), else `taught`.
+pub fn teach_name(file: &Path) -> String {
+    let stem: String = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+        .collect();
+    if stem.is_empty() {
+        "taught".into()
+    } else {
+        stem
     }
 }
 
@@ -422,22 +473,35 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
             .or(scenario.clock.map(Clock::of))
             .unwrap_or(Clock::of(stack_section.clock)),
     };
-    // A soak's goals, pushes and faults, drawn once from the seed.
-    let soak_goals = match &scenario.soak {
-        Some(soak) => {
-            let plan = crate::soak::schedule(
-                soak,
-                scenario.tf,
-                model.limits(),
-                scenario.seed,
-                clock == Clock::Lockstep,
-            );
-            scenario.pushes.extend(plan.pushes);
-            scenario.faults.extend(plan.faults);
-            plan.goals
-        }
-        None => vec![],
-    };
+    // A sequence's goals after the first, each sent when the one before reaches its T_F
+    // (ARCHITECTURE §12); then a soak's goals, pushes and faults, drawn once from the seed.
+    let sequence = scenario.goal_list();
+    let mut next_goals: Vec<SoakGoal> = sequence
+        .windows(2)
+        .map(|w| SoakGoal {
+            id: w[1].0,
+            send_at: w[0].2,
+            q_f: w[1].1,
+            t_f: w[1].2,
+        })
+        .collect();
+    if let Some(soak) = &scenario.soak {
+        let plan = crate::soak::schedule(
+            soak,
+            scenario.last_tf(),
+            model.limits(),
+            scenario.seed,
+            clock == Clock::Lockstep,
+        );
+        scenario.pushes.extend(plan.pushes);
+        scenario.faults.extend(plan.faults);
+        // The soak numbers its goals from 2: after a sequence, from the sequence's end.
+        let after = sequence.len() as u64 - 1;
+        next_goals.extend(plan.goals.into_iter().map(|g| SoakGoal {
+            id: g.id + after,
+            ..g
+        }));
+    }
     let recorder = !o.no_record || o.connect.is_some();
     let roles = Stack::roles(recorder);
     let binaries: Vec<PathBuf> = roles
@@ -551,9 +615,15 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
     };
 
     let mut m = Monitor::new((scenario.duration() / 1e-3) as usize + 16, &model)?;
+    if o.teach.is_some() {
+        m.teacher = Some(
+            crate::teach::Teacher::new(model.clone(), o.teach_pause)?
+                .with_marks_at(&scenario.marks),
+        );
+    }
     let outcome = Drive {
         scenario: &scenario,
-        soak_goals: &soak_goals,
+        next_goals: &next_goals,
         restart: o.restart,
         robot: &robot,
         stack: &mut stack,
@@ -584,8 +654,9 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
     let sigma = m
         .friction
         .map(|f| report::friction_sigma(&f, &config.friction));
-    // A soak's final pose is judged against its last goal (each goal is judged in its report).
-    let (final_goal, final_tf) = soak_goals
+    // A sequence's or a soak's final pose is judged against its last goal (each goal is judged
+    // in its report).
+    let (final_goal, final_tf) = next_goals
         .last()
         .map_or((scenario.goal, scenario.tf), |g| (g.q_f, g.t_f));
     let delay_ticks = m.planner.map_or(0, |s| u64::from(s.delay_ticks));
@@ -609,6 +680,7 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
             .observed
             .drift(&model, scenario.tf, &scenario.pushes, delay_ticks),
         pushes: m.observed.push_recoveries(&scenario.pushes, delay_ticks),
+        leadthrough: m.observed.leadthrough(&model, &scenario.guides),
         wall_s: wall.elapsed().as_secs_f64(),
         events: m.events.clone(),
         processes: stack
@@ -644,26 +716,59 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
         }
     };
     let mut summary = Summary::new(&model, &report, ctx);
+    let tolerance = (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg);
+    if sequence.len() > 1 {
+        // Every goal of the sequence at its own T_F; `completed` only when each was reached.
+        let seq = SoakReport::new(
+            &model,
+            &m.observed,
+            &sequence,
+            &outcome.refused,
+            &m.replan_failures,
+            tolerance,
+            vec![],
+        );
+        if summary.status.is_goal_verdict() {
+            summary.status = seq.sequence_status();
+        }
+        summary.sequence = Some(seq);
+    }
     if scenario.soak.is_some() {
-        let mut goals = vec![(1, scenario.goal, scenario.tf)];
-        goals.extend(soak_goals.iter().map(|g| (g.id, g.q_f, g.t_f)));
+        let mut goals = sequence.clone();
+        goals.extend(next_goals[sequence.len() - 1..].iter().map(|g| (g.id, g.q_f, g.t_f)));
         let soak = SoakReport::new(
             &model,
             &m.observed,
             &goals,
-            &outcome.soak_refused,
+            &outcome.refused,
             &m.replan_failures,
             (scenario.goal_tolerance_mm, scenario.goal_tolerance_deg),
             outcome.sampler.summary(),
         );
         outcome.sampler.write(&run_dir.join("resources.csv"))?;
-        // The run's own status (a process lost, the bridge's end) stands; otherwise the goals.
+        // The run's own status (a process lost, the bridge's end) stands, and a sequence's
+        // goals not reached (no goal verdict either); otherwise the soak's goals.
         if summary.status.is_goal_verdict() {
             summary.status = soak.status();
         }
         summary.soak = Some(soak);
     }
     summary.print_human();
+    if let Some(seq) = &summary.sequence {
+        seq.print_sequence();
+    }
+    if let (Some(file), Some(teacher)) = (&o.teach, &m.teacher) {
+        let text = teacher.scenario_toml(
+            &teach_name(file),
+            &format!("`unstuck run --scenario {} --teach`", o.scenario),
+        )?;
+        std::fs::write(file, text).with_context(|| format!("--teach {}", file.display()))?;
+        out!(
+            "taught          {} waypoints: {}",
+            teacher.waypoints().len(),
+            file.display()
+        );
+    }
     if clock == Clock::Realtime {
         let said: Vec<(Role, Option<bool>)> = stack
             .iter()

@@ -39,6 +39,8 @@ pub struct Monitor {
     pub events: Vec<String>,
     /// The friction estimator's newest valid statistics.
     pub friction: Option<FrictionStatsMsg>,
+    /// `unstuck run --teach`: the teacher, fed every valid state and mode event.
+    pub teacher: Option<crate::teach::Teacher>,
 }
 
 impl Monitor {
@@ -56,6 +58,7 @@ impl Monitor {
             mode_switches: 0,
             events: vec![],
             friction: None,
+            teacher: None,
         })
     }
 
@@ -101,6 +104,9 @@ impl Monitor {
         self.series.on_mode(m);
         self.observed.on_mode(m);
         self.mode_switches = self.mode_switches.max(m.switches);
+        if let (Some(t), Ok((mode, _, _))) = (self.teacher.as_mut(), m.validate()) {
+            t.on_mode(m.tick, mode);
+        }
         if let Ok((mode, prev, reason)) = m.validate() {
             self.events.push(format!(
                 "t={:.3} s mode {} → {} ({reason:?}, max |τ_ext| {:.2} Nm)",
@@ -130,6 +136,9 @@ impl Monitor {
         self.now = self.now.max(s.time);
         self.series.on_state(s);
         self.observed.on_state(s);
+        if let (Some(t), true) = (self.teacher.as_mut(), s.validate().is_ok()) {
+            t.on_state(s.tick, &s.q, &s.dq);
+        }
     }
 
     /// A trajectory: the series, the observed plan, the plan misses.
