@@ -13,13 +13,37 @@ pub struct SupervisorConfig {
     /// Leave admittance when every |τ_ext,i| is below this (Nm, per joint, (0, enter]) for
     /// `exit_dwell` (hysteresis).
     pub exit_threshold: [f64; NJ],
+    /// Leave admittance only with the arm at rest: every |q̇ᵢ| below this (rad/s, per joint,
+    /// (0, 1]) together with the torque below `exit_threshold`, for `exit_dwell` (§6.1: a gently
+    /// guided arm moves, a released one comes to rest).
+    pub exit_velocity: [f64; NJ],
     /// s, [0, 10].
     pub enter_dwell: f64,
     /// s, [0, 60].
     pub exit_dwell: f64,
+    /// Estimate the external-torque offset (an unmodelled payload, `offset.rs`, §6.1) while
+    /// nobody touches the arm, and switch and command admittance on τ_ext less it. `false`:
+    /// the paper's raw τ_ext.
+    pub offset_estimate: bool,
+    /// Forgetting time constant of the offset fit (s, [0.05, 600]).
+    pub offset_time_constant: f64,
+    /// The fit takes a sample in trajectory mode only while every |τ_h,i| is below this
+    /// fraction of `enter_threshold[i]` ([0, 1]; 0: never, the prior stays).
+    pub offset_update_fraction: f64,
+    /// After a switch out of admittance the fit waits this long (s, [0, 60]): the hand may still
+    /// be letting go.
+    pub offset_holdoff: f64,
     /// Joint damping added in admittance mode, τ = τ_ext − D q̇ (Nm·s/rad per joint, [0, 10]);
     /// all 0 is the paper's pure eq. (21).
     pub admittance_damping: [f64; NJ],
+    /// Release brake (§6.1): damping added in admittance while the person's torque is under
+    /// `exit_threshold` and the arm is slow, D_r = release_damping · (1 − max|q̇ᵢ| /
+    /// release_velocity)₊ (Nm·s/rad per joint, [0, 20]): a released arm stops within the exit
+    /// dwell instead of coasting; the brake fades out as the arm moves faster, so a hand guiding
+    /// it is not held back (at most D_r·q̇, a few 0.01 Nm). All 0: no brake.
+    pub release_damping: [f64; NJ],
+    /// The joint speed below which the release brake acts (rad/s, (0, 1]).
+    pub release_velocity: f64,
     /// In admittance mode, joint speed (rad/s per joint, (0, q̇_max]) the gate keeps each joint
     /// under: its acceleration envelope approaches it and brakes a faster joint back; a moving
     /// arm is slowed to it in the velocity interface before torque commands take over.
@@ -38,9 +62,16 @@ impl Default for SupervisorConfig {
         SupervisorConfig {
             enter_threshold: [4.0, 4.0, 4.0, 4.0, 2.0, 2.0, 2.0],
             exit_threshold: [2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0],
+            exit_velocity: [0.01; NJ],
             enter_dwell: 0.02,
             exit_dwell: 0.3,
+            offset_estimate: true,
+            offset_time_constant: 2.0,
+            offset_update_fraction: 0.1,
+            offset_holdoff: 1.0,
             admittance_damping: [1.0, 1.0, 1.0, 1.0, 0.3, 0.3, 0.1],
+            release_damping: [8.0, 8.0, 8.0, 8.0, 2.4, 2.4, 0.8],
+            release_velocity: 0.03,
             // Half of q̇_max: a guided arm has no business moving faster.
             admittance_max_velocity: [1.0875, 1.0875, 1.0875, 1.0875, 1.305, 1.305, 1.305],
             gate_margin: 0.01,
@@ -88,6 +119,20 @@ impl SupervisorConfig {
                 unstuck_model::Limits::panda().dq_max[i],
                 "rad/s",
             )?;
+            let v = self.exit_velocity[i];
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(format!(
+                    "exit_velocity[{}] = {v} rad/s is outside (0, 1] rad/s",
+                    i + 1
+                ));
+            }
+            in_range(
+                &format!("release_damping[{}]", i + 1),
+                self.release_damping[i],
+                0.0,
+                20.0,
+                "Nm*s/rad",
+            )?;
             in_range(
                 &format!("admittance_damping[{}]", i + 1),
                 self.admittance_damping[i],
@@ -98,6 +143,27 @@ impl SupervisorConfig {
         }
         in_range("enter_dwell", self.enter_dwell, 0.0, 10.0, "s")?;
         in_range("exit_dwell", self.exit_dwell, 0.0, 60.0, "s")?;
+        let v = self.release_velocity;
+        if !(v > 0.0 && v <= 1.0) {
+            return Err(format!(
+                "release_velocity = {v} rad/s is outside (0, 1] rad/s"
+            ));
+        }
+        in_range(
+            "offset_time_constant",
+            self.offset_time_constant,
+            0.05,
+            600.0,
+            "s",
+        )?;
+        in_range(
+            "offset_update_fraction",
+            self.offset_update_fraction,
+            0.0,
+            1.0,
+            "",
+        )?;
+        in_range("offset_holdoff", self.offset_holdoff, 0.0, 60.0, "s")?;
         in_range("gate_margin", self.gate_margin, 0.0, 0.2, "")?;
         in_range("position_margin", self.position_margin, 0.0, 0.2, "rad")?;
         in_range("state_wait", self.state_wait, 0.001, 1.0, "s")?;
@@ -150,6 +216,40 @@ mod tests {
                 ..d()
             },
             "exit_dwell",
+        );
+        let mut t = d();
+        t.release_damping[0] = 21.0;
+        bad(t, "release_damping[1]");
+        bad(
+            SupervisorConfig {
+                release_velocity: 0.0,
+                ..d()
+            },
+            "release_velocity",
+        );
+        let mut t = d();
+        t.exit_velocity[4] = 0.0;
+        bad(t, "exit_velocity[5]");
+        bad(
+            SupervisorConfig {
+                offset_time_constant: 0.0,
+                ..d()
+            },
+            "offset_time_constant",
+        );
+        bad(
+            SupervisorConfig {
+                offset_update_fraction: f64::NAN,
+                ..d()
+            },
+            "offset_update_fraction",
+        );
+        bad(
+            SupervisorConfig {
+                offset_holdoff: -1.0,
+                ..d()
+            },
+            "offset_holdoff",
         );
         bad(
             SupervisorConfig {

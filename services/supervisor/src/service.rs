@@ -85,6 +85,8 @@ pub fn run(ipc: &Ipc, arm: Arm, config: SupervisorConfig) -> anyhow::Result<()> 
                         },
                         tau_ext_max = e.tau_ext_max,
                         switches = e.switches,
+                        offset = ?sup.offset().parameters(),
+                        offset_samples = sup.offset().updates(),
                         "mode switch"
                     );
                 }

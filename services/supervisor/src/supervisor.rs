@@ -9,7 +9,13 @@ use unstuck_msgs::{
 
 use crate::gate::{Gate, GateSettings};
 use crate::modes::ModeMachine;
+use crate::offset::OffsetEstimator;
 use crate::SupervisorConfig;
+
+/// The first samples of the offset fit (trajectory mode, 0.1 s) are offered whatever the
+/// residual: before they are fitted the estimate is the prior and the residual the offset
+/// itself (the stack starts with nobody touching the arm, §6.1).
+const OFFSET_WARMUP: u64 = 100;
 
 /// What one tick produces: the mode event (publish it first) and the command.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -69,6 +75,10 @@ pub struct Supervisor {
     panda: ArmModel,
     /// In admittance: torque commands have taken over (after [`Gate::handover_brake`]).
     torque_handed_over: bool,
+    /// The external-torque offset while nobody touches the arm (§6.1, `offset.rs`).
+    offset: OffsetEstimator,
+    /// The offset fit waits until this tick after a switch out of admittance.
+    offset_from: u64,
 }
 
 impl Supervisor {
@@ -76,6 +86,8 @@ impl Supervisor {
     pub fn new(panda: ArmModel, config: SupervisorConfig) -> Result<Self, String> {
         config.validate()?;
         Ok(Supervisor {
+            offset: OffsetEstimator::new(config.offset_time_constant),
+            offset_from: 0,
             modes: ModeMachine::new(&config),
             gate: Self::gate(&panda, &config),
             config,
@@ -112,6 +124,20 @@ impl Supervisor {
     /// Mode switches so far.
     pub fn switches(&self) -> u64 {
         self.modes.switches()
+    }
+
+    /// The external-torque offset estimate (§6.1).
+    pub fn offset(&self) -> &OffsetEstimator {
+        &self.offset
+    }
+
+    /// The offset τ̂_off(q) predicted at `q` (zero with `offset_estimate = false`).
+    pub fn offset_at(&self, q: &[f64; NJ]) -> [f64; NJ] {
+        if self.config.offset_estimate {
+            self.offset.predict(&self.panda, q)
+        } else {
+            [0.0; NJ]
+        }
     }
 
     /// Tick of the latest state accepted.
@@ -167,8 +193,11 @@ impl Supervisor {
     }
 
     /// Answers trajectory `k` with command `k`, using state `k` (which must be the latest state
-    /// accepted): decides the mode (Algorithm 1, line 1) and sends q̇_ref through the velocity
-    /// interface (line 4) or τ_ext − D q̇ through the torque interface (line 2, eq. 21), gated.
+    /// accepted): decides the mode (Algorithm 1, line 1) on the person's torque
+    /// τ_h = τ̂_ext − τ̂_off(q) and the velocity, and sends q̇_ref through the velocity interface
+    /// (line 4) or τ_h − τ̂_off − D q̇ through the torque interface (line 2, eq. 21 with the
+    /// offset cancelled, §6.1), gated. In trajectory mode, with nobody touching the arm, the
+    /// state is a sample of the offset.
     pub fn step(&mut self, t: &TrajectoryMsg) -> Result<Output, StepError> {
         t.validate().map_err(StepError::Bad)?;
         let latest = self.latest.map(|s| s.tick);
@@ -194,8 +223,27 @@ impl Supervisor {
         self.traj_order
             .accept("trajectory", t.tick)
             .map_err(StepError::Bad)?;
-        let event = self.modes.update(state.tick, &state.tau_ext_hat);
+        let tau_off = self.offset_at(&state.q);
+        let tau_h: [f64; NJ] = std::array::from_fn(|i| state.tau_ext_hat[i] - tau_off[i]);
+        let event = self.modes.update(state.tick, &tau_h, &state.dq);
         let mode = self.modes.mode();
+        if event.is_some() && mode == Mode::Trajectory {
+            let hold = (self.config.offset_holdoff / unstuck_msgs::TICK).round() as u64;
+            self.offset_from = state.tick.saturating_add(hold);
+        }
+        // The offset fit (§6.1): samples of trajectory mode while the residual is small, fitted
+        // 0.2 s later unless a person's touch (the residual grows, the mode switches) drops
+        // them first; none for `offset_holdoff` after an admittance exit.
+        let f = self.config.offset_update_fraction;
+        let small = self.offset.offered() < OFFSET_WARMUP
+            || (0..NJ).all(|i| tau_h[i].abs() < f * self.config.enter_threshold[i]);
+        if self.config.offset_estimate {
+            if mode == Mode::Trajectory && state.tick >= self.offset_from && small {
+                self.offset.offer(&self.panda, &state.q, &state.tau_ext_hat);
+            } else {
+                self.offset.discard();
+            }
+        }
         let (kind, (values, gated_joints)) = match mode {
             Mode::Trajectory => {
                 self.torque_handed_over = false;
@@ -207,11 +255,11 @@ impl Supervisor {
                     Some(brake) => (CommandKind::Velocity, self.gate.velocity(&state, &brake)),
                     None => {
                         self.torque_handed_over = true;
-                        self.admittance_torque(&state)
+                        self.admittance_torque(&state, &tau_h, &tau_off)
                     }
                 }
             }
-            Mode::Admittance => self.admittance_torque(&state),
+            Mode::Admittance => self.admittance_torque(&state, &tau_h, &tau_off),
         };
         Ok(Output {
             event,
@@ -227,10 +275,31 @@ impl Supervisor {
         })
     }
 
-    /// Eq. (21) with damping, τ = τ_ext − D q̇, through the gate's torque path.
-    fn admittance_torque(&mut self, state: &StateMsg) -> (CommandKind, ([f64; NJ], u32)) {
-        let d = &self.config.admittance_damping;
-        let tau: [f64; NJ] = std::array::from_fn(|i| state.tau_ext_hat[i] - d[i] * state.dq[i]);
+    /// Eq. (21) with damping and the offset cancelled, τ = τ_h − τ̂_off − (D + D_r) q̇ (D_r the
+    /// release brake, [`SupervisorConfig::release_damping`]), through the
+    /// gate's torque path. The arm feels τ + τ_ext,true = 2 τ_h + (τ_off,true − τ̂_off)·2 − D q̇:
+    /// the person's torque doubled as in eq. (21), the offset cancelled instead of doubled
+    /// (§6.1).
+    fn admittance_torque(
+        &mut self,
+        state: &StateMsg,
+        tau_h: &[f64; NJ],
+        tau_off: &[f64; NJ],
+    ) -> (CommandKind, ([f64; NJ], u32)) {
+        let c = &self.config;
+        // The release brake (§6.1): with the person's torque quiet, more damping the slower
+        // the arm moves.
+        let quiet = (0..NJ).all(|i| tau_h[i].abs() < c.exit_threshold[i]);
+        let fastest = state.dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let brake = if quiet {
+            (1.0 - fastest / c.release_velocity).max(0.0)
+        } else {
+            0.0
+        };
+        let tau: [f64; NJ] = std::array::from_fn(|i| {
+            let d = c.admittance_damping[i] + brake * c.release_damping[i];
+            tau_h[i] - tau_off[i] - d * state.dq[i]
+        });
         let m = self.panda.mass_matrix(&JointVec::from(state.q));
         (CommandKind::Torque, self.gate.torque(state, &tau, &m))
     }
