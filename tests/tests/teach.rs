@@ -76,7 +76,7 @@ fn a_lead_through_taught_from_the_simulated_hand_replays_within_1_mm() {
 
     // One waypoint per mark, each where the hand rested: the grip point (the flange at q0,
     // gripped at 0.05 s) plus the guide's waypoint offset, less the sag of the arm on the hand's
-    // spring (about 13 mm, the scenario's comment) and what the flange lags.
+    // spring (7–8 mm measured; at most 13 mm, the scenario's comment) and what the flange lags.
     let d = demo();
     let marks = floats(&d["marks"]);
     let offsets = d["guides"].as_array().expect("guides")[0]["waypoints"].clone();

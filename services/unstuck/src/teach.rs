@@ -212,7 +212,8 @@ impl Teacher {
             );
         }
         let num = |v: &[f64]| {
-            let items: Vec<String> = v.iter().map(|x| format!("{x}")).collect();
+            // `{:?}`: the shortest text that reads back as the same f64, always with a point.
+            let items: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
             format!("[{}]", items.join(", "))
         };
         let mm = |v: &[f64; 3]| {

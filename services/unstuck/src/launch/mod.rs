@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use unstuck_model::{Arm, ArmModel};
 use unstuck_msgs::{GoalRequest, GoalStatus, Mode, ModeRequest, StateMsg};
-use unstuck_runtime::{GoalClient, Ipc, StackSection};
+use unstuck_runtime::{GoalClient, Ipc, Publisher, StackSection};
 
 pub use config::{resolve_arm, Backend, Clock, Realtime, Robot, RunConfig, Setup, UserConfig};
 pub use proc::{bin_dir, Proc, Role, Stack};
@@ -276,9 +276,12 @@ impl Drive<'_> {
             }
             Some(_) => {}
         }
-        if self.scenario.admittance {
-            self.request_admittance()?;
-        }
+        // The publisher lives as long as the run: its sample is in its memory until the
+        // supervisor has read it.
+        let _admittance = match self.scenario.admittance {
+            true => Some(self.request_admittance()?),
+            false => None,
+        };
         self.bridge()?.start()?;
         let run_start = Instant::now();
 
@@ -388,7 +391,7 @@ impl Drive<'_> {
     /// A scenario that starts in admittance (`admittance = true`): the request, before the
     /// clock starts, once the supervisor listens (`mode_request` keeps no history); it switches
     /// at the first command and stays until trajectory is requested (§6.1).
-    fn request_admittance(&mut self) -> Result<()> {
+    fn request_admittance(&mut self) -> Result<Publisher<ModeRequest>> {
         let deadline = Instant::now() + CONNECT_TIMEOUT;
         while self.ipc.subscriber_count::<ModeRequest>()? == 0 {
             if Instant::now() >= deadline {
@@ -404,10 +407,11 @@ impl Drive<'_> {
             mode: Mode::Admittance as u32,
             reserved: 0,
         };
-        if self.ipc.publisher::<ModeRequest>()?.send(&request)? == 0 {
+        let publisher = self.ipc.publisher::<ModeRequest>()?;
+        if publisher.send(&request)? == 0 {
             bail!("admittance: the supervisor did not receive the mode request");
         }
-        Ok(())
+        Ok(publisher)
     }
 
     fn bridge(&mut self) -> Result<&mut Proc> {
