@@ -177,6 +177,16 @@ impl Teacher {
 
     fn take(&mut self, taken: Taken) -> Option<&Waypoint> {
         let (tick, q) = self.latest?;
+        // A mark where a pause just made a waypoint (the arm not moved since) is the same
+        // waypoint, marked: it takes the pause's place.
+        let pause_here = self
+            .waypoints
+            .last()
+            .is_some_and(|w| w.taken == Taken::Pause)
+            && !self.moved_since_last(&q);
+        if matches!(taken, Taken::Mark(_)) && pause_here {
+            self.waypoints.pop();
+        }
         let since = self
             .waypoints
             .last()
@@ -368,35 +378,40 @@ mod tests {
         // Held still at the start: it has not moved, no waypoint.
         assert_eq!(feed(&mut t, 300, 1000, a, a, 0, 1), 0);
         // Led to b (1.0–2.0 s), held: a pause waypoint 0.5 s after it stops (t = 2.5 s) —
-        // and the scheduled mark at 2.55 s makes another (the person marked it too).
-        assert_eq!(feed(&mut t, 1000, 2600, a, b, 1000, 2000), 2);
+        assert_eq!(feed(&mut t, 1000, 2540, a, b, 1000, 2000), 1);
         let w = t.waypoints();
         assert_eq!(w[0].taken, Taken::Pause);
         assert!((w[0].tick as i64 - 2500).abs() <= 1, "{}", w[0].tick);
         assert_eq!(w[0].q, b);
-        assert!(matches!(&w[1].taken, Taken::Mark(l) if l.starts_with("marks[0]")));
+        // — which the scheduled mark at 2.55 s, the arm still there, takes the place of.
+        assert_eq!(feed(&mut t, 2540, 2600, b, b, 0, 1), 1);
+        let w = t.waypoints();
+        assert_eq!((w.len(), w[0].tick), (1, 2550));
+        assert!(matches!(&w[0].taken, Taken::Mark(l) if l.starts_with("marks[0]")));
         // Held on at b: not moved since the last waypoint, no more.
         assert_eq!(feed(&mut t, 2600, 3500, b, b, 0, 1), 0);
         // Led on to c and marked by hand.
         feed(&mut t, 3500, 4800, b, c, 3500, 4500);
         let w = t.on_mark("above the bin").expect("a state").clone();
         assert_eq!((w.q, w.tick), (c, 4799));
-        assert!((w.taught_s - (4799 - t.waypoints()[1].tick) as f64 * TICK).abs() < 1e-9);
+        assert!((w.taught_s - (4799 - t.waypoints()[0].tick) as f64 * TICK).abs() < 1e-9);
         // FK of the kept q, independently.
         let ee = m.ee_pose(&JointVec::from(c));
         assert_eq!(w.position, <[f64; 3]>::from(ee.translation.vector));
 
+        // Marked again where it is: two marks are two waypoints.
+        t.on_mark("again").expect("a state");
         let text = t.scenario_toml("taught", "a test").expect("taught");
         let s = Scenario::parse(&text, &m).expect("reads back");
         assert_eq!(s.q0, Some(a));
         let goals = s.goal_list();
         assert_eq!(goals.len(), 3);
-        assert_eq!((goals[0].1, goals[1].1, goals[2].1), (b, b, c));
-        // tf: the taught time rounded up (2.5 s from the start; 0 s then the feasible
-        // minimum between the two marks at b; 2.3 s from the second to the last).
-        assert_eq!(s.tf, 2.5);
-        assert_eq!(s.goals[0].tf, MIN_SEQ_TF);
-        assert!((s.goals[1].tf - 2.3).abs() < 1e-9, "{}", s.goals[1].tf);
+        assert_eq!((goals[0].1, goals[1].1, goals[2].1), (b, c, c));
+        // tf: the taught time rounded up (2.55 s from the start, 2.249 s to the hand's mark),
+        // then no motion: the shortest tf.
+        assert_eq!(s.tf, 2.6);
+        assert!((s.goals[0].tf - 2.3).abs() < 1e-9, "{}", s.goals[0].tf);
+        assert_eq!(s.goals[1].tf, MIN_SEQ_TF);
         assert!(
             s.nullspace && text.contains("mark \"above the bin\""),
             "{text}"
