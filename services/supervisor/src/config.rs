@@ -44,6 +44,13 @@ pub struct SupervisorConfig {
     pub release_damping: [f64; NJ],
     /// The joint speed below which the release brake acts (rad/s, (0, 1]).
     pub release_velocity: f64,
+    /// A coasting arm (§6.1): every |τ_h,i| below this (Nm per joint, (0, exit_threshold])
+    /// for `coast_dwell` means nobody is moving the arm, whatever its speed (a person guiding
+    /// it, however gently, pulls more than this within a stroke): the release brake then ramps
+    /// in fully over 0.2 s at any speed, so an arm let go while it moves fast (a push) stops.
+    pub coast_threshold: [f64; NJ],
+    /// s, [0, 10].
+    pub coast_dwell: f64,
     /// In admittance mode, joint speed (rad/s per joint, (0, q̇_max]) the gate keeps each joint
     /// under: its acceleration envelope approaches it and brakes a faster joint back; a moving
     /// arm is slowed to it in the velocity interface before torque commands take over.
@@ -60,8 +67,8 @@ pub struct SupervisorConfig {
 impl Default for SupervisorConfig {
     fn default() -> Self {
         SupervisorConfig {
-            enter_threshold: [4.0, 4.0, 4.0, 4.0, 2.0, 2.0, 2.0],
-            exit_threshold: [2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0],
+            enter_threshold: [1.5, 1.5, 1.5, 1.5, 0.75, 0.75, 0.75],
+            exit_threshold: [0.75, 0.75, 0.75, 0.75, 0.4, 0.4, 0.4],
             exit_velocity: [0.01; NJ],
             enter_dwell: 0.02,
             exit_dwell: 0.3,
@@ -71,7 +78,9 @@ impl Default for SupervisorConfig {
             offset_holdoff: 1.0,
             admittance_damping: [1.0, 1.0, 1.0, 1.0, 0.3, 0.3, 0.1],
             release_damping: [8.0, 8.0, 8.0, 8.0, 2.4, 2.4, 0.8],
-            release_velocity: 0.03,
+            release_velocity: 0.1,
+            coast_threshold: [0.2; NJ],
+            coast_dwell: 0.3,
             // Half of q̇_max: a guided arm has no business moving faster.
             admittance_max_velocity: [1.0875, 1.0875, 1.0875, 1.0875, 1.305, 1.305, 1.305],
             gate_margin: 0.01,
@@ -126,6 +135,14 @@ impl SupervisorConfig {
                     i + 1
                 ));
             }
+            let ct = self.coast_threshold[i];
+            if !(ct > 0.0 && ct <= x) {
+                return Err(format!(
+                    "coast_threshold[{}] = {ct} Nm is outside (0, exit_threshold[{}] = {x}] Nm",
+                    i + 1,
+                    i + 1
+                ));
+            }
             in_range(
                 &format!("release_damping[{}]", i + 1),
                 self.release_damping[i],
@@ -143,6 +160,7 @@ impl SupervisorConfig {
         }
         in_range("enter_dwell", self.enter_dwell, 0.0, 10.0, "s")?;
         in_range("exit_dwell", self.exit_dwell, 0.0, 60.0, "s")?;
+        in_range("coast_dwell", self.coast_dwell, 0.0, 10.0, "s")?;
         let v = self.release_velocity;
         if !(v > 0.0 && v <= 1.0) {
             return Err(format!(
@@ -216,6 +234,16 @@ mod tests {
                 ..d()
             },
             "exit_dwell",
+        );
+        let mut t = d();
+        t.coast_threshold[3] = 1.0;
+        bad(t, "coast_threshold[4]");
+        bad(
+            SupervisorConfig {
+                coast_dwell: -0.1,
+                ..d()
+            },
+            "coast_dwell",
         );
         let mut t = d();
         t.release_damping[0] = 21.0;

@@ -39,6 +39,10 @@ const PRIOR_MOMENT: f64 = 0.02;
 /// supervisor [`OffsetEstimator::discard`]s them: a hand that grips the arm is on it some
 /// 0.1 s before its torque is told from the offset, and what it did then is not fitted.
 pub const DELAY: usize = 200;
+/// The first samples offered (0.1 s) are fitted at once: before them the estimate is the prior
+/// and the residual is the offset itself (the stack starts with nobody touching the arm, §6.1),
+/// which must not wait [`DELAY`] to be known.
+pub const WARMUP: u64 = 100;
 /// Noise standard deviation assumed per τ̂_ext sample (Nm): the weight w = 1/σ² of a tick's
 /// seven equations against the prior (a Franka arm's estimate is a few 0.01 Nm noisy; the
 /// simulator's `sensors.tau_ext_noise` is 0.03 Nm).
@@ -111,10 +115,13 @@ impl OffsetEstimator {
     }
 
     /// Offers a sample (`tau_ext` at `q`, nobody touching the arm as far as the supervisor can
-    /// tell): it is fitted [`DELAY`] samples later unless discarded before.
+    /// tell): it is fitted [`DELAY`] samples later unless discarded before (the first
+    /// [`WARMUP`] at once).
     pub fn offer(&mut self, model: &ArmModel, q: &[f64; NJ], tau_ext: &[f64; NJ]) {
         self.offered += 1;
-        if self.len == DELAY {
+        if self.offered <= WARMUP {
+            self.update(model, q, tau_ext);
+        } else if self.len == DELAY {
             let (oq, ot) = self.pending[self.head];
             self.update(model, &oq, &ot);
             self.pending[self.head] = (*q, *tau_ext);
@@ -323,12 +330,21 @@ mod tests {
         let model = panda();
         let load = fd_load_torque(&model, &Q0, 0.3, [0.0; 3]);
         let mut est = OffsetEstimator::new(2.0);
+        // The warm-up is fitted at once.
+        est.offer(&model, &Q0, &load);
+        assert_eq!((est.updates(), est.offered()), (1, 1));
+        let got = est.predict(&model, &Q0);
+        assert!((got[1] - load[1]).abs() < 1e-2, "{got:?} vs {load:?}");
+        for _ in 1..WARMUP {
+            est.offer(&model, &Q0, &load);
+        }
         for _ in 0..DELAY {
             est.offer(&model, &Q0, &load);
         }
-        assert_eq!((est.updates(), est.offered()), (0, DELAY as u64));
+        let w = WARMUP;
+        assert_eq!((est.updates(), est.offered()), (w, w + DELAY as u64));
         est.offer(&model, &Q0, &load);
-        assert_eq!(est.updates(), 1);
+        assert_eq!(est.updates(), w + 1);
         // A hand on the arm: its samples are offered, then discarded at the switch.
         let mut pushed = load;
         pushed[0] += 3.0;

@@ -12,10 +12,8 @@ use crate::modes::ModeMachine;
 use crate::offset::OffsetEstimator;
 use crate::SupervisorConfig;
 
-/// The first samples of the offset fit (trajectory mode, 0.1 s) are offered whatever the
-/// residual: before they are fitted the estimate is the prior and the residual the offset
-/// itself (the stack starts with nobody touching the arm, §6.1).
-const OFFSET_WARMUP: u64 = 100;
+/// The release brake ramps in over this long once the arm coasts (s, §6.1).
+const COAST_RAMP: f64 = 0.2;
 
 /// What one tick produces: the mode event (publish it first) and the command.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,6 +77,8 @@ pub struct Supervisor {
     offset: OffsetEstimator,
     /// The offset fit waits until this tick after a switch out of admittance.
     offset_from: u64,
+    /// In admittance: the tick since which every |τ_h,i| < `coast_threshold` (a coasting arm).
+    coasting_since: Option<u64>,
 }
 
 impl Supervisor {
@@ -88,6 +88,7 @@ impl Supervisor {
         Ok(Supervisor {
             offset: OffsetEstimator::new(config.offset_time_constant),
             offset_from: 0,
+            coasting_since: None,
             modes: ModeMachine::new(&config),
             gate: Self::gate(&panda, &config),
             config,
@@ -227,6 +228,12 @@ impl Supervisor {
         let tau_h: [f64; NJ] = std::array::from_fn(|i| state.tau_ext_hat[i] - tau_off[i]);
         let event = self.modes.update(state.tick, &tau_h, &state.dq);
         let mode = self.modes.mode();
+        let coasting = (0..NJ).all(|i| tau_h[i].abs() < self.config.coast_threshold[i]);
+        if mode == Mode::Admittance && coasting {
+            self.coasting_since.get_or_insert(state.tick);
+        } else {
+            self.coasting_since = None;
+        }
         if event.is_some() && mode == Mode::Trajectory {
             let hold = (self.config.offset_holdoff / unstuck_msgs::TICK).round() as u64;
             self.offset_from = state.tick.saturating_add(hold);
@@ -235,7 +242,7 @@ impl Supervisor {
         // 0.2 s later unless a person's touch (the residual grows, the mode switches) drops
         // them first; none for `offset_holdoff` after an admittance exit.
         let f = self.config.offset_update_fraction;
-        let small = self.offset.offered() < OFFSET_WARMUP
+        let small = self.offset.offered() < crate::offset::WARMUP
             || (0..NJ).all(|i| tau_h[i].abs() < f * self.config.enter_threshold[i]);
         if self.config.offset_estimate {
             if mode == Mode::Trajectory && state.tick >= self.offset_from && small {
@@ -288,14 +295,15 @@ impl Supervisor {
     ) -> (CommandKind, ([f64; NJ], u32)) {
         let c = &self.config;
         // The release brake (§6.1): with the person's torque quiet, more damping the slower
-        // the arm moves.
+        // the arm moves, and fully at any speed once it has coasted for `coast_dwell`.
         let quiet = (0..NJ).all(|i| tau_h[i].abs() < c.exit_threshold[i]);
         let fastest = state.dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let brake = if quiet {
-            (1.0 - fastest / c.release_velocity).max(0.0)
-        } else {
-            0.0
-        };
+        let slow = (1.0 - fastest / c.release_velocity).max(0.0);
+        let coast = self.coasting_since.map_or(0.0, |since| {
+            let t = state.tick.saturating_sub(since) as f64 * unstuck_msgs::TICK;
+            ((t - c.coast_dwell) / COAST_RAMP).clamp(0.0, 1.0)
+        });
+        let brake = if quiet { slow.max(coast) } else { 0.0 };
         let tau: [f64; NJ] = std::array::from_fn(|i| {
             let d = c.admittance_damping[i] + brake * c.release_damping[i];
             tau_h[i] - tau_off[i] - d * state.dq[i]
