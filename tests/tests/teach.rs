@@ -51,8 +51,12 @@ fn taught(file: &Path) -> ([f64; NJ], Vec<[f64; NJ]>, Vec<f64>) {
     )
 }
 
+/// One stack at a time: the realtime one needs the machine's two cores for its 1 ms deadlines.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn a_lead_through_taught_from_the_simulated_hand_replays_within_1_mm() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, _) = unstuck_e2e::place("tch", "f");
     let file = dir.join("taught.toml");
     let file_arg = file.to_string_lossy().into_owned();
@@ -148,6 +152,7 @@ fn a_lead_through_taught_from_the_simulated_hand_replays_within_1_mm() {
 /// writes it when the stack ends; a mark nobody listens to is an error.
 #[test]
 fn unstuck_mark_on_a_running_stack_makes_a_waypoint_for_unstuck_teach() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, ns) = unstuck_e2e::place("tch", "m");
     let scenario = dir.join("hold.toml");
     std::fs::write(

@@ -105,6 +105,8 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../scenarios/fault-shaper-kill.toml"),
     ),
     ("bench-60s", include_str!("../scenarios/bench-60s.toml")),
+    ("slow-25s", include_str!("../scenarios/slow-25s.toml")),
+    ("slow-30s", include_str!("../scenarios/slow-30s.toml")),
     ("hold-pose", include_str!("../scenarios/hold-pose.toml")),
     ("reach-3s", include_str!("../scenarios/reach-3s.toml")),
     ("reach-pose", include_str!("../scenarios/reach-pose.toml")),
@@ -545,6 +547,20 @@ impl Scenario {
         list
     }
 
+    /// The goals after the first as the launcher sends them: goal k at goal k−1's T_F (the
+    /// soak's schedule, [`crate::soak::SoakGoal`], so that one loop sends both).
+    pub fn next_goals(&self) -> Vec<crate::soak::SoakGoal> {
+        self.goal_list()
+            .windows(2)
+            .map(|w| crate::soak::SoakGoal {
+                id: w[1].0,
+                send_at: w[0].2,
+                q_f: w[1].1,
+                t_f: w[1].2,
+            })
+            .collect()
+    }
+
     /// The last goal's T_F (s, stack time): where the sequence ends.
     pub fn last_tf(&self) -> f64 {
         self.tf + self.goals.iter().map(|g| g.tf).sum::<f64>()
@@ -940,6 +956,13 @@ mod tests {
         let tfs: Vec<f64> = list.iter().map(|g| g.2).collect();
         assert_eq!((ids, tfs), (vec![1, 2, 3], vec![3.0, 5.0, 7.5]));
         assert_eq!((s.tf, s.goals.len(), s.duration()), (3.0, 2, 8.0));
+        // Sent as the launcher sends a soak's: goal k at goal k−1's T_F.
+        let sent: Vec<(u64, f64, f64)> = s
+            .next_goals()
+            .iter()
+            .map(|g| (g.id, g.send_at, g.t_f))
+            .collect();
+        assert_eq!(sent, vec![(2, 3.0, 5.0), (3, 5.0, 7.5)]);
         // Rendered, it reads back as the same run (top-level first goal, [[goals]] the rest).
         let back = Scenario::parse(&toml::to_string(&s).expect("renders"), &m).expect("reads");
         assert_eq!(back.goal_list(), list);

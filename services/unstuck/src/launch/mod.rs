@@ -480,15 +480,7 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
     // A sequence's goals after the first, each sent when the one before reaches its T_F
     // (ARCHITECTURE §12); then a soak's goals, pushes and faults, drawn once from the seed.
     let sequence = scenario.goal_list();
-    let mut next_goals: Vec<SoakGoal> = sequence
-        .windows(2)
-        .map(|w| SoakGoal {
-            id: w[1].0,
-            send_at: w[0].2,
-            q_f: w[1].1,
-            t_f: w[1].2,
-        })
-        .collect();
+    let mut next_goals: Vec<SoakGoal> = scenario.next_goals();
     if let Some(soak) = &scenario.soak {
         let plan = crate::soak::schedule(
             soak,
