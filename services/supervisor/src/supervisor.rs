@@ -367,7 +367,11 @@ mod tests {
     fn admittance_sends_tau_ext_plus_damping_gated() {
         // A push small enough for the acceleration envelope (a = M⁻¹(τ + τ_ext) ≈ 2.4 rad/s²
         // on joint 2, against 7.5), above a lowered threshold.
-        let mut config = SupervisorConfig::default();
+        // The paper's raw τ_ext (no offset estimate: the push is there from the first state).
+        let mut config = SupervisorConfig {
+            offset_estimate: false,
+            ..SupervisorConfig::default()
+        };
         config.enter_threshold[1] = 1.0;
         config.exit_threshold[1] = 0.5;
         let mut s = Supervisor::new(ArmModel::panda().expect("urdf"), config).expect("config");
@@ -424,6 +428,94 @@ mod tests {
         assert_eq!(out.event.expect("operator switch").reason, 1);
         assert_eq!(out.command.values, push);
         assert_eq!(out.command.gated_joints, 0);
+    }
+
+    #[test]
+    fn the_offset_is_learnt_at_rest_cancelled_in_admittance_and_a_released_arm_is_braked() {
+        // An unmodelled 0.3 kg at the flange: τ_load = Jᵀ [0; m g] (computed here from the
+        // Jacobian, as the simulator does), reported in τ_ext at rest.
+        let model = ArmModel::panda().expect("urdf");
+        let c = SupervisorConfig::default();
+        let mut s = sup();
+        let j = model.jacobian(&JointVec::from(Q0));
+        let f = model.gravity_vector() * 0.3;
+        let w = nalgebra::Vector6::new(0.0, 0.0, 0.0, f[0], f[1], f[2]);
+        let load: [f64; NJ] = (j.transpose() * w).into();
+        assert!(load.iter().any(|x| x.abs() > 0.5), "{load:?}");
+        let at = |k: u64, tau: [f64; NJ], dq: f64, tau_d: [f64; NJ]| {
+            let mut st = state(k, tau, if k == 0 { NO_TICK } else { k - 1 });
+            st.dq = [dq; NJ];
+            st.dq_d = [dq; NJ];
+            st.tau_d = tau_d;
+            st
+        };
+        for k in 0..1000u64 {
+            s.on_state(&at(k, load, 0.0, [0.0; NJ])).expect("valid");
+            let out = s.step(&traj(k, [0.0; NJ])).expect("answered");
+            assert!(out.event.is_none(), "tick {k}: the load is no person");
+        }
+        let off = s.offset_at(&Q0);
+        for i in 0..NJ {
+            assert!((off[i] - load[i]).abs() < 1e-3, "{off:?} vs {load:?}");
+        }
+        // A person pushes joint 1 with 2 Nm on top of the load: admittance after the dwell,
+        // commanding τ_h − τ̂_off − D q̇ = push − load − D q̇ (the load cancelled, not doubled).
+        let dq = 0.05;
+        let mut push = load;
+        push[0] += 2.0;
+        let want: [f64; NJ] =
+            std::array::from_fn(|i| push[i] - load[i] - load[i] - c.admittance_damping[i] * dq);
+        let mut entered = None;
+        for k in 1000..1100u64 {
+            s.on_state(&at(k, push, dq, want)).expect("valid");
+            let out = s.step(&traj(k, [0.0; NJ])).expect("answered");
+            if out.event.is_some() {
+                entered = Some(k);
+            }
+            if entered.is_some_and(|e| k > e) {
+                assert_eq!(out.command.kind, CommandKind::Torque as u32);
+                for i in 0..NJ {
+                    let got = out.command.values[i];
+                    assert!(
+                        (got - want[i]).abs() < 1e-3,
+                        "tick {k} joint {i}: {got} vs {want:?}"
+                    );
+                }
+            }
+        }
+        assert_eq!(entered, Some(1020));
+        // Let go with the arm creeping at 5 mrad/s: the release brake adds 95 % of
+        // release_damping, and at rest the supervisor hands over after exit_dwell.
+        let creep = 0.005;
+        let brake = 1.0 - creep / c.release_velocity;
+        let want: [f64; NJ] = std::array::from_fn(|i| {
+            -load[i] - (c.admittance_damping[i] + brake * c.release_damping[i]) * creep
+        });
+        s.on_state(&at(1100, load, creep, want)).expect("valid");
+        let out = s.step(&traj(1100, [0.0; NJ])).expect("answered");
+        for i in 0..NJ {
+            let got = out.command.values[i];
+            assert!((got - want[i]).abs() < 1e-3, "joint {i}: {got} vs {want:?}");
+        }
+        let mut left = None;
+        for k in 1101..2000u64 {
+            s.on_state(&at(k, load, 0.0, [0.0; NJ])).expect("valid");
+            if s.step(&traj(k, [0.0; NJ]))
+                .expect("answered")
+                .event
+                .is_some()
+            {
+                left = Some(k);
+                break;
+            }
+        }
+        let dwell = (c.exit_dwell / TICK).round() as u64;
+        assert_eq!(
+            left,
+            Some(1100 + dwell),
+            "handed back after the dwell at rest"
+        );
+        assert_eq!(s.mode(), Mode::Trajectory);
     }
 
     #[test]
