@@ -5,7 +5,7 @@
 use serde::Serialize;
 use unstuck_model::{ArmModel, JointVec, NJ};
 use unstuck_msgs::{Mode, ModeEvent, RunReport, StateMsg, TrajectoryMsg, NO_TICK, TICK};
-use unstuck_sim::Push;
+use unstuck_sim::{Guide, Push};
 
 use crate::launch::{Lost, RunStatus};
 
@@ -67,6 +67,31 @@ pub struct PushRecovery {
     /// From the push's end to the first tick whose plan in force was planned from a state at
     /// or after the push's end and the switch back (s); null if none came.
     pub back_on_plan_s: Option<f64>,
+}
+
+/// How a lead-through ended (scenarios with `[[guides]]`, ARCHITECTURE §6.1): the switches,
+/// the time in admittance, and what the supervisor did once the hand let go. The release is
+/// the end of the last guide's grip (its start + duration, pauses included); the hand-over is
+/// the switch to trajectory mode that ended the admittance in force at the release (or the
+/// last one before it, when the arm was handed back while the grip ramped out).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LeadThrough {
+    /// Switches to admittance and back to trajectory over the run.
+    pub entries: u64,
+    pub exits: u64,
+    /// Time in admittance over the run (s), and its share of the guides' windows (grip to
+    /// release of each guide).
+    pub admittance_s: f64,
+    pub admittance_share_of_guides: f64,
+    /// The release (s).
+    pub release_s: f64,
+    /// From the release to the hand-over (s): negative when it came before the release; null
+    /// if the arm was still in admittance at the end, or never was.
+    pub handover_after_release_s: Option<f64>,
+    /// Largest end-effector distance (mm) from its position at the release over the ticks
+    /// between the release and the hand-over: the released arm's sinking or drifting; null
+    /// without a hand-over or states.
+    pub drift_after_release_mm: Option<f64>,
 }
 
 fn slot<T: Copy>(v: &mut Vec<Option<T>>, tick: u64, x: T) {
@@ -204,6 +229,81 @@ impl Observed {
         })
     }
 
+    /// [`LeadThrough`] of a run with `guides` (null without guides); the end effector from
+    /// `panda`'s forward kinematics of the measured q.
+    pub fn leadthrough(&self, panda: &ArmModel, guides: &[Guide]) -> Option<LeadThrough> {
+        let tick = |t: f64| (t / TICK).round().max(0.0) as u64;
+        let release_s = guides
+            .iter()
+            .map(|g| g.start + g.duration())
+            .fold(None, |m: Option<f64>, t| Some(m.map_or(t, |m| m.max(t))))?;
+        let release = tick(release_s);
+        let end = self.q.len() as u64;
+        // Holds (entered, left), the last one open at the end of the run.
+        let mut holds: Vec<(u64, Option<u64>)> = Vec::new();
+        let (mut entries, mut exits) = (0, 0);
+        for &(t, a) in &self.modes {
+            match (a, holds.last_mut()) {
+                (true, last) if last.as_ref().is_none_or(|h| h.1.is_some()) => {
+                    entries += 1;
+                    holds.push((t, None));
+                }
+                (false, Some(h)) if h.1.is_none() => {
+                    exits += 1;
+                    h.1 = Some(t);
+                }
+                _ => {}
+            }
+        }
+        let overlap = |(a, b): (u64, u64), (c, d): (u64, u64)| b.min(d).saturating_sub(a.max(c));
+        let closed = |h: &(u64, Option<u64>)| (h.0, h.1.unwrap_or(end.max(h.0)));
+        let admittance: u64 = holds.iter().map(|h| closed(h).1 - h.0).sum();
+        let windows: Vec<(u64, u64)> = guides
+            .iter()
+            .map(|g| (tick(g.start), tick(g.start + g.duration())))
+            .collect();
+        let window_ticks: u64 = windows.iter().map(|w| w.1 - w.0).sum();
+        let in_windows: u64 = holds
+            .iter()
+            .map(|h| windows.iter().map(|w| overlap(closed(h), *w)).sum::<u64>())
+            .sum();
+        // The hold in force at the release, else the last one that ended before it.
+        let hold = holds
+            .iter()
+            .rev()
+            .find(|h| h.0 <= release && h.1.is_none_or(|l| l > release))
+            .or_else(|| {
+                holds
+                    .iter()
+                    .rev()
+                    .find(|h| h.1.is_some_and(|l| l <= release))
+            });
+        let handover = hold.and_then(|h| h.1);
+        let drift = handover.and_then(|h| {
+            let (a, b) = (release.min(h), release.max(h));
+            let (_, q0) = self.q_at_or_after(a)?;
+            let p0 = panda.ee_pose(&JointVec::from(q0)).translation.vector;
+            let far = (a..=b)
+                .filter_map(|k| self.q.get(k as usize).copied().flatten())
+                .map(|q| (panda.ee_pose(&JointVec::from(q)).translation.vector - p0).norm())
+                .fold(0.0f64, f64::max);
+            Some(far * 1e3)
+        });
+        Some(LeadThrough {
+            entries,
+            exits,
+            admittance_s: admittance as f64 * TICK,
+            admittance_share_of_guides: if window_ticks == 0 {
+                0.0
+            } else {
+                in_windows as f64 / window_ticks as f64
+            },
+            release_s,
+            handover_after_release_s: handover.map(|h| (h as f64 - release as f64) * TICK),
+            drift_after_release_mm: drift,
+        })
+    }
+
     /// [`PushRecovery`] of each push; `delay_ticks`: the planner's δ (a plan deployed at `d`
     /// was planned from state `d − δ`).
     pub fn push_recoveries(&self, pushes: &[Push], delay_ticks: u64) -> Vec<PushRecovery> {
@@ -295,6 +395,10 @@ pub struct Summary {
     pub nullspace_drift: Option<Drift>,
     /// One entry per scenario push ([`PushRecovery`]).
     pub pushes: Vec<PushRecovery>,
+    /// A lead-through's switches, admittance time, hand-over and drift after the release
+    /// ([`LeadThrough`]; scenarios with `[[guides]]` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub leadthrough: Option<LeadThrough>,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
@@ -571,6 +675,7 @@ pub struct RunContext {
     pub run_wall_s: f64,
     pub nullspace_drift: Option<Drift>,
     pub pushes: Vec<PushRecovery>,
+    pub leadthrough: Option<LeadThrough>,
     pub wall_s: f64,
     pub events: Vec<String>,
     pub processes: Vec<ProcessReport>,
@@ -650,6 +755,7 @@ impl Summary {
             planner_cpu_per_replan_us,
             nullspace_drift: ctx.nullspace_drift,
             pushes: ctx.pushes,
+            leadthrough: ctx.leadthrough,
             latency_p50_us: report.latency_p50_us,
             latency_p99_us: report.latency_p99_us,
             latency_max_us: report.latency_max_us,
@@ -750,6 +856,19 @@ impl Summary {
                     " (no admittance)".to_string()
                 },
                 s(p.back_on_plan_s)
+            );
+        }
+        if let Some(l) = &self.leadthrough {
+            let s = |x: Option<f64>, f: &dyn Fn(f64) -> String| x.map_or("-".to_string(), f);
+            out!(
+                "lead-through    {} entries, {} exits, {:.2} s in admittance ({:.1} % of the guide); released {:.3} s, handed over {}, drift {}",
+                l.entries,
+                l.exits,
+                l.admittance_s,
+                100.0 * l.admittance_share_of_guides,
+                l.release_s,
+                s(l.handover_after_release_s, &|v| format!("{v:+.3} s")),
+                s(l.drift_after_release_mm, &|v| format!("{v:.3} mm"))
             );
         }
         out!(
@@ -857,6 +976,59 @@ mod tests {
             tau_ext_max: 5.0,
             switches: 1,
         }
+    }
+
+    #[test]
+    fn leadthrough_switches_admittance_time_handover_and_drift() {
+        let p = ArmModel::panda().expect("urdf");
+        let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
+        let guide = Guide {
+            start: 0.5,
+            waypoints: vec![[0.0, 0.1, 0.0]],
+            durations: vec![1.0],
+            pauses: vec![0.5],
+            ..Guide::default()
+        };
+        assert!(Observed::with_capacity(0).leadthrough(&p, &[]).is_none());
+        let mut o = Observed::with_capacity(0);
+        // The release at 2.0 s (0.5 + 1.0 + 0.5); joint 1 turns 1 mrad per tick from 2.0 s
+        // to 2.1 s, then the arm rests.
+        for k in 0..3000u64 {
+            let mut s = StateMsg::zeroed(k);
+            s.q = q0;
+            s.q[0] = 1e-3 * (k.clamp(2000, 2100) - 2000) as f64;
+            o.on_state(&s);
+        }
+        o.on_mode(&mode(600, Mode::Admittance));
+        o.on_mode(&mode(1200, Mode::Trajectory));
+        o.on_mode(&mode(1300, Mode::Admittance));
+        o.on_mode(&mode(2300, Mode::Trajectory));
+        let l = o
+            .leadthrough(&p, std::slice::from_ref(&guide))
+            .expect("guides");
+        assert_eq!((l.entries, l.exits), (2, 2));
+        assert!((l.admittance_s - 1.6).abs() < 1e-9, "{l:?}");
+        // The guide's window is 0.5..2.0 s: 0.6 + 0.7 s of it in admittance.
+        assert!((l.admittance_share_of_guides - 1.3 / 1.5).abs() < 1e-9);
+        assert!((l.release_s - 2.0).abs() < 1e-12);
+        assert!((l.handover_after_release_s.expect("handed over") - 0.3).abs() < 1e-9);
+        // 0.1 rad on joint 1 at the flange's distance from the axis (FK, independently).
+        let a = p.ee_pose(&JointVec::from(q0)).translation.vector;
+        let mut q1 = q0;
+        q1[0] = 0.1;
+        let b = p.ee_pose(&JointVec::from(q1)).translation.vector;
+        let want = (a - b).norm() * 1e3;
+        let got = l.drift_after_release_mm.expect("drift");
+        assert!((got - want).abs() < 1e-9 && want > 10.0, "{got} vs {want}");
+        // Still in admittance at the end: no hand-over, the hold counted to the last state.
+        let mut o2 = o.clone();
+        o2.modes.truncate(3);
+        let l = o2.leadthrough(&p, &[guide]).expect("guides");
+        assert_eq!(
+            (l.entries, l.exits, l.handover_after_release_s),
+            (2, 1, None)
+        );
+        assert!((l.admittance_s - (0.6 + 1.7)).abs() < 1e-9, "{l:?}");
     }
 
     #[test]
