@@ -1079,7 +1079,8 @@ mod tests {
 
     #[test]
     fn fuzzed_scenario_files_are_refused_by_name_or_read_back_the_same() {
-        // Random bytes, damaged and valid-ish scenario files (a push and both kinds of fault):
+        // Random bytes, damaged and valid-ish scenario files (a push, both kinds of fault and a
+        // second goal):
         // never a panic, a refusal names the field or the line, and what is accepted reads
         // back the same from its rendering.
         let l = panda();
@@ -1089,7 +1090,8 @@ mod tests {
             .expect("shipped");
         let text = format!(
             "{shipped}\n[[faults]]\nat = 2.0\nkill = \"shaper\"\nrestart_after = 0.5\n\
-             [[faults]]\nat = 3.0\nstop = \"recorder\"\nstop_for = 1.0\n"
+             [[faults]]\nat = 3.0\nstop = \"recorder\"\nstop_for = 1.0\n\
+             [[goals]]\ngoal = [0.2, -0.6, 0.1, -2.2, 0.1, 1.7, 0.2]\ntf = 2.0\n"
         );
         let render = |s: &Scenario| toml::to_string(s).expect("renders");
         let base = render(&Scenario::parse(&text, &l).expect("valid"));
