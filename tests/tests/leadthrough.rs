@@ -1,35 +1,33 @@
-//! The shipped lead-through scenario (`exp4-leadthrough`, the paper's Experiment 4): the
-//! simulated hand grips the end effector and guides it side to side; the stack enters the torque
-//! admittance mode on the grip's torque, the friction estimate (eq. 24) collects samples of
-//! joint 3 near zero velocity and away from it, and no limit is violated.
+//! Lead-through with the default supervisor (ARCHITECTURE §6.1, the paper's Experiment 4 and
+//! issue 22): the simulated hand grips the end effector and guides it; the supervisor enters the
+//! torque admittance mode once on the person's torque (τ_ext less the estimated offset), stays
+//! in it while the hand moves the arm however gently and through short hesitations, and hands
+//! the arm back within 0.5 s of the release with the arm at rest (the end effector moves less
+//! than 1 mm between the release and the hand-over); the MPC then reaches the goal by T_F.
+//! The shipped `exp4-leadthrough` also shows the friction dispersion of Fig. 8.
 
 use std::path::Path;
 
 use serde_json::Value;
 use unstuck_e2e::explain;
 
-/// The guide's window in the scenario file (grip at 0.3 s, released at 14.9 s).
+/// The exp4-leadthrough guide's window in the scenario file (grip at 0.3 s, released at 14.9 s).
 const GUIDE: (f64, f64) = (0.3, 14.9);
 
-/// Share of the guide's ticks in admittance (`series.csv` column `mode`, 1 = admittance), and
-/// the number of reversals of joint 3's measured velocity with |q̇₃| reaching 0.05 rad/s between
-/// them (turns of the stroke, not sensor noise around zero).
-fn admittance_share_and_reversals(dir: &Path) -> (f64, usize) {
+/// The number of reversals of joint 3's measured velocity within the guide, with |q̇₃| reaching
+/// 0.05 rad/s between them (turns of the stroke, not sensor noise around zero).
+fn reversals(dir: &Path) -> usize {
     let text = std::fs::read_to_string(dir.join("series.csv")).expect("series.csv");
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().expect("header").split(',').collect();
     let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
-    let (t, mode, dq3) = (col("time"), col("mode"), col("dq3"));
-    let (mut n, mut adm, mut reversals, mut sign) = (0usize, 0usize, 0usize, 0.0f64);
+    let (t, dq3) = (col("time"), col("dq3"));
+    let (mut reversals, mut sign) = (0usize, 0.0f64);
     for line in lines {
         let f: Vec<&str> = line.split(',').collect();
         let time: f64 = f[t].parse().expect("time");
         if time < GUIDE.0 || time > GUIDE.1 {
             continue;
-        }
-        n += 1;
-        if f[mode] == "1" {
-            adm += 1;
         }
         let v: f64 = f[dq3].parse().expect("dq3");
         if v.abs() >= 0.05 {
@@ -39,8 +37,7 @@ fn admittance_share_and_reversals(dir: &Path) -> (f64, usize) {
             sign = v.signum();
         }
     }
-    assert!(n > 10_000, "{n} ticks in the guide's window");
-    (adm as f64 / n as f64, reversals)
+    reversals
 }
 
 /// Joint 3's `friction_stats.csv` rows of the last report: (samples with |q̇| < 0.02 rad/s,
@@ -66,75 +63,84 @@ fn joint3_samples(dir: &Path) -> (u64, u64) {
     (near, away)
 }
 
-fn check_safe(s: &Value) {
-    assert_eq!(s["limit_violations"], 0, "limit violations");
-    assert_eq!(s["reflexes"], 0, "reflexes");
-    assert_eq!(s["safe_stops"], 0, "safe stops");
-}
-
-/// With the mode held for the guide (`[supervisor] exit_dwell` longer than the run, as the
-/// person does not let go), the guide is spent in admittance and joint 3 is turned through zero
-/// velocity again and again.
-#[test]
-fn leadthrough_spends_the_guide_in_admittance() {
-    let (dir, _) = unstuck_e2e::place("lt", "cfg");
-    let cfg = dir.join("hold-admittance.toml");
-    std::fs::write(&cfg, "[supervisor]\nexit_dwell = 20.0\n").expect("config");
-    let cfg = cfg.to_string_lossy().into_owned();
-    let (out, json, dir) = unstuck_e2e::run_unstuck(
-        "lt",
-        "h",
-        &[
-            "--scenario",
-            "exp4-leadthrough",
-            "--no-record",
-            "--config",
-            &cfg,
-        ],
-    );
+/// Runs `scenario` with the default config and checks what issue 22 asks of a lead-through:
+/// completed (the goal reached by T_F), safe, exactly one entry into admittance and one exit,
+/// the hand-over at most 0.5 s after the release, under 1 mm of end-effector drift between
+/// them, and at least `share` of the guide in admittance. Returns the run directory.
+fn holds_the_hand(tag: &str, scenario: &str, share: f64) -> std::path::PathBuf {
+    let (out, json, dir) =
+        unstuck_e2e::run_unstuck("lt", tag, &["--scenario", scenario, "--no-record"]);
     assert!(out.status.success(), "{}", explain(&out, &dir));
     let s = json.expect("summary");
-    check_safe(&s);
-    let (share, reversals) = admittance_share_and_reversals(&dir);
+    let why = || format!("{scenario}: {}", explain(&out, &dir));
+    assert_eq!(s["status"], "completed", "{}", why());
+    assert_eq!(s["limit_violations"], 0, "{}", why());
+    assert_eq!(s["reflexes"], 0, "{}", why());
+    assert_eq!(s["safe_stops"], 0, "{}", why());
+    assert_eq!(s["mode_switches"], 2, "{}", why());
+    let l = &s["leadthrough"];
+    let f = |k: &str| {
+        l[k].as_f64()
+            .unwrap_or_else(|| panic!("leadthrough.{k}: {l}"))
+    };
     eprintln!(
-        "admittance {:.1} % of the guide, joint 3 reversals {reversals}",
-        100.0 * share
+        "{scenario}: {} in admittance ({:.1} % of the guide), hand-over {:+.3} s after the \
+         release, drift {:.3} mm",
+        f("admittance_s"),
+        100.0 * f("admittance_share_of_guides"),
+        f("handover_after_release_s"),
+        f("drift_after_release_mm")
     );
+    assert_eq!(
+        (&l["entries"], &l["exits"]),
+        (&Value::from(1), &Value::from(1))
+    );
+    let handover = f("handover_after_release_s");
     assert!(
-        share > 0.9,
-        "only {:.1} % of the guide in admittance",
-        100.0 * share
+        (-0.2..=0.5).contains(&handover),
+        "hand-over {handover:+.3} s after the release: {}",
+        why()
     );
+    let drift = f("drift_after_release_mm");
     assert!(
-        reversals >= 6,
-        "joint 3 turned {reversals} times (9 measured)"
+        drift < 1.0,
+        "drift {drift:.3} mm after the release: {}",
+        why()
     );
+    let held = f("admittance_share_of_guides");
+    assert!(
+        held >= share,
+        "{:.1} % of the guide in admittance",
+        100.0 * held
+    );
+    dir
+}
+
+/// The shipped lead-through (the paper's Experiment 4) with the default supervisor: one entry,
+/// one exit, the guide spent in admittance, and joint 3 turned through zero velocity again and
+/// again with friction samples near zero velocity and away from it (Fig. 8).
+#[test]
+fn the_shipped_leadthrough_holds_the_hand_and_hands_back_at_the_release() {
+    let dir = holds_the_hand("d", "exp4-leadthrough", 0.95);
+    let reversals = reversals(&dir);
+    eprintln!("joint 3 reversals {reversals}");
+    assert!(reversals >= 6, "joint 3 turned {reversals} times");
     let (near, away) = joint3_samples(&dir);
     eprintln!("joint 3 friction samples: {near} near zero velocity, {away} elsewhere");
     assert!(near > 500 && away > 5000, "near {near}, elsewhere {away}");
 }
 
-/// With the default supervisor the grip puts the arm into admittance (and, today, the hand's
-/// gentle guiding, well under the 2 Nm exit threshold, hands it back between strokes: 40 % of
-/// the guide in admittance, 30 switches), safely, and the run reports friction samples.
+/// A hand pulling with 5 N through a loose grip, under the old 4 Nm enter threshold (against
+/// the trajectory mode it never entered): the offset-cancelled torque enters once, and the arm
+/// moved gently with less than the exit threshold stays in admittance until the release.
 #[test]
-fn leadthrough_with_the_default_supervisor_enters_admittance() {
-    let (out, json, dir) = unstuck_e2e::run_unstuck(
-        "lt",
-        "d",
-        &["--scenario", "exp4-leadthrough", "--no-record"],
-    );
-    assert!(out.status.success(), "{}", explain(&out, &dir));
-    let s = json.expect("summary");
-    check_safe(&s);
-    let switches = s["mode_switches"].as_u64().expect("mode_switches");
-    let (share, _) = admittance_share_and_reversals(&dir);
-    eprintln!(
-        "admittance {:.1} % of the guide, {switches} switches",
-        100.0 * share
-    );
-    assert!(switches >= 1, "{switches} mode switches");
-    assert!(share > 0.1, "{:.1} % in admittance", 100.0 * share);
-    let (near, away) = joint3_samples(&dir);
-    assert!(near > 0 && away > 0, "near {near}, elsewhere {away}");
+fn a_gentle_hand_enters_once_and_stays_until_it_lets_go() {
+    holds_the_hand("g", "leadthrough-gentle", 0.8);
+}
+
+/// A hand that hesitates 0.2-0.3 s at every turn without letting go (4 switches with the torque
+/// exit alone): one entry, one exit.
+#[test]
+fn a_hand_that_pauses_without_letting_go_stays_in_admittance() {
+    holds_the_hand("p", "leadthrough-pause", 0.9);
 }

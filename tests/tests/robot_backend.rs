@@ -862,7 +862,7 @@ fn admittance_runs_through_the_emulator_for_both_arms() {
     let _turn = turn();
     for (i, arm) in ["panda", "fr3"].into_iter().enumerate() {
         for (j, scenario, min_switches) in
-            [(0, "push-during-motion", 2u64), (1, "exp4-leadthrough", 10)]
+            [(0, "push-during-motion", 2u64), (1, "exp4-leadthrough", 2)]
         {
             let address = format!("127.0.3.{}", 20 + 2 * i + j);
             let tag = format!("adm{i}{j}");
