@@ -71,7 +71,7 @@ impl Default for SupervisorConfig {
             exit_threshold: [0.75, 0.75, 0.75, 0.75, 0.4, 0.4, 0.4],
             exit_velocity: [0.01; NJ],
             enter_dwell: 0.02,
-            exit_dwell: 0.3,
+            exit_dwell: 0.4,
             offset_estimate: true,
             offset_time_constant: 2.0,
             offset_update_fraction: 0.1,

@@ -21,7 +21,7 @@ fn the_tick_path_does_not_allocate() {
     let q0 = [0.0, -0.79, 0.0, -2.36, 0.0, 1.57, 0.0];
     let before = allocs();
     let mut applied = NO_TICK;
-    for k in 0..600u64 {
+    for k in 0..1000u64 {
         let mut s = build::state(k)
             .q(q0)
             .q_d(q0)
@@ -32,7 +32,7 @@ fn the_tick_path_does_not_allocate() {
             s.tau_ext_hat[1] = 6.0; // a push: admittance after 20 ms
         }
         sup.on_state(&s).expect("valid");
-        if k == 550 {
+        if k == 950 {
             sup.request(&build::mode_request(Mode::Admittance).build())
                 .expect("valid");
         }
