@@ -1,5 +1,6 @@
 //! Experiment 4 (Sec. III-E, Fig. 8): 15 s of lead-through in the torque admittance mode
-//! (eq. 21) by the simulated operator, the friction estimate of eq. (24), and the dispersion σ
+//! (eq. 21, the offset cancelled, ARCHITECTURE §6.1) by the simulated operator, on the default
+//! supervisor, the friction estimate of eq. (24), and the dispersion σ
 //! of joint 3's estimate per velocity bin (the run's `friction_stats.csv`). Beside it, the
 //! paper's conclusion: Experiment 3's motion, whose joint 3 only null-space motion moves, with
 //! and without it — keeping the joint moving reduces its friction-torque dispersion.
@@ -24,10 +25,6 @@ use unstuck_sim::Push;
 pub const JOINT: u32 = 3;
 /// The shipped lead-through scenario (a guiding operator), used when it ships.
 pub const LEADTHROUGH: &str = "exp4-leadthrough";
-/// The supervisor for the lead-through: a person guiding the arm does not let go, so the
-/// admittance mode is held for the whole guide (the default 0.3 s exit dwell hands the arm back
-/// whenever the hand's force stays under the exit threshold, between strokes).
-pub const HOLD_ADMITTANCE: &str = "[supervisor]\nexit_dwell = 20.0\n";
 /// The paper's σ near zero velocity and elsewhere (Nm).
 pub const PAPER_SIGMA: (f64, f64) = (0.13, 0.03);
 
@@ -133,6 +130,7 @@ fn dispersion(summary: &Value, bins: &[(f64, f64, f64, f64)], near_zero: f64) ->
         "stiction_exposure": per_joint(summary, "stiction_exposure").get(j).copied(),
         "max_abs_dq": per_joint(summary, "max_abs_dq").get(j).copied(),
         "mode_switches": summary["mode_switches"],
+        "leadthrough": summary["leadthrough"],
         "limit_violations": summary["limit_violations"],
         "status": summary["status"],
     })
@@ -148,12 +146,9 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
         lead.pushes.retain(|p| p.start + p.duration <= tf);
     }
     let runs = [
-        (
-            "lead-through",
-            "leadthrough",
-            lead,
-            Some(HOLD_ADMITTANCE.to_string()),
-        ),
+        // The default supervisor: it holds the hand through the strokes and hands the arm back
+        // once the hand lets go (§6.1).
+        ("lead-through", "leadthrough", lead, None),
         (
             "joint 3 kept moving by null-space motion (exp3)",
             "exp3-with-nullspace",
@@ -272,8 +267,8 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
             .join("; ")
     );
     md += &format!(
-        "\nThe lead-through: {} ({tf} s, held in admittance as a person who does not let go: \
-         `[supervisor] exit_dwell = 20`; {} mode switch(es)). The two exp3 runs are the motion \
+        "\nThe lead-through: {} ({tf} s, the default supervisor: {} mode switch(es), {} s in \
+         admittance, handed back {} s after the release). The two exp3 runs are the motion \
          whose joint 3 the MPC leaves still, with and without null-space motion (trajectory \
          mode).\n",
         if source == "guides" {
@@ -283,7 +278,19 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
              directions, 0.7 s releases between them)"
                 .to_string()
         },
-        ran[0].summary["mode_switches"]
+        ran[0].summary["mode_switches"],
+        fmt(
+            ran[0].summary["leadthrough"]["admittance_s"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            2
+        ),
+        fmt(
+            ran[0].summary["leadthrough"]["handover_after_release_s"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            3
+        )
     );
     let (all1, all2) = (g(&d[1], "sigma_all_nm"), g(&d[2], "sigma_all_nm"));
     let (share1, share2) = (g(&d[1], "near_zero_share"), g(&d[2], "near_zero_share"));
@@ -325,7 +332,7 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
         m.insert("without_nullspace".into(), d[2].clone());
         m.insert("leadthrough".into(), Value::from(source));
         m.insert("scenario".into(), ran[0].summary["scenario"].clone());
-        m.insert("supervisor".into(), Value::from(HOLD_ADMITTANCE));
+        m.insert("supervisor".into(), Value::from("default"));
         m.insert(
             "run_dir".into(),
             Value::from(ran[0].run_dir.display().to_string()),
@@ -343,10 +350,11 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
              breakaway drawn anew per sticking episode), estimated by eq. (24) from the noisy \
              sensors; the admittance mode adds a small joint damping (ARCHITECTURE §6.1)."
                 .into(),
-            "The supervisor is held in admittance for the lead-through: with its default 0.3 s \
-             exit dwell the hand's gentle guiding, under the exit threshold, hands the arm back \
-             to the trajectory mode between strokes (about 30 switches in 15 s), and every \
-             hand-over shows in the estimate (σ elsewhere about 0.5 Nm)."
+            "The supervisor is the default one: it switches on the person's torque (τ_ext less \
+             the offset it estimates while nobody touches the arm) and leaves admittance only \
+             with the arm released and at rest (ARCHITECTURE §6.1), so the guide is one \
+             admittance from the grip to the release, without the override \
+             (`[supervisor] exit_dwell = 20`) it once needed."
                 .into(),
             "With the arm held in admittance null-space motion cannot act (the command is a \
              torque); the joint kept moving by it is exp3's joint 3, as the paper relates \
