@@ -16,6 +16,13 @@
 //!   effector and where it is at the same tick in the reference run of the same loop;
 //! - `peak_dq_mpc_diff`: the largest |q̇_MPC − q̇_MPC of the reference| over joints and ticks:
 //!   how much the MPC changes its motion because of the null-space motion;
+//! - `movable_at_ends`: whether the joint's null-space component is at least [`MOVABLE`] at the
+//!   first and the last tick of the run (start and goal): the joints the profile must keep
+//!   moving (issue 22's target: still at most 1 % of the interior);
+//! - `max_ddq_ns` / `max_ddq_ns_joint`: the largest |q̈_NS| = |q̇_NS[k+1] − q̇_NS[k]| / 1 ms over
+//!   joints and consecutive ticks (rad/s²): what a hand on the arm feels of the null-space
+//!   motion (ARCHITECTURE §5.3); `max_step_dq_ref` / `_joint`: the largest |q̇_ref[k+1] −
+//!   q̇_ref[k]| (rad/s per tick), the MPC's part included;
 //! - the final error (eq. 23), the run's status, limit violations, safe stops and reflexes.
 
 use std::collections::HashMap;
@@ -31,9 +38,15 @@ use unstuck_shaper::NullspaceProfile;
 use crate::scenario::{LoopMode, Scenario};
 use crate::summary::STILL_VELOCITY;
 
-/// The scenarios run by default: short motions (3 and 5 s), a long one (60 s), a pose held 8 s.
-pub const DEFAULT_SCENARIOS: [&str; 4] =
-    ["reach-3s", "exp3-joint3-still", "hold-pose", "bench-60s"];
+/// The scenarios run by default: short motions (3 and 5 s), a pose held 8 s, a slow motion
+/// (25 s, MPC velocities near 0.02 rad/s) and a long one (60 s).
+pub const DEFAULT_SCENARIOS: [&str; 5] = [
+    "reach-3s",
+    "exp3-joint3-still",
+    "hold-pose",
+    "slow-25s",
+    "bench-60s",
+];
 /// A joint counts as movable by the null space at a tick when its component is at least this.
 pub const MOVABLE: f64 = 0.1;
 
@@ -41,7 +54,7 @@ pub const MOVABLE: f64 = 0.1;
 #[derive(Debug, clap::Args)]
 pub struct NullspaceBenchArgs {
     /// A shipped scenario's name or a scenario file; repeat for several (default: reach-3s,
-    /// exp3-joint3-still, hold-pose, bench-60s).
+    /// exp3-joint3-still, hold-pose, slow-25s, bench-60s).
     #[arg(long = "scenario", value_name = "NAME")]
     scenarios: Vec<String>,
     /// Directory for the runs (default: runs/bench-nullspace-<unix time>).
@@ -114,6 +127,14 @@ struct CaseReport {
     still_while_movable: Vec<Option<f64>>,
     /// Share of the interior in which each joint is movable (|n_i| ≥ [`MOVABLE`]).
     movable_share: Vec<f64>,
+    /// Whether each joint is movable at the run's first and last tick.
+    movable_at_ends: Vec<bool>,
+    /// Largest |q̈_NS| per tick over joints (rad/s²), and its joint (1-based).
+    max_ddq_ns: f64,
+    max_ddq_ns_joint: usize,
+    /// Largest |Δq̇_ref| from one tick to the next over joints (rad/s), and its joint.
+    max_step_dq_ref: f64,
+    max_step_dq_ref_joint: usize,
     max_ee_deviation_mm: f64,
     max_ee_deviation_deg: f64,
     peak_dq_mpc_diff: f64,
@@ -143,6 +164,8 @@ struct Series {
     q: Vec<[f64; NJ]>,
     dq: Vec<[f64; NJ]>,
     dq_mpc: Vec<[f64; NJ]>,
+    dq_ns: Vec<[f64; NJ]>,
+    dq_ref: Vec<[f64; NJ]>,
     ee: Vec<[f64; 6]>,
 }
 
@@ -170,6 +193,7 @@ impl Series {
             Ok(c)
         };
         let (tick, q, dq, dq_mpc) = (col("tick")?, cols("q")?, cols("dq")?, cols("dq_mpc")?);
+        let (dq_ns, dq_ref) = (cols("dq_ns")?, cols("dq_ref")?);
         let ee = ["ee_x", "ee_y", "ee_z", "ee_rz", "ee_ry", "ee_rx"]
             .map(col)
             .into_iter()
@@ -179,6 +203,8 @@ impl Series {
             q: vec![],
             dq: vec![],
             dq_mpc: vec![],
+            dq_ns: vec![],
+            dq_ref: vec![],
             ee: vec![],
         };
         for (n, line) in lines.enumerate() {
@@ -199,6 +225,8 @@ impl Series {
             s.q.push(row(&q)?);
             s.dq.push(row(&dq)?);
             s.dq_mpc.push(row(&dq_mpc)?);
+            s.dq_ns.push(row(&dq_ns)?);
+            s.dq_ref.push(row(&dq_ref)?);
             let mut e = [0.0; 6];
             for (x, &c) in e.iter_mut().zip(&ee) {
                 *x = num(c)?;
@@ -258,6 +286,21 @@ fn measure(
             }
         }
     }
+    let movable_at = |n: usize| {
+        let basis = NullSpace::of(&panda.jacobian(&JointVec::from(series.q[n]))).basis_vector;
+        std::array::from_fn::<bool, NJ, _>(|i| basis[i].abs() >= MOVABLE)
+    };
+    let ends = match series.tick.len() {
+        0 => [false; NJ],
+        n => {
+            let (a, b) = (movable_at(0), movable_at(n - 1));
+            std::array::from_fn(|i| a[i] && b[i])
+        }
+    };
+    let (ddq_ns, step_ref) = (
+        largest_step(&series.tick, &series.dq_ns),
+        largest_step(&series.tick, &series.dq_ref),
+    );
     let (mut dev_mm, mut dev_deg, mut dq_diff) = (0.0f64, 0.0f64, 0.0f64);
     if let Some(r) = reference {
         let at: HashMap<u64, usize> = r.tick.iter().enumerate().map(|(n, &k)| (k, n)).collect();
@@ -293,6 +336,11 @@ fn measure(
         movable_share: (0..NJ)
             .map(|i| movable[i] as f64 / interior.max(1) as f64)
             .collect(),
+        movable_at_ends: ends.to_vec(),
+        max_ddq_ns: ddq_ns.0 / 1e-3,
+        max_ddq_ns_joint: ddq_ns.1 + 1,
+        max_step_dq_ref: step_ref.0,
+        max_step_dq_ref_joint: step_ref.1 + 1,
         max_ee_deviation_mm: dev_mm,
         max_ee_deviation_deg: dev_deg,
         peak_dq_mpc_diff: dq_diff,
@@ -306,24 +354,53 @@ fn measure(
     Ok((report, series))
 }
 
-/// Tables: per case the worst stiction exposure of the joints movable at least half of the
-/// interior (and which joint), the worst share over the ticks a joint is movable, the largest
-/// end-effector deviation from the reference, the peak |Δq̇_MPC| and the final error.
+/// The largest |x[n+1][i] − x[n][i]| over joints and rows one tick apart (NaN rows skipped),
+/// and its joint (0-based).
+fn largest_step(tick: &[u64], x: &[[f64; NJ]]) -> (f64, usize) {
+    let mut best = (0.0f64, 0usize);
+    for n in 1..x.len().min(tick.len()) {
+        if tick[n] != tick[n - 1] + 1 {
+            continue;
+        }
+        for i in 0..NJ {
+            let d = (x[n][i] - x[n - 1][i]).abs();
+            if d > best.0 {
+                best = (d, i);
+            }
+        }
+    }
+    best
+}
+
+/// Tables: per case the worst stiction exposure of the joints movable at start and goal (and
+/// which joint), the worst share over the ticks a joint is movable, the largest |q̈_NS| and
+/// |Δq̇_ref| per tick, the largest end-effector deviation from the reference, the peak
+/// |Δq̇_MPC| and the final error.
 fn print_human(r: &Report) {
     for s in &r.scenarios {
         println!("\n{}  (T_F {} s)", s.scenario, s.tf);
         println!(
-            "  {:<30} {:>18} {:>18} {:>10} {:>9} {:>10}  status",
-            "case", "still % (movable)", "still-movable %", "EE dev mm", "Δq̇_MPC", "final mm"
+            "  {:<30} {:>14} {:>15} {:>12} {:>14} {:>10} {:>9} {:>9}  status",
+            "case",
+            "still % (ends)",
+            "still-movable %",
+            "q̈_NS rad/s²",
+            "Δq̇_ref /tick",
+            "EE dev mm",
+            "Δq̇_MPC",
+            "final mm"
         );
         for c in &s.cases {
-            // Of the joints the null space can move most of the time.
+            // Of the joints the null space can move at start and goal.
             let worst = c
                 .stiction_exposure
                 .iter()
                 .enumerate()
-                .filter(|&(i, _)| c.movable_share[i] >= 0.5)
-                .fold((0, 0.0f64), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
+                .filter(|&(i, _)| c.movable_at_ends.get(i).copied().unwrap_or(false))
+                .fold(None, |b: Option<(usize, f64)>, (i, &x)| match b {
+                    Some((_, y)) if y >= x => b,
+                    _ => Some((i, x)),
+                });
             let worst_movable = c
                 .still_while_movable
                 .iter()
@@ -333,14 +410,17 @@ fn print_human(r: &Report) {
                     Some((_, y)) if y >= x => b,
                     _ => Some((i, x)),
                 });
-            let movable = worst_movable
-                .map(|(i, x)| format!("{:.2} ({})", 100.0 * x, i + 1))
-                .unwrap_or_else(|| "-".into());
+            let share = |w: Option<(usize, f64)>| {
+                w.map(|(i, x)| format!("{:.2} ({})", 100.0 * x, i + 1))
+                    .unwrap_or_else(|| "-".into())
+            };
             println!(
-                "  {:<30} {:>18} {:>18} {:>10.3} {:>9.3} {:>10.3}  {}",
+                "  {:<30} {:>14} {:>15} {:>12} {:>14} {:>10.3} {:>9.3} {:>9.3}  {}",
                 c.case,
-                format!("{:.2} ({})", 100.0 * worst.1, worst.0 + 1),
-                movable,
+                share(worst),
+                share(worst_movable),
+                format!("{:.3} ({})", c.max_ddq_ns, c.max_ddq_ns_joint),
+                format!("{:.4} ({})", c.max_step_dq_ref, c.max_step_dq_ref_joint),
                 c.max_ee_deviation_mm,
                 c.peak_dq_mpc_diff,
                 c.final_error_mm,
