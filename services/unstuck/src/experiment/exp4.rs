@@ -130,7 +130,7 @@ fn dispersion(summary: &Value, bins: &[(f64, f64, f64, f64)], near_zero: f64) ->
         "stiction_exposure": per_joint(summary, "stiction_exposure").get(j).copied(),
         "max_abs_dq": per_joint(summary, "max_abs_dq").get(j).copied(),
         "mode_switches": summary["mode_switches"],
-        "leadthrough": summary["leadthrough"],
+        "leadthrough_run": summary["leadthrough"],
         "limit_violations": summary["limit_violations"],
         "status": summary["status"],
     })
@@ -144,6 +144,9 @@ pub fn run(ctx: &Ctx, dir: &Path) -> Result<Outcome> {
         lead.tf = (lead.tf / 3.0).max(3.0);
         let tf = lead.tf;
         lead.pushes.retain(|p| p.start + p.duration <= tf);
+        // T_F falls inside the guide: the hand still leads the arm, nothing to judge.
+        lead.goal_tolerance_mm = 1000.0;
+        lead.goal_tolerance_deg = 180.0;
     }
     let runs = [
         // The default supervisor: it holds the hand through the strokes and hands the arm back
