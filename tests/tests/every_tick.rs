@@ -131,11 +131,17 @@ fn one_tick_metaperiod_is_back_on_a_plan_a_tick_after_a_push() {
             .as_f64()
             .unwrap_or_else(|| panic!("{field} in {s}"))
     };
-    // The same switch back (the supervisor's exit dwell), then a fresh plan within ticks: the
-    // mode event of command k reaches the planner with state k + 1, whose plan deploys at
-    // k + 2 with δ = 1 ms (at k + 21 with the default δ = 20 ms).
+    // Nearly the same switch back (the supervisor waits for the let-go arm to come to rest,
+    // ARCHITECTURE §6.1, and the arm the push met moved a little differently on the two
+    // plans), then a fresh plan within ticks of it: the mode event of command k reaches the
+    // planner with state k + 1, whose plan deploys at k + 2 with δ = 1 ms (at k + 21 with the
+    // default δ = 20 ms).
     let back = recovery(&a, "back_in_trajectory_s");
-    assert_eq!(back, recovery(&base, "back_in_trajectory_s"));
+    let back_base = recovery(&base, "back_in_trajectory_s");
+    assert!(
+        (back - back_base).abs() < 0.1,
+        "back {back} s vs {back_base} s"
+    );
     let (on_plan, on_plan_base) = (
         recovery(&a, "back_on_plan_s"),
         recovery(&base, "back_on_plan_s"),
@@ -144,7 +150,10 @@ fn one_tick_metaperiod_is_back_on_a_plan_a_tick_after_a_push() {
         on_plan <= back + 0.0025,
         "back on a plan {on_plan} s after the push, in trajectory {back} s"
     );
-    assert!(on_plan < on_plan_base, "{on_plan} s vs {on_plan_base} s");
+    assert!(
+        on_plan - back < on_plan_base - back_base,
+        "{on_plan} s vs {on_plan_base} s after switches back at {back} s and {back_base} s"
+    );
     // Within 0.1 mm of the 0.1 s metaperiod's final error, for the reason given in the test
     // above (the load the simulated robot's model lacks; with a perfect tracker every tick was
     // no worse at all).
