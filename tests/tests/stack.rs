@@ -70,13 +70,33 @@ fn lockstep_runs_are_identical() {
     );
 }
 
-/// The lead-through switches to admittance and back about 30 times: every resume replans from
-/// the state after the switch's tick in every run (the planner once took the switch at the
-/// state of its tick or the next, whichever the scheduler let it see first).
+/// The lead-through on a supervisor that switches on the raw τ_ext with the torque-only exit
+/// (the default holds the hand, ARCHITECTURE §6.1) switches to admittance and back about 30
+/// times: every resume replans from the state after the switch's tick in every run (the
+/// planner once took the switch at the state of its tick or the next, whichever the scheduler
+/// let it see first).
 #[test]
 fn lockstep_runs_with_interventions_are_identical() {
-    let (a, sa, da) = run("i1", &["--scenario", "exp4-leadthrough", "--no-record"]);
-    let (b, sb, db) = run("i2", &["--scenario", "exp4-leadthrough", "--no-record"]);
+    let (dir, _) = place("icfg");
+    let cfg = dir.join("switching.toml");
+    std::fs::write(
+        &cfg,
+        "[supervisor]\noffset_estimate = false\n\
+         enter_threshold = [4.0, 4.0, 4.0, 4.0, 2.0, 2.0, 2.0]\n\
+         exit_threshold = [2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0]\n\
+         exit_velocity = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nexit_dwell = 0.3\n",
+    )
+    .expect("config");
+    let cfg = cfg.to_string_lossy().into_owned();
+    let args = [
+        "--scenario",
+        "exp4-leadthrough",
+        "--no-record",
+        "--config",
+        &cfg,
+    ];
+    let (a, sa, da) = run("i1", &args);
+    let (b, sb, db) = run("i2", &args);
     assert!(a.status.success(), "{}", explain(&a, &da));
     assert!(b.status.success(), "{}", explain(&b, &db));
     let (sa, sb) = (sa.expect("summary"), sb.expect("summary"));

@@ -46,9 +46,13 @@ pub struct SupervisorConfig {
     pub release_velocity: f64,
     /// A coasting arm (§6.1): every |τ_h,i| below this (Nm per joint, (0, exit_threshold])
     /// for `coast_dwell` means nobody is moving the arm, whatever its speed (a person guiding
-    /// it, however gently, pulls more than this within a stroke): the release brake then ramps
-    /// in fully over 0.2 s at any speed, so an arm let go while it moves fast (a push) stops.
+    /// it, however gently, pulls more than this within a stroke): the coast brake
+    /// `coast_damping` then ramps in over 0.2 s at any speed, so an arm let go while it moves
+    /// fast (a push) stops.
     pub coast_threshold: [f64; NJ],
+    /// Damping of the coast brake (Nm·s/rad per joint, [0, 40]), in place of `release_damping`
+    /// once the arm coasts.
+    pub coast_damping: [f64; NJ],
     /// s, [0, 10].
     pub coast_dwell: f64,
     /// In admittance mode, joint speed (rad/s per joint, (0, q̇_max]) the gate keeps each joint
@@ -81,6 +85,7 @@ impl Default for SupervisorConfig {
             release_velocity: 0.1,
             coast_threshold: [0.2; NJ],
             coast_dwell: 0.3,
+            coast_damping: [24.0, 24.0, 24.0, 24.0, 7.2, 7.2, 2.4],
             // Half of q̇_max: a guided arm has no business moving faster.
             admittance_max_velocity: [1.0875, 1.0875, 1.0875, 1.0875, 1.305, 1.305, 1.305],
             gate_margin: 0.01,
@@ -143,6 +148,13 @@ impl SupervisorConfig {
                     i + 1
                 ));
             }
+            in_range(
+                &format!("coast_damping[{}]", i + 1),
+                self.coast_damping[i],
+                0.0,
+                40.0,
+                "Nm*s/rad",
+            )?;
             in_range(
                 &format!("release_damping[{}]", i + 1),
                 self.release_damping[i],
@@ -245,6 +257,9 @@ mod tests {
             },
             "coast_dwell",
         );
+        let mut t = d();
+        t.coast_damping[6] = 41.0;
+        bad(t, "coast_damping[7]");
         let mut t = d();
         t.release_damping[0] = 21.0;
         bad(t, "release_damping[1]");

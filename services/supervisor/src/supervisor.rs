@@ -295,7 +295,7 @@ impl Supervisor {
     ) -> (CommandKind, ([f64; NJ], u32)) {
         let c = &self.config;
         // The release brake (§6.1): with the person's torque quiet, more damping the slower
-        // the arm moves, and fully at any speed once it has coasted for `coast_dwell`.
+        // the arm moves, and the coast brake at any speed once it has coasted for `coast_dwell`.
         let quiet = (0..NJ).all(|i| tau_h[i].abs() < c.exit_threshold[i]);
         let fastest = state.dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let slow = (1.0 - fastest / c.release_velocity).max(0.0);
@@ -303,9 +303,10 @@ impl Supervisor {
             let t = state.tick.saturating_sub(since) as f64 * unstuck_msgs::TICK;
             ((t - c.coast_dwell) / COAST_RAMP).clamp(0.0, 1.0)
         });
-        let brake = if quiet { slow.max(coast) } else { 0.0 };
+        let (slow, coast) = if quiet { (slow, coast) } else { (0.0, 0.0) };
         let tau: [f64; NJ] = std::array::from_fn(|i| {
-            let d = c.admittance_damping[i] + brake * c.release_damping[i];
+            let brake = (slow * c.release_damping[i]).max(coast * c.coast_damping[i]);
+            let d = c.admittance_damping[i] + brake;
             tau_h[i] - tau_off[i] - d * state.dq[i]
         });
         let m = self.panda.mass_matrix(&JointVec::from(state.q));
