@@ -232,7 +232,7 @@ fn exp4_nullspace_motion_reduces_the_dispersion() {
     assert!(claim_holds(&r, 1));
 }
 
-/// Fig. 8's ordering in the lead-through (held in admittance, as a person who does not let go):
+/// Fig. 8's ordering in the lead-through (the default supervisor holds the hand until it lets go):
 /// σ(τ̂_fric) of joint 3 near zero velocity above σ elsewhere (the paper: 0.13 against 0.03 Nm).
 #[test]
 fn exp4_friction_dispersion_is_larger_near_zero_velocity() {
