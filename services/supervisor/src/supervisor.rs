@@ -520,6 +520,59 @@ mod tests {
     }
 
     #[test]
+    fn an_arm_let_go_at_speed_gets_the_coast_brake_after_the_coast_dwell() {
+        // Admittance requested (latched: no exit), nobody touching, joint 1 coasting at
+        // 0.3 rad/s: its damping is eq. (21)'s D until coast_dwell, then the coast brake ramps
+        // in over 0.2 s to D + coast_damping (the command's torque over the speed).
+        let c = SupervisorConfig {
+            offset_estimate: false,
+            ..SupervisorConfig::default()
+        };
+        let mut s = Supervisor::new(ArmModel::panda().expect("urdf"), c.clone()).expect("config");
+        s.request(&build::mode_request(Mode::Admittance).build())
+            .expect("valid request");
+        let v = 0.3;
+        let mut held = 0.0;
+        let mut damping_at = |s: &mut Supervisor, k: u64| {
+            let mut st = state(k, [0.0; NJ], if k == 0 { NO_TICK } else { k - 1 });
+            st.dq = [v, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+            st.dq_d = st.dq;
+            // The robot holds what was sent last.
+            st.tau_d = [held, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+            s.on_state(&st).expect("valid");
+            let out = s.step(&traj(k, [0.0; NJ])).expect("answered");
+            assert_eq!(out.command.kind, CommandKind::Torque as u32, "tick {k}");
+            held = out.command.values[0];
+            (-held / v, out.command.gated_joints & 1 == 1)
+        };
+        let dwell = (c.coast_dwell / TICK).round() as u64;
+        // The first ticks ramp the torque from 0 within the torque rate.
+        for k in 0..5 {
+            damping_at(&mut s, k);
+        }
+        for k in 5..=dwell {
+            let (d, gated) = damping_at(&mut s, k);
+            assert!(!gated, "tick {k}");
+            assert!((d - c.admittance_damping[0]).abs() < 1e-9, "tick {k}: {d}");
+        }
+        for k in dwell + 1..dwell + 300 {
+            let (d, gated) = damping_at(&mut s, k);
+            let ramp = ((k - dwell) as f64 * TICK / 0.2).min(1.0);
+            let want = c.admittance_damping[0] + ramp * c.coast_damping[0];
+            if gated {
+                // The gate's acceleration envelope cuts a large brake torque; it never adds.
+                assert!(k > dwell + 100, "tick {k}: gated early");
+                assert!(
+                    d <= want + 1e-9 && d > c.admittance_damping[0],
+                    "tick {k}: {d}"
+                );
+            } else {
+                assert!((d - want).abs() < 1e-6, "tick {k}: {d} vs {want}");
+            }
+        }
+    }
+
+    #[test]
     fn a_push_on_a_fast_arm_brakes_it_in_the_velocity_interface_before_torque_takes_over() {
         let mut s = sup();
         let push = [0.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0];
