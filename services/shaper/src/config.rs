@@ -99,7 +99,8 @@ pub struct ShaperConfig {
     pub movable_component: f64,
     /// `"sustained"`: bound on the null-space coordinate |∫ s dt| (rad), (0, 3]: how far the
     /// configuration may wander along the self-motion manifold before a reversal (each
-    /// reversal takes the joints through 0; 1.2 lets an 8 s hold run without one).
+    /// reversal takes the joints through 0; 2 lets an 8 s hold and a 25–30 s slow motion run
+    /// without one).
     pub excursion: f64,
     /// `"sustained"`: largest rate of the scale |ṡ| (rad/s²), (0, 50].
     pub max_scale_rate: f64,
@@ -124,11 +125,11 @@ impl Default for ShaperConfig {
             nullspace_profile: NullspaceProfile::Sustained,
             min_speed: 0.03,
             movable_component: 0.1,
-            excursion: 1.2,
+            excursion: 2.0,
             max_scale_rate: 6.0,
             max_scale_jerk: 500.0,
             max_nullspace_accel: 0.5,
-            max_nullspace_jerk: 3.0,
+            max_nullspace_jerk: 10.0,
         }
     }
 }

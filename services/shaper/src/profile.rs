@@ -16,17 +16,21 @@
 //! 2. **Budget.** |s| ≤ α and vᵢ ± |s| uᵢ within joint i's velocity bounds at the measured q
 //!    (`Limits::dq_bounds`; the planner keeps α of velocity free, Sec. II-B). The null-space
 //!    part's own acceleration and jerk are bounded **per joint**: |uᵢ ṡ| ≤ `max_nullspace_accel`
-//!    (0.5 rad/s²) and |uᵢ s̈| ≤ `max_nullspace_jerk` (3 rad/s³), i.e. |ṡ| ≤ A/‖u‖∞ and
+//!    (0.5 rad/s²) and |uᵢ s̈| ≤ `max_nullspace_jerk` (10 rad/s³), i.e. |ṡ| ≤ A/‖u‖∞ and
 //!    |s̈| ≤ J/‖u‖∞, besides |ṡ| ≤ `max_scale_rate`, |s̈| ≤ `max_scale_jerk` and what the MPC's
 //!    motion leaves of q̈_max and the jerk limits (at least a tenth of the setting, so that the
 //!    motion can always end; the supervisor's gate holds the limits in any case). Why these
 //!    numbers: the paper's sine on the default 5 s motion has |ṡ| up to α·2π/T = 0.63 rad/s²
 //!    and |s̈| up to α(2π/T)² = 0.79 rad/s³, on a 3 s motion 1.05 rad/s² and 2.2 rad/s³ — the
-//!    motion the issue calls free of corners; 0.5 rad/s² and 3 rad/s³ per joint are of that
-//!    order, 3–7 % of the Panda's q̈_max (7.5–20 rad/s²) and 0.03–0.06 % of its jerk limits
-//!    (5000–10000 rad/s³): the plan keeps nearly all of both. A hand on a link 0.4 m from the
-//!    joint follows 0.5 rad/s² as 0.2 m/s² (2 % of g), with no step in it: s̈ is bounded, so the
-//!    acceleration ramps over ≥ A/J ≈ 0.17 s instead of jumping within a tick.
+//!    motion the issue calls free of corners. 0.5 rad/s² per joint is of that order (and the
+//!    "few tenths of rad/s²" a hand on the elbow does not feel), 3–7 % of the Panda's q̈_max
+//!    (7.5–20 rad/s²); 10 rad/s³ is 0.1–0.2 % of its jerk limits (5000–10000 rad/s³), so the
+//!    plan keeps nearly all of both. A point of a link 0.4 m from the joint follows 0.5 rad/s²
+//!    as 0.2 m/s² (2 % of g), with no step in it: s̈ is bounded, so the acceleration ramps over
+//!    ≥ A/J = 50 ms instead of jumping within a tick (the old profile: 4.4 rad/s² reached in
+//!    ~10 ms). The jerk bound is higher than the sine's (1.6 rad/s³ on a 3 s motion) because the
+//!    start of a fast motion needs s to build as fast as the MPC's own velocity does (at 3 rad/s³
+//!    a 3 s reach left joint 1 cancelled for 46 ms at the start of the interior: 2 %).
 //! 3. **Sides, not speeds.** Each movable joint keeps the sign pᵢ of its commanded total
 //!    velocity xᵢ = vᵢ + s uᵢ (at s = v = 0: the sign of σuᵢ). In direction σ, with s = σS,
 //!    pᵢ xᵢ ≥ `min_speed` is a half-line in S: S ≥ bᵢ when the null space carries the joint
@@ -37,12 +41,14 @@
 //! 4. **Looking ahead.** The shaper hands the profile the plan's q̇_MPC ([`Outlook`]): `near`,
 //!    every 0.1 s over the next 2 s, and `far`, over the whole rest of the motion to T_F (the
 //!    shrinking-horizon plan always reaches T_F, Sec. II-A). The target is the rate-limited
-//!    envelope S* = max_m (lo_m − a_plan·(τ_m − t)), a_plan = half the |ṡ| budget: s rises before
+//!    envelope S* = max_m (lo_m − a_plan·(τ_m − t)), a_plan = [`PLAN_RATE`] of the |ṡ| budget: s rises before
 //!    an MPC joint running against the null space would cancel it, instead of after. Where the
 //!    sides of step 3 become infeasible (a joint whose MPC velocity outgrows what α can answer),
 //!    a crossing is unavoidable: s keeps the joint on its side until that moment, then takes the
-//!    band solution (the smallest S that leaves no joint in its band, any side: `speed_for`),
-//!    which it reaches at its full rate, so the crossing is as fast as the bounds allow.
+//!    band solution (the smallest S that leaves no joint in its band, any side: `bands`), which
+//!    it reaches at its full rate, so the crossing is as fast as the bounds allow. When keeping every side would take φ past ±`excursion` (economy, with hysteresis),
+//!    the target is the smallest free S (`bands`) instead: a joint the MPC carries against the
+//!    null space crosses once to the MPC's side, and the travel drops.
 //! 5. **Direction, planned.** σ is chosen for the whole motion on the first tick of the goal, as
 //!    the direction whose plan over `far` needs the fewest crossings (then the least ∫S dt), and
 //!    counting one more if the null-space coordinate φ = ∫ s dt would leave ±`excursion` on the
@@ -54,8 +60,8 @@
 //!    the sweep of s through 0 takes no joint through its band — at most once per [`MIN_DWELL`].
 //!    A reversal is never decided tick by tick against the MPC's velocity (no chattering).
 //!    Blocked both ways (joints pinned at opposite limits): s goes to 0.
-//! 6. **Ending.** Once the time left before T_F is within twice the stopping time (plus 50 ms), the
-//!    target is 0, so that the last command of the window is 0 as with the paper's sine.
+//! 6. **Ending.** Once the time left before T_F is within [`END_FACTOR`] × the stopping time (plus
+//!    50 ms), the target is 0, so that the last command of the window is 0 as with the paper's sine.
 //! 7. **Tracking.** s follows the target as a jerk-limited double integrator: ṡ is driven towards
 //!    the braking curve sign(e)·min(a, √(2 j |e|), |e|/Δt) (e the error to the target), s̈
 //!    clamped to ±j, ṡ to ±a: an S-curve, the time-optimal velocity profile with bounded
@@ -74,8 +80,8 @@ use unstuck_msgs::TICK;
 pub const POSITION_MARGIN: f64 = 0.15;
 /// Shortest time between a reversal and a reversal chosen only for a better plan (s).
 pub const MIN_DWELL: f64 = 1.0;
-/// A joint whose total velocity has to change sign is given CROSSING × `min_speed` on the far
-/// side by the band solution (`speed_for`).
+/// When nothing fits (`best_effort`), a joint that has to cross 0 or break away counts at
+/// 1/CROSSING of its speed.
 pub const CROSSING: f64 = 3.0;
 /// Samples of [`Outlook::near`].
 pub const NEAR: usize = 21;
@@ -85,8 +91,15 @@ pub const NEAR_SPAN: f64 = 2.0;
 pub const FAR: usize = 32;
 /// A joint leaves the movable set below this share of `movable` (hysteresis, step 1).
 pub const LEAVE: f64 = 0.8;
-/// Time kept in hand when ending before T_F, on top of twice the stopping time (s).
+/// Time kept in hand when ending before T_F, on top of END_FACTOR × the stopping time (s).
 const END_MARGIN: f64 = 0.05;
+/// The ending starts END_FACTOR × the stopping time before T_F: late, so that a joint the MPC
+/// carries against the null space crosses back to the MPC's side in the motion's last tenth
+/// rather than inside it; the S-curve's braking is time-optimal, so 1.3 leaves room.
+const END_FACTOR: f64 = 1.3;
+/// The look-ahead envelope rises at this share of the |ṡ| budget (step 4): below 1 so that the
+/// jerk phases of the tracking keep up with it.
+const PLAN_RATE: f64 = 0.8;
 
 /// The profile's settings (`[shaper]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -187,6 +200,7 @@ pub struct Sustained {
     chosen: bool,
     movable: [bool; NJ],
     side: [f64; NJ],
+    economy: bool,
 }
 
 impl Default for Sustained {
@@ -201,6 +215,7 @@ impl Default for Sustained {
             chosen: false,
             movable: [false; NJ],
             side: [0.0; NJ],
+            economy: false,
         }
     }
 }
@@ -276,15 +291,21 @@ impl Sustained {
             s_cap = s_cap.min(room.max(0.0) / w);
         }
         let (a_cap, j_cap) = Self::rate_caps(set, limits, inp);
-        let stop_time = self.s.abs() / a_cap + a_cap / j_cap;
+        // A rate running away from 0 has to turn first (|ṡ|/j more).
+        let away = if self.s * self.ds > 0.0 {
+            self.ds.abs() / j_cap
+        } else {
+            0.0
+        };
+        let stop_time = self.s.abs() / a_cap + a_cap / j_cap + 2.0 * away;
         // Distance φ still travels while s brakes to 0 (a bound: the jerk phases counted whole).
         let stop_dist = self.s * self.s / (2.0 * a_cap) + self.s.abs() * a_cap / j_cap;
 
-        let target = if inp.remaining <= 2.0 * stop_time + END_MARGIN {
+        let target = if inp.remaining <= END_FACTOR * stop_time + END_MARGIN {
             // 6. Ending.
             0.0
         } else {
-            self.choose(set, limits, inp, s_cap, 0.5 * a_cap, stop_dist)
+            self.choose(set, limits, inp, s_cap, PLAN_RATE * a_cap, stop_dist)
         };
 
         // 7. Jerk-limited tracking of the target.
@@ -346,6 +367,16 @@ impl Sustained {
         }
         let past_excursion = heading && sigma * self.phi + stop_dist >= set.excursion;
         let mut reverse = here || (past_excursion && !there);
+        // Economy (step 4): when keeping every side would take φ past the bound — a reversal,
+        // which takes every joint through 0 — the target is the band solution instead, so that a
+        // joint the MPC carries against the null space crosses once, to the MPC's side, and s
+        // drops. Hysteresis: on above the bound, off below 0.8 of it.
+        let travel = sigma * self.phi + self.cost(set, inp, sigma, s_cap).travel;
+        self.economy = if self.economy {
+            travel > 0.8 * set.excursion
+        } else {
+            travel > set.excursion
+        };
         let second_half = sigma * self.phi >= 0.5 * set.excursion;
         if !reverse && !there && heading && second_half && self.since_reversal >= MIN_DWELL {
             let mut planned = [0.0; FAR];
@@ -424,12 +455,26 @@ impl Sustained {
     ) -> f64 {
         let o = inp.outlook;
         let side = self.sides_for(set, inp, d);
+        if self.economy && d == self.sigma {
+            let v = inp.dq;
+            if let Some(b) = bands(set, &self.movable, inp.unit, v, d, s_cap) {
+                return b;
+            }
+        }
         let mut envelope: f64 = 0.0;
+        // What keeps the sides now (the upper end at m = 0): the envelope never takes a joint
+        // into its band ahead of a crossing; a crossing is made when it is due, at full rate.
+        let mut now_hi = s_cap;
         for m in 0..NEAR {
             let ahead = m as f64 * o.near_dt;
             let v = if m == 0 { inp.dq } else { &o.near[m] };
             match keep(set, inp.unit, v, &side, d, s_cap) {
-                Some((lo, _)) => envelope = envelope.max(lo - a_plan * ahead),
+                Some((lo, hi)) => {
+                    if m == 0 {
+                        now_hi = hi;
+                    }
+                    envelope = envelope.max(lo - a_plan * ahead);
+                }
                 None if m == 0 => {
                     // A crossing now: the band solution, reached at full rate. It depends on the
                     // MPC's velocity only, not on s or the measured velocities, so that it holds
@@ -437,17 +482,11 @@ impl Sustained {
                     return bands(set, &self.movable, inp.unit, v, d, s_cap)
                         .unwrap_or_else(|| best_effort(set, inp, d, s_cap));
                 }
-                None => {
-                    // A crossing ahead: keep the sides until then, and be ready for what the
-                    // band solution needs after it.
-                    if let Some(b) = bands(set, &self.movable, inp.unit, v, d, s_cap) {
-                        envelope = envelope.max(b - a_plan * ahead);
-                    }
-                    break;
-                }
+                // A crossing ahead: keep the sides until then.
+                None => break,
             }
         }
-        envelope.min(s_cap)
+        envelope.min(now_hi).min(s_cap)
     }
 
     /// Step 5: what direction `d` costs over the rest of the motion (`far`), from this tick's
@@ -649,12 +688,6 @@ fn best_effort(set: &SustainedSettings, inp: &TickInput, sigma: f64, s_cap: f64)
     best.1
 }
 
-/// Whether joint `i` (signed null-space component `w`) constrains the choice of S: it is
-/// movable (at least half of `movable`), or the MPC moves it at `min_speed` or faster.
-fn counted(set: &SustainedSettings, inp: &TickInput, w: f64, i: usize) -> bool {
-    w.abs() >= 0.5 * set.movable || (inp.dq[i].abs() >= set.min_speed && w != 0.0)
-}
-
 /// Whether moving along σ·q̇_nsu for `dist` (rad of φ) more brings a joint within
 /// [`POSITION_MARGIN`] of a position limit, or one is already there and would go further.
 fn blocked(limits: &Limits, inp: &TickInput, sigma: f64, dist: f64) -> bool {
@@ -665,59 +698,6 @@ fn blocked(limits: &Limits, inp: &TickInput, sigma: f64, dist: f64) -> bool {
             || (step < 0.0 && q_end <= limits.q_min[i] + POSITION_MARGIN)
     })
 }
-/// The smallest magnitude S in [S_base, s_cap] at which, in direction σ, every movable joint
-/// moves at `min_speed` or faster and no joint the MPC moves is slowed below it, if there is
-/// one.
-///
-/// S_base = maxᵢ wᵢ `min_speed`/|q̇_nsu,i| with a weight wᵢ rising linearly from 0 at half of
-/// `movable` to 1 at `movable`, so that S_base does not jump when a joint's component crosses
-/// the threshold. Each joint i then rules out the S at which its total velocity x = vᵢ + σ S
-/// q̇_nsu,i falls in a band around 0: |x| < `min_speed` for a movable joint or one the MPC moves
-/// at `min_speed` or faster (the null-space motion must not cancel it), widened to CROSSING ×
-/// `min_speed` on the far side of 0 from where the joint runs now (measured), and on both
-/// sides when it is measured slower than `min_speed` (stuck, or starting): a joint that has to
-/// change direction, or break away, is given a speed that overcomes its static friction fast
-/// (landing just above the threshold, a simulated joint with stiction stays stuck for tens of
-/// ms).
-fn speed_for(set: &SustainedSettings, inp: &TickInput, sigma: f64, s_cap: f64) -> Option<f64> {
-    let u = inp.unit;
-    let ms = set.min_speed;
-    let mut base: f64 = 0.0;
-    let mut bad = [(0.0, 0.0); NJ];
-    for i in 0..NJ {
-        let w = sigma * u[i];
-        if !counted(set, inp, w, i) {
-            continue;
-        }
-        let movable = w.abs() >= 0.5 * set.movable;
-        if movable {
-            let weight = ((w.abs() / set.movable - 0.5) * 2.0).min(1.0);
-            base = base.max(weight * ms / w.abs());
-        }
-        let m = inp.measured[i];
-        let (below, above) = if !movable {
-            (ms, ms)
-        } else if m >= ms {
-            (CROSSING * ms, ms)
-        } else if m <= -ms {
-            (ms, CROSSING * ms)
-        } else {
-            (CROSSING * ms, CROSSING * ms)
-        };
-        let a = (-below - inp.dq[i]) / w;
-        let b = (above - inp.dq[i]) / w;
-        bad[i] = (a.min(b), a.max(b));
-    }
-    let free = |s: f64| bad.iter().all(|&(lo, hi)| !(s > lo && s < hi));
-    let mut best: Option<f64> = None;
-    for s in std::iter::once(base).chain(bad.iter().map(|&(_, hi)| hi)) {
-        if s >= base && s <= s_cap && free(s) && best.is_none_or(|b| s < b) {
-            best = Some(s);
-        }
-    }
-    best
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -946,64 +926,49 @@ mod tests {
         assert!((lo - 0.03 / lowest).abs() < 1e-12, "{lo}");
     }
 
+    /// `bands` against brute force: the smallest S on a fine grid at which no movable joint's
+    /// total velocity is inside ±`min_speed`.
     #[test]
-    fn interval_elimination_finds_the_smallest_speed_that_moves_every_joint() {
+    fn the_band_solution_is_the_smallest_free_speed_a_grid_search_finds() {
         let set = settings();
         let u = spread();
-        let ms = set.min_speed;
-        let still = Outlook::still(10.0);
-        let inp = |dq: &'static [f64; NJ], measured: &'static [f64; NJ]| TickInput {
-            unit: &u,
-            q: &u,
-            dq,
-            measured,
-            ddq: &ZERO,
-            jerk: &ZERO,
-            remaining: 10.0,
-            outlook: &still,
+        let mv = mask(&u);
+        let ok = |v: &[f64; NJ], d: f64, s: f64| {
+            (0..NJ).all(|i| u[i].abs() < 0.1 || (v[i] + d * s * u[i]).abs() >= 0.03 - 1e-12)
         };
-        // The rule of `speed_for`'s docs, checked by brute force over a fine grid of S.
-        let ok = |dq: &[f64; NJ], measured: &[f64; NJ], s: f64| {
-            let base = (0..NJ)
-                .filter(|&i| u[i].abs() >= 0.05)
-                .map(|i| ((u[i].abs() / 0.1 - 0.5) * 2.0).min(1.0) * ms / u[i].abs())
-                .fold(0.0, f64::max);
-            s >= base
-                && (0..NJ).all(|i| {
-                    let x = dq[i] + s * u[i];
-                    let counted = u[i].abs() >= 0.05 || (dq[i].abs() >= ms && u[i] != 0.0);
-                    let (below, above) = if u[i].abs() < 0.05 {
-                        (ms, ms)
-                    } else if measured[i] >= ms {
-                        (CROSSING * ms, ms)
-                    } else if measured[i] <= -ms {
-                        (ms, CROSSING * ms)
-                    } else {
-                        (CROSSING * ms, CROSSING * ms)
-                    };
-                    !counted || x >= above - 1e-12 || x <= -below + 1e-12
-                })
-        };
-        static DQ: [f64; NJ] = [-0.05, 0.0, 0.02, 0.0, 0.0, -0.03, 0.0];
-        static MOVING: [f64; NJ] = [0.1, -0.1, 0.1, 0.1, -0.1, 0.1, 0.1];
+        let cases: [[f64; NJ]; 4] = [
+            ZERO,
+            [-0.05, 0.0, 0.02, 0.0, 0.0, -0.03, 0.0],
+            [0.1, -0.02, -0.12, 0.05, 0.04, 0.0, -0.08],
+            [0.3, -0.3, 0.3, -0.3, 0.3, -0.3, 0.3],
+        ];
         let mut solved = 0;
-        for (dq, measured) in [(&ZERO, &MOVING), (&DQ, &MOVING), (&DQ, &DQ), (&ZERO, &ZERO)] {
-            let found = speed_for(&set, &inp(dq, measured), 1.0, 0.5);
-            let grid = (0..=500_000)
-                .map(|n| n as f64 * 1e-6)
-                .find(|&s| ok(dq, measured, s));
-            match (found, grid) {
-                (Some(f), Some(g)) => {
-                    assert!(ok(dq, measured, f), "{f}");
-                    assert!((f - g).abs() < 2e-6, "{f} vs grid {g}");
-                    solved += 1;
+        for v in &cases {
+            for d in [1.0, -1.0] {
+                let found = bands(&set, &mv, &u, v, d, 0.5);
+                let grid = (0..=500_000)
+                    .map(|n| n as f64 * 1e-6)
+                    .find(|&s| ok(v, d, s));
+                match (found, grid) {
+                    (Some(f), Some(g)) => {
+                        assert!(ok(v, d, f), "{f}");
+                        assert!((f - g).abs() < 2e-6, "{f} vs grid {g}");
+                        solved += 1;
+                    }
+                    (None, None) => {}
+                    other => panic!("{v:?} {d}: {other:?}"),
                 }
-                (None, None) => {}
-                other => panic!("{other:?}"),
             }
         }
-        assert!(solved >= 2);
-        assert!(speed_for(&set, &inp(&DQ, &MOVING), 1.0, 0.05).is_none());
+        assert!(solved >= 4, "{solved}");
+        // At rest: 0.03 / the smallest movable component.
+        let lowest = u
+            .iter()
+            .map(|x| x.abs())
+            .filter(|&x| x >= 0.1)
+            .fold(1.0, f64::min);
+        let s = bands(&set, &mv, &u, &ZERO, 1.0, 0.5).expect("free");
+        assert!((s - 0.03 / lowest).abs() < 1e-12, "{s}");
     }
 
     /// Closed form: holding a pose, s is an S-curve from 0 to S = 0.03/min|uᵢ| (jerk phases of
