@@ -433,15 +433,14 @@ impl Sustained {
         if d == self.sigma && self.chosen {
             return self.side;
         }
-        let mut p = [0.0; NJ];
-        for i in 0..NJ {
-            if self.movable[i] {
-                let v = inp.dq[i];
-                let carried = if v.abs() >= set.min_speed { v } else { 0.0 };
-                p[i] = side_of(0.0, carried, d * inp.unit[i]);
+        std::array::from_fn(|i| {
+            if !self.movable[i] {
+                return 0.0;
             }
-        }
-        p
+            let v = inp.dq[i];
+            let carried = if v.abs() >= set.min_speed { v } else { 0.0 };
+            side_of(0.0, carried, d * inp.unit[i])
+        })
     }
 
     /// Steps 3 and 4: the magnitude S in direction `d`.
@@ -512,7 +511,7 @@ impl Sustained {
             crossings: 0,
             travel: 0.0,
         };
-        for m in 0..FAR - 1 {
+        for (m, slot) in planned.iter_mut().enumerate().take(FAR - 1) {
             let v = if m == 0 { inp.dq } else { &o.far[m] };
             let s = match keep(set, u, v, &side, d, s_cap) {
                 Some((lo, _)) => lo,
@@ -527,7 +526,7 @@ impl Sustained {
                     b
                 }
             };
-            planned[m] = s;
+            *slot = s;
             cost.travel += s * o.far_dt;
         }
         if d * self.phi + cost.travel > set.excursion {

@@ -362,8 +362,8 @@ fn largest_step(tick: &[u64], x: &[[f64; NJ]]) -> (f64, usize) {
         if tick[n] != tick[n - 1] + 1 {
             continue;
         }
-        for i in 0..NJ {
-            let d = (x[n][i] - x[n - 1][i]).abs();
+        for (i, (a, b)) in x[n].iter().zip(&x[n - 1]).enumerate() {
+            let d = (a - b).abs();
             if d > best.0 {
                 best = (d, i);
             }
