@@ -41,27 +41,36 @@
 //! 4. **Looking ahead.** The shaper hands the profile the plan's q̇_MPC ([`Outlook`]): `near`,
 //!    every 0.1 s over the next 2 s, and `far`, over the whole rest of the motion to T_F (the
 //!    shrinking-horizon plan always reaches T_F, Sec. II-A). The target is the rate-limited
-//!    envelope S* = max_m (lo_m − a_plan·(τ_m − t)), a_plan = [`PLAN_RATE`] of the |ṡ| budget: s rises before
-//!    an MPC joint running against the null space would cancel it, instead of after. Where the
-//!    sides of step 3 become infeasible (a joint whose MPC velocity outgrows what α can answer),
-//!    a crossing is unavoidable: s keeps the joint on its side until that moment, then takes the
-//!    band solution (the smallest S that leaves no joint in its band, any side: `bands`), which
-//!    it reaches at its full rate, so the crossing is as fast as the bounds allow. When keeping every side would take φ past ±`excursion` (economy, with hysteresis),
-//!    the target is the smallest free S (`bands`) instead: a joint the MPC carries against the
-//!    null space crosses once to the MPC's side, and the travel drops.
+//!    envelope S* = max_m (lo_m − a_plan·(τ_m − t)), a_plan = [`PLAN_RATE`] of the |ṡ| budget,
+//!    capped by this tick's hi: s rises before an MPC joint running against the null space
+//!    would cancel it, instead of after. Where the sides of step 3 become infeasible (a joint
+//!    whose MPC velocity outgrows what α can answer), a crossing is unavoidable: s keeps every
+//!    side until that moment, then takes the band solution (the smallest S that leaves no joint
+//!    in its band, any side: `bands`; it depends on the plan's velocity only, so it holds still
+//!    while the joint crosses), reached at full rate, so the crossing is as fast as the bounds
+//!    allow. **Economy**: when keeping every side would take φ past ±`excursion` (a reversal,
+//!    which takes every joint through 0), the target is the band solution instead, so that a
+//!    joint the MPC carries against the null space crosses once to the MPC's side and the travel
+//!    drops (on above the bound, off below 0.8 of it).
 //! 5. **Direction, planned.** σ is chosen for the whole motion on the first tick of the goal, as
-//!    the direction whose plan over `far` needs the fewest crossings (then the least ∫S dt), and
+//!    the direction whose plan over `far` needs the fewest crossings (then the least ∫S dt),
 //!    counting one more if the null-space coordinate φ = ∫ s dt would leave ±`excursion` on the
-//!    way. Afterwards it reverses (a) when φ would pass ±`excursion` before s can stop, or a
-//!    joint would come within [`POSITION_MARGIN`] of a position limit (both bound how far the
-//!    configuration wanders along the self-motion manifold), or (b) when the other direction
-//!    needs at least one crossing fewer over the rest of the motion **and** the reversal is free:
-//!    every movable joint is carried by the MPC at more than `min_speed` + |s uᵢ| + S_new |uᵢ|, so
-//!    the sweep of s through 0 takes no joint through its band — at most once per [`MIN_DWELL`].
-//!    A reversal is never decided tick by tick against the MPC's velocity (no chattering).
-//!    Blocked both ways (joints pinned at opposite limits): s goes to 0.
-//! 6. **Ending.** Once the time left before T_F is within [`END_FACTOR`] × the stopping time (plus
-//!    50 ms), the target is 0, so that the last command of the window is 0 as with the paper's sine.
+//!    way. It is never re-decided tick by tick against the MPC's velocity (the old rule that
+//!    chattered at about 5 Hz on slow motions is gone); it reverses only (a) when φ would pass
+//!    ±`excursion` before s can stop, or a joint would come within [`POSITION_MARGIN`] of a
+//!    position limit (both bound how far the configuration wanders along the self-motion
+//!    manifold), or (b) earlier, at a chosen time, when the plan would take φ past the bound:
+//!    once φ is past half of it, at the first tick at which the sweep through 0 costs the joints
+//!    (`sweep_cost`: each joint the sweep takes through its band, weighted 1/|uᵢ|) under 90 % of
+//!    the cheapest sweep at the samples of `far` still inside the bound — where the MPC carries
+//!    the most joints through it. After a reversal φ is near the other bound, so the next one is
+//!    about 2·`excursion`/S away (hysteresis by construction), and [`MIN_DWELL`] apart in any
+//!    case. Blocked both ways (joints pinned at opposite limits): s goes to 0. The sides of
+//!    step 3 are state: a joint changes side once its commanded velocity is half of `min_speed`
+//!    past 0, so they do not flip back and forth while a joint crosses.
+//! 6. **Ending.** Once the time left before T_F is within [`END_FACTOR`] × the stopping time
+//!    (|s|/a + a/j, plus the time to turn a rate running away from 0) plus 50 ms, the target is
+//!    0, so that the last command of the window is 0 as with the paper's sine.
 //! 7. **Tracking.** s follows the target as a jerk-limited double integrator: ṡ is driven towards
 //!    the braking curve sign(e)·min(a, √(2 j |e|), |e|/Δt) (e the error to the target), s̈
 //!    clamped to ±j, ṡ to ±a: an S-curve, the time-optimal velocity profile with bounded
@@ -78,14 +87,14 @@ use unstuck_msgs::TICK;
 
 /// Distance kept between a joint and its position limits by the null-space motion (rad).
 pub const POSITION_MARGIN: f64 = 0.15;
-/// Shortest time between a reversal and a reversal chosen only for a better plan (s).
+/// Shortest time between a reversal and a planned one (step 5(b), s).
 pub const MIN_DWELL: f64 = 1.0;
 /// When nothing fits (`best_effort`), a joint that has to cross 0 or break away counts at
 /// 1/CROSSING of its speed.
 pub const CROSSING: f64 = 3.0;
 /// Samples of [`Outlook::near`].
 pub const NEAR: usize = 21;
-/// Span of [`Outlook::near`] (s): longer than s needs to rise from 0 to α at half its rate.
+/// Span of [`Outlook::near`] (s): longer than s needs to rise from 0 to α at `PLAN_RATE`.
 pub const NEAR_SPAN: f64 = 2.0;
 /// Samples of [`Outlook::far`].
 pub const FAR: usize = 32;
@@ -96,10 +105,10 @@ const END_MARGIN: f64 = 0.05;
 /// The ending starts END_FACTOR × the stopping time before T_F: late, so that a joint the MPC
 /// carries against the null space crosses back to the MPC's side in the motion's last tenth
 /// rather than inside it; the S-curve's braking is time-optimal, so 1.3 leaves room.
-const END_FACTOR: f64 = 1.3;
+pub const END_FACTOR: f64 = 1.3;
 /// The look-ahead envelope rises at this share of the |ṡ| budget (step 4): below 1 so that the
 /// jerk phases of the tracking keep up with it.
-const PLAN_RATE: f64 = 0.8;
+pub const PLAN_RATE: f64 = 0.8;
 
 /// The profile's settings (`[shaper]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
