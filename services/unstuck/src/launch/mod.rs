@@ -731,7 +731,11 @@ pub fn run(o: &RunOptions) -> Result<Summary> {
     }
     if scenario.soak.is_some() {
         let mut goals = sequence.clone();
-        goals.extend(next_goals[sequence.len() - 1..].iter().map(|g| (g.id, g.q_f, g.t_f)));
+        goals.extend(
+            next_goals[sequence.len() - 1..]
+                .iter()
+                .map(|g| (g.id, g.q_f, g.t_f)),
+        );
         let soak = SoakReport::new(
             &model,
             &m.observed,
