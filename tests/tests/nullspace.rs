@@ -48,15 +48,16 @@ fn sustained_profile_keeps_movable_joints_moving_and_the_closed_loop_leaves_it_a
         assert_eq!(c["limit_violations"], 0, "{c}");
         assert_eq!(c["reflexes"], 0, "{c}");
     }
-    // Every joint the null space can move most of the time is still at most 2.5 % of the
-    // motion's interior. (2 % before issue 22's smooth profile: its crossings run at 0.5 rad/s²
-    // per joint instead of 4.4, and on this motion joint 5 has to cross once: 2.02 % measured.)
+    // Every joint the null space can move most of the time is still at most 2 % of the
+    // motion's interior. (Measured 1.65 %, joint 2: movable 68 % of the time, weak at the
+    // start, it yields to joint 5, which the MPC carries against the null space and which
+    // crossed 0 once before it did, 2.02 %; the joints movable at start and goal 0.00 %.)
     let exposure = f64s(&new["stiction_exposure"]);
     let movable = f64s(&new["movable_share"]);
     for i in 0..7 {
         if movable[i] >= 0.5 {
             assert!(
-                exposure[i] <= 0.025,
+                exposure[i] <= 0.02,
                 "joint {} still {:.2} % (movable {:.0} % of the time)",
                 i + 1,
                 100.0 * exposure[i],

@@ -1,12 +1,12 @@
 //! The `"sustained"` null-space profile in the real stack (lockstep, the simulator's stiction
-//! on), on a short motion, a slow one (25 s, MPC velocities near 0.02 rad/s) and an 8 s hold
-//! (ARCHITECTURE §5.3, issue 22): every joint whose null-space component is at least 0.1 at
-//! start and goal stands still (|q̇| < 0.01 rad/s) at most 1 % of [0.1, 0.9] T_F, the end
-//! effector ends within 0.5 mm of its goal, and the null-space part of the reference is smooth:
-//! its per-tick acceleration |q̇_NS[k+1] − q̇_NS[k]| / 1 ms stays near the profile's bound
-//! (0.5 rad/s² per joint, plus the unit vector's own turning), measured from the run's
-//! `series.csv`, independently of the shaper. The movable joints are found with the model's
-//! null space at the recorded first and last configuration, not from the shaper.
+//! on), on a short motion, the default 5 s one, a slow one (25 s, MPC velocities near
+//! 0.02 rad/s) and an 8 s hold (ARCHITECTURE §5.3, issue 22): every joint whose null-space
+//! component is at least 0.1 at start and goal stands still (|q̇| < 0.01 rad/s) at most 1 % of
+//! [0.1, 0.9] T_F, the end effector ends within 0.5 mm of its goal, and the null-space part of
+//! the reference is smooth: its per-tick acceleration |q̇_NS[k+1] − q̇_NS[k]| / 1 ms stays near
+//! the profile's bound (0.5 rad/s² per joint, plus the unit vector's own turning), measured from
+//! the run's `series.csv`, independently of the shaper. The movable joints are found with the
+//! model's null space at the recorded first and last configuration, not from the shaper.
 
 use std::path::Path;
 
@@ -111,4 +111,11 @@ fn a_slow_motion_keeps_every_movable_joint_moving_smoothly() {
 #[test]
 fn an_8_s_hold_keeps_every_movable_joint_moving_smoothly() {
     check("hold-pose", "hold");
+}
+
+/// The default 5 s motion, on which joint 2 (component 0.02 at the start) enters the movable
+/// set and would force joint 5 across 0: it yields instead.
+#[test]
+fn the_default_motion_keeps_every_movable_joint_moving_smoothly() {
+    check("exp3-joint3-still", "exp3");
 }

@@ -44,8 +44,13 @@
 //!    envelope S* = max_m (lo_m − a_plan·(τ_m − t)), a_plan = [`PLAN_RATE`] of the |ṡ| budget,
 //!    capped by this tick's hi: s rises before an MPC joint running against the null space
 //!    would cancel it, instead of after. Where the sides of step 3 become infeasible (a joint
-//!    whose MPC velocity outgrows what α can answer), a crossing is unavoidable: s keeps every
-//!    side until that moment, then takes the band solution (the smallest S that leaves no joint
+//!    whose MPC velocity outgrows what α can answer, or two joints whose MPC velocities pull S
+//!    apart), the joints that entered M after the goal's first tick yield first: the sides of
+//!    those movable from the start are kept alone (`keep_core`), and a late joint, weak at the
+//!    start, drops below `min_speed` or crosses instead of forcing one of them across 0 (the
+//!    default 5 s motion: joint 2, its component 0.02 at the start and 0.23 later, yields to joint
+//!    5). Where even those cannot be kept, a crossing is unavoidable: s keeps every side until
+//!    that moment, then takes the band solution (the smallest S that leaves no joint
 //!    in its band, any side: `bands`; it depends on the plan's velocity only, so it holds still
 //!    while the joint crosses), reached at full rate, so the crossing is as fast as the bounds
 //!    allow. **Economy**: when keeping every side would take φ past ±`excursion` (a reversal,
@@ -210,6 +215,7 @@ pub struct Sustained {
     movable: [bool; NJ],
     side: [f64; NJ],
     economy: bool,
+    core: [bool; NJ],
 }
 
 impl Default for Sustained {
@@ -225,6 +231,7 @@ impl Default for Sustained {
             movable: [false; NJ],
             side: [0.0; NJ],
             economy: false,
+            core: [false; NJ],
         }
     }
 }
@@ -358,6 +365,7 @@ impl Sustained {
             );
             self.sigma = if better(minus, plus) { -1.0 } else { 1.0 };
             self.chosen = true;
+            self.core = self.movable;
             for i in 0..NJ {
                 if self.movable[i] {
                     let v = inp.dq[i];
@@ -476,7 +484,7 @@ impl Sustained {
         for m in 0..NEAR {
             let ahead = m as f64 * o.near_dt;
             let v = if m == 0 { inp.dq } else { &o.near[m] };
-            match keep(set, inp.unit, v, &side, d, s_cap) {
+            match self.keep_core(set, inp.unit, v, &side, d, s_cap) {
                 Some((lo, hi)) => {
                     if m == 0 {
                         now_hi = hi;
@@ -522,7 +530,7 @@ impl Sustained {
         };
         for (m, slot) in planned.iter_mut().enumerate().take(FAR - 1) {
             let v = if m == 0 { inp.dq } else { &o.far[m] };
-            let s = match keep(set, u, v, &side, d, s_cap) {
+            let s = match self.keep_core(set, u, v, &side, d, s_cap) {
                 Some((lo, _)) => lo,
                 None => {
                     cost.crossings += 1;
@@ -542,6 +550,30 @@ impl Sustained {
             cost.crossings += 1;
         }
         cost
+    }
+}
+
+impl Sustained {
+    /// Step 3 with yielding: [`keep`] for every side; where that is empty, for the sides of the
+    /// joints movable on the goal's first tick only, so that a joint that entered M during the
+    /// motion (its component weak at the start) drops below `min_speed`, or crosses, instead of
+    /// forcing one of the others across 0.
+    fn keep_core(
+        &self,
+        set: &SustainedSettings,
+        u: &JointVec,
+        v: &[f64; NJ],
+        p: &[f64; NJ],
+        d: f64,
+        s_cap: f64,
+    ) -> Option<(f64, f64)> {
+        keep(set, u, v, p, d, s_cap).or_else(|| {
+            if !self.chosen || self.core.iter().zip(p).all(|(&c, &pi)| c || pi == 0.0) {
+                return None;
+            }
+            let core: [f64; NJ] = std::array::from_fn(|i| if self.core[i] { p[i] } else { 0.0 });
+            keep(set, u, v, &core, d, s_cap)
+        })
     }
 }
 
@@ -932,6 +964,43 @@ mod tests {
             .fold(1.0, f64::min);
         let (lo, _) = keep(&set, &u, &ZERO, &p, 1.0, 0.5).expect("feasible");
         assert!((lo - 0.03 / lowest).abs() < 1e-12, "{lo}");
+    }
+
+    /// Where the MPC makes the sides of a joint movable from the start (joint 5) and of one that
+    /// entered M during the motion (joint 2) exclusive, the late joint yields: the interval keeps
+    /// joint 5 on its side, and without the first tick's set the sides are infeasible.
+    #[test]
+    fn a_joint_that_entered_late_yields_to_the_ones_movable_from_the_start() {
+        let set = settings();
+        let u = spread();
+        let mv = mask(&u);
+        // Joint 5 (u = −0.4) carried at +0.1 by the MPC, kept negative: S ≥ 0.325; joint 2
+        // (u = −0.1) carried at +0.05, kept positive: S ≤ 0.2.
+        let v = [0.0, 0.05, 0.0, 0.0, 0.1, 0.0, 0.0];
+        let mut p = sides(&mv, &u, &ZERO, 0.0, 1.0);
+        p[1] = 1.0;
+        assert_eq!(p[4], -1.0);
+        assert!(keep(&set, &u, &v, &p, 1.0, 0.5).is_none());
+        let mut core = mv;
+        core[1] = false;
+        let late = Sustained {
+            chosen: true,
+            movable: mv,
+            core,
+            ..Sustained::default()
+        };
+        let (lo, hi) = late
+            .keep_core(&set, &u, &v, &p, 1.0, 0.5)
+            .expect("joint 2 yields");
+        assert!((lo - 0.325).abs() < 1e-12 && hi == 0.5, "{lo} {hi}");
+        // Every joint movable from the start: nothing yields.
+        let all = Sustained {
+            chosen: true,
+            movable: mv,
+            core: mv,
+            ..Sustained::default()
+        };
+        assert!(all.keep_core(&set, &u, &v, &p, 1.0, 0.5).is_none());
     }
 
     /// `bands` against brute force: the smallest S on a fine grid at which no movable joint's
