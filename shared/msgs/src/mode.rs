@@ -51,7 +51,8 @@ pub struct ModeEvent {
     pub reason: u32,
     /// Padding, zero.
     pub reserved: u32,
-    /// Largest |τ_ext,i| at the switch (Nm).
+    /// Largest |τ_h,i| at the switch (Nm): the person's torque, τ_ext less the supervisor's
+    /// offset estimate (ARCHITECTURE §6.1; the raw τ_ext with `offset_estimate = false`).
     pub tau_ext_max: f64,
     /// Switches since start, this one included.
     pub switches: u64,

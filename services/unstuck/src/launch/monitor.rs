@@ -109,7 +109,7 @@ impl Monitor {
         }
         if let Ok((mode, prev, reason)) = m.validate() {
             self.events.push(format!(
-                "t={:.3} s mode {} → {} ({reason:?}, max |τ_ext| {:.2} Nm)",
+                "t={:.3} s mode {} → {} ({reason:?}, max |τ_h| {:.2} Nm)",
                 m.tick as f64 * 1e-3,
                 prev.name(),
                 mode.name(),
@@ -274,8 +274,8 @@ mod tests {
             [
                 "t=1.500 s SafeStop: 20 commands missed",
                 "t=1.600 s unknown: ?",
-                "t=2.000 s mode trajectory → admittance (ExternalTorque, max |τ_ext| 7.50 Nm)",
-                "t=2.400 s mode admittance → trajectory (ExternalTorque, max |τ_ext| 7.50 Nm)",
+                "t=2.000 s mode trajectory → admittance (ExternalTorque, max |τ_h| 7.50 Nm)",
+                "t=2.400 s mode admittance → trajectory (ExternalTorque, max |τ_h| 7.50 Nm)",
             ]
         );
         assert_eq!(m.mode_switches, 2);
