@@ -76,8 +76,9 @@ pub struct OffsetEstimator {
     lambda: f64,
     weight: f64,
     updates: u64,
-    /// Samples offered and not yet fitted: a ring of [`DELAY`], `head` the oldest.
-    pending: [([f64; NJ], [f64; NJ]); DELAY],
+    /// Samples offered and not yet fitted, with the regressor computed for them when they were
+    /// offered: a ring of [`DELAY`], `head` the oldest.
+    pending: [(Regressor, [f64; NJ]); DELAY],
     head: usize,
     len: usize,
     offered: u64,
@@ -102,7 +103,7 @@ impl OffsetEstimator {
             lambda: 1.0 - 1.0 / ticks,
             weight: 1.0 / (SAMPLE_SIGMA * SAMPLE_SIGMA),
             updates: 0,
-            pending: [([0.0; NJ], [0.0; NJ]); DELAY],
+            pending: [(Regressor::zeros(), [0.0; NJ]); DELAY],
             head: 0,
             len: 0,
             offered: 0,
@@ -114,20 +115,21 @@ impl OffsetEstimator {
         self.offered
     }
 
-    /// Offers a sample (`tau_ext` at `q`, nobody touching the arm as far as the supervisor can
-    /// tell): it is fitted [`DELAY`] samples later unless discarded before (the first
-    /// [`WARMUP`] at once).
-    pub fn offer(&mut self, model: &ArmModel, q: &[f64; NJ], tau_ext: &[f64; NJ]) {
+    /// Offers a sample (`tau_ext` at the configuration of regressor `phi`, nobody touching the
+    /// arm as far as the supervisor can tell): it is fitted [`DELAY`] samples later unless
+    /// discarded before (the first [`WARMUP`] at once). The regressor is kept with it, so the
+    /// one computed for the tick's prediction serves the fit too.
+    pub fn offer(&mut self, phi: &Regressor, tau_ext: &[f64; NJ]) {
         self.offered += 1;
         if self.offered <= WARMUP {
-            self.update(model, q, tau_ext);
+            self.update(phi, tau_ext);
         } else if self.len == DELAY {
-            let (oq, ot) = self.pending[self.head];
-            self.update(model, &oq, &ot);
-            self.pending[self.head] = (*q, *tau_ext);
+            let (op, ot) = self.pending[self.head];
+            self.update(&op, &ot);
+            self.pending[self.head] = (*phi, *tau_ext);
             self.head = (self.head + 1) % DELAY;
         } else {
-            self.pending[(self.head + self.len) % DELAY] = (*q, *tau_ext);
+            self.pending[(self.head + self.len) % DELAY] = (*phi, *tau_ext);
             self.len += 1;
         }
     }
@@ -147,19 +149,22 @@ impl OffsetEstimator {
         self.updates
     }
 
-    /// The predicted offset τ̂_off(q) = Φ(q) θ (Nm).
-    pub fn predict(&self, model: &ArmModel, q: &[f64; NJ]) -> [f64; NJ] {
-        let tau = regressor(model, &JointVec::from(*q)) * self.theta;
-        tau.into()
+    /// The predicted offset Φ θ (Nm) at the configuration of regressor `phi`.
+    pub fn offset(&self, phi: &Regressor) -> [f64; NJ] {
+        (phi * self.theta).into()
     }
 
-    /// Fits one sample: `tau_ext` measured at `q` while nobody touches the arm. A non-finite
-    /// sample is ignored.
-    pub fn update(&mut self, model: &ArmModel, q: &[f64; NJ], tau_ext: &[f64; NJ]) {
-        if !(q.iter().chain(tau_ext).all(|x| x.is_finite())) {
+    /// The predicted offset τ̂_off(q) = Φ(q) θ (Nm).
+    pub fn predict(&self, model: &ArmModel, q: &[f64; NJ]) -> [f64; NJ] {
+        self.offset(&regressor(model, &JointVec::from(*q)))
+    }
+
+    /// Fits one sample: `tau_ext` measured at the configuration of regressor `phi` while nobody
+    /// touches the arm. A non-finite sample (a non-finite q gives a non-finite Φ) is ignored.
+    pub fn update(&mut self, phi: &Regressor, tau_ext: &[f64; NJ]) {
+        if !(phi.iter().chain(tau_ext).all(|x| x.is_finite())) {
             return;
         }
-        let phi = regressor(model, &JointVec::from(*q));
         let y = nalgebra::SVector::<f64, NJ>::from(*tau_ext);
         let l = self.lambda;
         let info = self.info * l + self.prior * (1.0 - l) + phi.transpose() * phi * self.weight;
@@ -204,6 +209,10 @@ mod tests {
             b[i] -= h;
             -(potential(&a) - potential(&b)) / (2.0 * h)
         })
+    }
+
+    fn phi_at(model: &ArmModel, q: &[f64; NJ]) -> Regressor {
+        regressor(model, &JointVec::from(*q))
     }
 
     fn configs() -> Vec<[f64; NJ]> {
@@ -276,7 +285,7 @@ mod tests {
             let q: [f64; NJ] = std::array::from_fn(|i| a[i] + (b[i] - a[i]) * u);
             let tau = fd_load_torque(&model, &q, m, c);
             let y: [f64; NJ] = std::array::from_fn(|i| tau[i] + noise());
-            est.update(&model, &q, &y);
+            est.update(&phi_at(&model, &q), &y);
         }
         let p = est.parameters();
         assert!((p[0] - m).abs() < 0.02, "{p:?}");
@@ -301,7 +310,7 @@ mod tests {
         let mut est = OffsetEstimator::new(2.0);
         let want = fd_load_torque(&model, &Q0, 0.2, [0.0; 3]);
         for _ in 0..60_000 {
-            est.update(&model, &Q0, &want);
+            est.update(&phi_at(&model, &Q0), &want);
         }
         let got = est.predict(&model, &Q0);
         for i in 0..NJ {
@@ -321,7 +330,7 @@ mod tests {
         let n = est.updates();
         let mut bad = want;
         bad[3] = f64::NAN;
-        est.update(&model, &q, &bad);
+        est.update(&phi_at(&model, &q), &bad);
         assert_eq!((est.parameters(), est.updates()), (before, n));
     }
 
@@ -330,35 +339,36 @@ mod tests {
         let model = panda();
         let load = fd_load_torque(&model, &Q0, 0.3, [0.0; 3]);
         let mut est = OffsetEstimator::new(2.0);
+        let phi0 = phi_at(&model, &Q0);
         // The warm-up is fitted at once.
-        est.offer(&model, &Q0, &load);
+        est.offer(&phi0, &load);
         assert_eq!((est.updates(), est.offered()), (1, 1));
         let got = est.predict(&model, &Q0);
         assert!((got[1] - load[1]).abs() < 1e-2, "{got:?} vs {load:?}");
         for _ in 1..WARMUP {
-            est.offer(&model, &Q0, &load);
+            est.offer(&phi0, &load);
         }
         for _ in 0..DELAY {
-            est.offer(&model, &Q0, &load);
+            est.offer(&phi0, &load);
         }
         let w = WARMUP;
         assert_eq!((est.updates(), est.offered()), (w, w + DELAY as u64));
-        est.offer(&model, &Q0, &load);
+        est.offer(&phi0, &load);
         assert_eq!(est.updates(), w + 1);
         // A hand on the arm: its samples are offered, then discarded at the switch.
         let mut pushed = load;
         pushed[0] += 3.0;
         for _ in 0..DELAY - 1 {
-            est.offer(&model, &Q0, &pushed);
+            est.offer(&phi0, &pushed);
         }
         let n = est.updates();
         est.discard();
         for _ in 0..DELAY {
-            est.offer(&model, &Q0, &load);
+            est.offer(&phi0, &load);
         }
         assert_eq!(est.updates(), n, "nothing fitted within the delay");
         for _ in 0..3 * DELAY {
-            est.offer(&model, &Q0, &load);
+            est.offer(&phi0, &load);
         }
         let got = est.predict(&model, &Q0);
         for i in 0..NJ {

@@ -9,7 +9,7 @@ use unstuck_msgs::{
 
 use crate::gate::{Gate, GateSettings};
 use crate::modes::ModeMachine;
-use crate::offset::OffsetEstimator;
+use crate::offset::{regressor, OffsetEstimator};
 use crate::SupervisorConfig;
 
 /// The release brake ramps in over this long once the arm coasts (s, §6.1).
@@ -224,7 +224,12 @@ impl Supervisor {
         self.traj_order
             .accept("trajectory", t.tick)
             .map_err(StepError::Bad)?;
-        let tau_off = self.offset_at(&state.q);
+        // Φ(q) once per tick: the prediction and the fit's sample share it.
+        let phi = self
+            .config
+            .offset_estimate
+            .then(|| regressor(&self.panda, &JointVec::from(state.q)));
+        let tau_off = phi.as_ref().map_or([0.0; NJ], |p| self.offset.offset(p));
         let tau_h: [f64; NJ] = std::array::from_fn(|i| state.tau_ext_hat[i] - tau_off[i]);
         let event = self.modes.update(state.tick, &tau_h, &state.dq);
         let mode = self.modes.mode();
@@ -244,9 +249,9 @@ impl Supervisor {
         let f = self.config.offset_update_fraction;
         let small = self.offset.offered() < crate::offset::WARMUP
             || (0..NJ).all(|i| tau_h[i].abs() < f * self.config.enter_threshold[i]);
-        if self.config.offset_estimate {
+        if let Some(phi) = &phi {
             if mode == Mode::Trajectory && state.tick >= self.offset_from && small {
-                self.offset.offer(&self.panda, &state.q, &state.tau_ext_hat);
+                self.offset.offer(phi, &state.tau_ext_hat);
             } else {
                 self.offset.discard();
             }
